@@ -1,0 +1,61 @@
+"""The `ram-drake` command.
+
+Each area of the package contributes its subcommands through a light `commands` module with a
+`register(subparsers)` function; heavy imports (Drake, torch) happen inside the handlers, so
+`ram-drake --help` stays fast.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+from ram_drake import __version__
+
+COMMAND_MODULES = (
+    "ram_drake.station.commands",
+    "ram_drake.memory.commands",
+    "ram_drake.perception.commands",
+)
+
+
+class CommandError(Exception):
+    """A user-facing failure: printed as one line, exit status 2."""
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="ram-drake",
+        description="Retrieval-based affordance transfer (RAM) on a Drake-simulated Franka Panda.",
+    )
+    parser.add_argument("--version", action="version", version=f"ram-drake {__version__}")
+    subparsers = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for name in COMMAND_MODULES:
+        try:
+            module = importlib.import_module(name)
+        except ModuleNotFoundError as error:
+            if error.name != name:
+                raise
+            continue
+        module.register(subparsers)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if not hasattr(args, "handler"):
+        parser.print_help()
+        return 1
+    try:
+        result = args.handler(args)
+    except (CommandError, FileNotFoundError, ValueError, RuntimeError) as error:
+        # Library errors are typed and say what is wrong; show them without a traceback.
+        print(f"ram-drake {args.command}: error: {error}", file=sys.stderr)
+        return 2
+    return 0 if result is None else int(result)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

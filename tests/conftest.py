@@ -1,0 +1,37 @@
+"""Shared test set-up: one thread per library (2 shared cores), offline model hubs, data paths."""
+
+import os
+
+# Before numpy / torch / sklearn are imported anywhere: on 2 shared cores, two threads per
+# library ran 20-100x slower.
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+os.environ.setdefault("MKL_NUM_THREADS", "1")
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+os.environ.setdefault("HF_HUB_OFFLINE", "1")
+os.environ.setdefault("TRANSFORMERS_OFFLINE", "1")
+
+from pathlib import Path  # noqa: E402
+
+import pytest  # noqa: E402
+
+REPO_ROOT = Path(__file__).resolve().parents[1]
+SHARED_DATA = REPO_ROOT.parent / "shared" / "data"
+
+
+def pytest_configure(config):
+    config.addinivalue_line("markers", "slow: end-to-end episodes (still run by CI)")
+    try:
+        import torch
+
+        torch.set_num_threads(1)
+    except ImportError:
+        pass
+
+
+@pytest.fixture(scope="session")
+def real_rgbd_dir() -> Path:
+    """../shared/data/real-rgbd (real sensor frames); CI lays shared/ beside the clone."""
+    path = SHARED_DATA / "real-rgbd"
+    if not path.is_dir():
+        pytest.skip(f"real RGB-D frames not found at {path} (shared/ must sit beside the clone)")
+    return path
