@@ -1,0 +1,120 @@
+"""Custom two-click annotations -> affordance records (RAM section 3.1, "Custom Data").
+
+A user picks a start pixel (the contact) and an end pixel (where the post-contact motion goes) on any
+image; the waypoints are linearly interpolated between them. An object mask is optional: without one
+the whole image stands for the object, and the record's provenance says so (retrieval then compares
+whole images, which works best for object-centric photos).
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+
+from ram_drake.memory.sources.extraction import ExtractedRecord, SourceDataError, pixel_in_mask
+
+DEFAULT_WAYPOINTS = 10
+
+
+def interpolate_waypoints(start: np.ndarray, end: np.ndarray, count: int = DEFAULT_WAYPOINTS) -> np.ndarray:
+    """(count, 2) pixels evenly spaced from start to end, both included."""
+    if count < 2:
+        raise SourceDataError(f"need at least 2 waypoints, got {count}")
+    fractions = np.linspace(0.0, 1.0, count)[:, None]
+    return (1.0 - fractions) * np.asarray(start, float) + fractions * np.asarray(end, float)
+
+
+def extract_custom_record(
+    image: np.ndarray,
+    task: str,
+    object_name: str,
+    start: tuple[float, float],
+    end: tuple[float, float],
+    mask: np.ndarray | None = None,
+    waypoint_count: int = DEFAULT_WAYPOINTS,
+    image_name: str = "image",
+) -> ExtractedRecord:
+    """A record from an image, a task, the object's name and two (u, v) pixels (u right, v down).
+
+    start: the contact, inside the image and (if a mask is given) on the object.
+    end: where the motion goes, inside the image and different from start.
+    mask: (H, W) bool object mask, or None for the whole image.
+    """
+    image = np.asarray(image)
+    if image.ndim != 3 or image.shape[2] != 3 or image.dtype != np.uint8:
+        raise SourceDataError(f"image must be (H, W, 3) uint8 RGB, got {image.shape} {image.dtype}")
+    height, width = image.shape[:2]
+    start, end = np.asarray(start, dtype=float), np.asarray(end, dtype=float)
+    for name, uv in (("start", start), ("end", end)):
+        if uv.shape != (2,) or not np.all(np.isfinite(uv)):
+            raise SourceDataError(f"{name} must be a (u, v) pixel, got {uv.tolist()}")
+        if not (0 <= uv[0] <= width - 1 and 0 <= uv[1] <= height - 1):
+            raise SourceDataError(
+                f"{name} pixel ({uv[0]:g}, {uv[1]:g}) lies outside the {width}x{height} image "
+                f"(u in [0, {width - 1}], v in [0, {height - 1}])"
+            )
+    if np.allclose(start, end):
+        raise SourceDataError("start and end are the same pixel: the end must show the motion's direction")
+    provenance = {
+        "annotation": "two clicks",
+        "image": image_name,
+        "start": start.tolist(),
+        "end": end.tolist(),
+    }
+    if mask is None:
+        mask = np.ones((height, width), dtype=bool)
+        provenance["mask"] = "whole image (no object mask given)"
+    else:
+        mask = np.asarray(mask).astype(bool)
+        if mask.shape != (height, width):
+            raise SourceDataError(
+                f"mask is {mask.shape[1]}x{mask.shape[0]} but the image is {width}x{height}"
+            )
+        if not pixel_in_mask(mask, start):
+            raise SourceDataError(
+                f"start pixel ({start[0]:g}, {start[1]:g}) is not on the object mask; the contact must lie "
+                f"on the object"
+            )
+        provenance["mask"] = "given"
+    return ExtractedRecord(
+        task=task,
+        object_name=object_name,
+        source="custom",
+        waypoints=interpolate_waypoints(start, end, waypoint_count),
+        image=image,
+        mask=mask,
+        provenance=provenance,
+    )
+
+
+def load_rgb_image(path: str | os.PathLike) -> np.ndarray:
+    """An image file as (H, W, 3) uint8 RGB."""
+    from PIL import Image, UnidentifiedImageError
+
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"image {path} does not exist")
+    try:
+        with Image.open(path) as image:
+            return np.asarray(image.convert("RGB"))
+    except UnidentifiedImageError:
+        raise SourceDataError(f"{path} is not an image file PIL can read") from None
+
+
+def load_mask_image(path: str | os.PathLike) -> np.ndarray:
+    """A mask image file as (H, W) bool: non-zero pixels (of a grey-scale or binary image) are the object."""
+    from PIL import Image, UnidentifiedImageError
+
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"mask {path} does not exist")
+    try:
+        with Image.open(path) as image:
+            pixels = np.asarray(image.convert("L"))
+    except UnidentifiedImageError:
+        raise SourceDataError(f"{path} is not an image file PIL can read") from None
+    if not pixels.any():
+        raise SourceDataError(f"mask {path} is empty (every pixel is 0)")
+    return pixels > 0

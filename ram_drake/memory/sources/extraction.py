@@ -1,0 +1,114 @@
+"""What every source produces (an ExtractedRecord), its error type, and batch ingestion into a store."""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ram_drake.memory.record import AffordanceRecord, CameraInfo, RecordError
+from ram_drake.memory.store import MemoryStore, MemoryStoreError
+
+
+class SourceDataError(RecordError):
+    """Raw data (an episode, a sequence, an annotation) cannot become a record; the message says why."""
+
+
+@dataclass(frozen=True)
+class ExtractedRecord:
+    """A record ready to append: the arguments of MemoryStore.append.
+
+    waypoints: (K >= 2, 2) pixels (u, v) in `image`, u right, v down; waypoints[0] is the contact.
+    image: (H, W, 3) uint8 RGB (I_S). mask: (H, W) bool, True on the object.
+    """
+
+    task: str
+    object_name: str
+    source: str
+    waypoints: np.ndarray
+    image: np.ndarray
+    mask: np.ndarray
+    camera: CameraInfo | None = None
+    provenance: dict[str, Any] = field(default_factory=dict)
+
+    def append_to(self, store: MemoryStore) -> AffordanceRecord:
+        return store.append(
+            task=self.task,
+            object_name=self.object_name,
+            source=self.source,
+            waypoints=self.waypoints,
+            image=self.image,
+            mask=self.mask,
+            camera=self.camera,
+            provenance=self.provenance,
+        )
+
+
+def waypoints_until_image_exit(waypoints: np.ndarray, width: int, height: int) -> np.ndarray:
+    """The leading waypoints that lie inside a width x height image (stops at the first that leaves;
+    a NaN waypoint, e.g. a point behind the camera, counts as outside).
+
+    A trajectory that leaves the image is cut there rather than clipped: clipping would bend its
+    direction, and points outside the image have no pixel features to transfer.
+    """
+    waypoints = np.asarray(waypoints, dtype=float)
+    u, v = waypoints[:, 0], waypoints[:, 1]
+    inside = (u >= 0) & (u <= width - 1) & (v >= 0) & (v <= height - 1)
+    count = len(inside) if inside.all() else int(np.argmin(inside))
+    return waypoints[:count]
+
+
+def nearest_mask_pixel(mask: np.ndarray, uv: np.ndarray) -> np.ndarray:
+    """The (u, v) centre of the True pixel of `mask` nearest to the point uv (Euclidean, pixels)."""
+    v, u = np.nonzero(mask)
+    if len(u) == 0:
+        raise SourceDataError("the object mask is empty")
+    distances = (u - uv[0]) ** 2 + (v - uv[1]) ** 2
+    best = int(np.argmin(distances))
+    return np.array([u[best], v[best]], dtype=float)
+
+
+def pixel_in_mask(mask: np.ndarray, uv: np.ndarray) -> bool:
+    """Whether the pixel containing uv (rounded to the nearest centre) is True in mask."""
+    u, v = int(round(float(uv[0]))), int(round(float(uv[1])))
+    height, width = mask.shape
+    return 0 <= u < width and 0 <= v < height and bool(mask[v, u])
+
+
+@dataclass(frozen=True)
+class IngestOutcome:
+    """What happened to one input file: the record added, or why it was skipped."""
+
+    name: str
+    record_id: str | None = None
+    reason: str | None = None
+
+    @property
+    def added(self) -> bool:
+        return self.record_id is not None
+
+
+def ingest_files(
+    store: MemoryStore,
+    paths: Sequence[Path],
+    extract: Callable[[Path], ExtractedRecord],
+    on_outcome: Callable[[int, int, IngestOutcome], None] | None = None,
+) -> list[IngestOutcome]:
+    """Extract a record from each file and append it; bad files are reported, never written.
+
+    on_outcome(i, n, outcome) is called after each file (1-based i) to show progress.
+    """
+    outcomes = []
+    for number, path in enumerate(paths, start=1):
+        try:
+            record = extract(Path(path)).append_to(store)
+            outcome = IngestOutcome(Path(path).stem, record_id=record.record_id)
+        except (RecordError, MemoryStoreError, FileNotFoundError) as error:
+            outcome = IngestOutcome(Path(path).stem, reason=str(error))
+        outcomes.append(outcome)
+        if on_outcome is not None:
+            on_outcome(number, len(paths), outcome)
+    return outcomes
