@@ -1,0 +1,193 @@
+"""The scenario: everything a station is built from, as typed dataclasses loaded with pydrake's YAML.
+
+Scenarios load in layers (each overriding the one before):
+  1. the dataclass defaults below,
+  2. a named scenario in a YAML file (diagrams/default.yaml holds `Default`),
+  3. inline overrides, e.g. --scenario-text "{simulation_duration: 0.5}".
+Every field is commented with its unit. A model instance named `panda` (the arm) and one named
+`hand` (the Franka Hand) are expected in the directives; their drivers are `arm` and `hand` below.
+"""
+
+
+import dataclasses as dc
+import typing
+from pathlib import Path
+
+import numpy as np
+import yaml
+from pydrake.common.yaml import yaml_dump_typed, yaml_load_typed
+from pydrake.lcm import DrakeLcmParams
+from pydrake.math import RigidTransform
+from pydrake.multibody.parsing import ModelDirective
+from pydrake.multibody.plant import MultibodyPlantConfig
+from pydrake.systems.analysis import SimulatorConfig
+from pydrake.systems.sensors import CameraConfig
+from pydrake.visualization import VisualizationConfig
+
+from ram_drake.geometry import CameraIntrinsics
+
+
+class ScenarioError(ValueError):
+    """A scenario file, name or override is invalid; the message names the file and the field."""
+
+
+@dc.dataclass
+class PandaSimDriver:
+    """The simulated Franka Control Interface in torque mode.
+
+    Like the real robot, it adds gravity compensation (from a controller model of the arm carrying
+    the hand as a rigid payload) to `panda.torque_commanded`, then saturates at the Panda's tau_max.
+    """
+
+    gravity_compensation: bool = True  # add g(q) to the command, as libfranka's torque mode does
+
+
+@dc.dataclass
+class HandSimDriver:
+    """The simulated Franka Hand: finger width servo (implicit PD in the plant) with a force limit."""
+
+    default_force_limit: float = 20.0  # N per finger, used when nothing else drives hand.force_limit
+
+
+def _default_plant_config() -> MultibodyPlantConfig:
+    # REFERENCE.md section 6: SAP at 2 ms with near-rigid threshold 0.1 holds grasps; point contact is
+    # the fastest model that passed the drawer, door and mug tests.
+    return MultibodyPlantConfig(
+        time_step=0.002,
+        discrete_contact_approximation="sap",
+        sap_near_rigid_threshold=0.1,
+        contact_model="point",
+    )
+
+
+def _default_lcm_buses() -> dict[str, DrakeLcmParams]:
+    # memq://null is in-process and goes nowhere: no socket unless a scenario asks for one.
+    return {"default": DrakeLcmParams(lcm_url="memq://null")}
+
+
+def _default_visualization() -> VisualizationConfig:
+    return VisualizationConfig(publish_contacts=False, enable_meshcat_creation=False)
+
+
+@dc.dataclass
+class Scenario:
+    random_seed: int = 0  # seeds every random choice made while building or running
+    simulation_duration: float = 2.0  # s of simulated time for `ram-drake simulate`
+    simulator_config: SimulatorConfig = dc.field(
+        default_factory=lambda: SimulatorConfig(publish_every_time_step=False)
+    )
+    plant_config: MultibodyPlantConfig = dc.field(default_factory=_default_plant_config)
+    directives: list[ModelDirective] = dc.field(default_factory=list)
+    arm: PandaSimDriver = dc.field(default_factory=PandaSimDriver)  # drives model instance "panda"
+    hand: HandSimDriver = dc.field(default_factory=HandSimDriver)  # drives model instance "hand"
+    cameras: dict[str, CameraConfig] = dc.field(default_factory=dict)  # rendered on demand only
+    lcm_buses: dict[str, DrakeLcmParams] = dc.field(default_factory=_default_lcm_buses)
+    visualization: VisualizationConfig = dc.field(default_factory=_default_visualization)
+
+
+DEFAULT_SCENARIO_NAME = "Default"
+
+
+def load_scenario(
+    filename: str | Path | None = None,
+    scenario_name: str | None = None,
+    scenario_text: str = "{}",
+) -> Scenario:
+    """Load a scenario in layers: defaults <- filename[scenario_name] <- scenario_text."""
+    scenario = Scenario()
+    if filename is not None:
+        filename = Path(filename)
+        if not filename.is_file():
+            raise ScenarioError(f"scenario file {filename} does not exist")
+        name = scenario_name or DEFAULT_SCENARIO_NAME
+        with open(filename) as f:
+            root = yaml.compose(f)
+        if not isinstance(root, yaml.MappingNode) or name not in {k.value for k, _ in root.value}:
+            names = [k.value for k, _ in root.value] if isinstance(root, yaml.MappingNode) else []
+            raise ScenarioError(f"{filename}: no scenario named {name!r}; the file defines {names}")
+        node = next(v for k, v in root.value if k.value == name)
+        scenario = _load_layer(scenario, node, f"{filename} [{name}]")
+    overrides = yaml.compose(scenario_text or "{}")
+    if overrides is not None:
+        scenario = _load_layer(scenario, overrides, "--scenario-text")
+    return scenario
+
+
+def save_scenario(scenario: Scenario, path: str | Path) -> None:
+    """Write the effective scenario (yaml_dump_typed) beside a run's outputs."""
+    Path(path).write_text(yaml_dump_typed(scenario, child_name=DEFAULT_SCENARIO_NAME))
+
+
+def _load_layer(defaults: Scenario, node: yaml.Node, where: str) -> Scenario:
+    try:
+        return yaml_load_typed(schema=Scenario, data=yaml.serialize(node), defaults=defaults)
+    except (RuntimeError, ValueError, TypeError, AssertionError) as error:
+        field, message = _locate_error(Scenario, node, ())
+        detail = f"field {'.'.join(field)!r}: {message}" if field else str(error)
+        raise ScenarioError(f"{where}: {detail}") from None
+
+
+def _field_types(schema: type) -> dict[str, typing.Any]:
+    if dc.is_dataclass(schema):
+        hints = typing.get_type_hints(schema)
+        return {f.name: hints[f.name] for f in dc.fields(schema)}
+    fields = getattr(schema, "__fields__", None)  # pydrake's bound config structs
+    return {f.name: f.type for f in fields} if fields else {}
+
+
+def _locate_error(schema: type, node: yaml.Node, path: tuple[str, ...]) -> tuple[tuple[str, ...], str]:
+    """Find the innermost field of `node` that fails to load as `schema`: (path, message)."""
+    types = _field_types(schema)
+    if not isinstance(node, yaml.MappingNode) or not types:
+        return (), ""
+    for key, value in node.value:
+        if key.value not in types:
+            return path + (key.value,), f"unknown field; {schema.__name__} has {sorted(types)}"
+        single = yaml.MappingNode(tag="tag:yaml.org,2002:map", value=[(key, value)])
+        try:
+            yaml_load_typed(schema=schema, data=yaml.serialize(single))
+        except (RuntimeError, ValueError, TypeError, AssertionError) as error:
+            field_type = types[key.value]
+            if typing.get_origin(field_type) is dict and isinstance(value, yaml.MappingNode):
+                # A mapping of named configs (cameras, lcm_buses): descend into the entry that fails.
+                item_type = typing.get_args(field_type)[1]
+                for item_key, item_value in value.value:
+                    inner_path, inner_message = _locate_error(item_type, item_value, ())
+                    if inner_path:
+                        return path + (key.value, item_key.value) + inner_path, inner_message
+            inner_path, inner_message = _locate_error(_concrete(field_type, value), value, ())
+            return path + (key.value,) + inner_path, inner_message or str(error)
+    return (), ""
+
+
+def _concrete(field_type: typing.Any, node: yaml.Node) -> typing.Any:
+    """The schema a YAML node is loaded as: Union members are picked by the node's !Tag."""
+    if typing.get_origin(field_type) is typing.Union:
+        for option in typing.get_args(field_type):
+            if node.tag == f"!{getattr(option, '__name__', '')}":
+                return option
+        return typing.get_args(field_type)[0]
+    return field_type
+
+
+def camera_intrinsics(config: CameraConfig) -> CameraIntrinsics:
+    """The pinhole intrinsics a camera config describes (pixels, (u, v) = (right, down))."""
+    cx, cy = config.principal_point()
+    return CameraIntrinsics(config.width, config.height, config.focal_x(), config.focal_y(), cx, cy)
+
+
+def camera_pose_in_world(config: CameraConfig) -> np.ndarray:
+    """X_WC (4x4) of the camera's color sensor, from the scenario alone (not from the simulator).
+
+    Only world-fixed cameras have a pose known from the scenario; a camera mounted on a moving body
+    needs the robot's measured state and is rejected here.
+    """
+    base = config.X_PB.base_frame
+    if base not in (None, "", "world"):
+        raise ScenarioError(
+            f"camera {config.name!r} is mounted on {base!r}; only world-fixed cameras have a "
+            "scenario-defined X_WC"
+        )
+    X_PB = config.X_PB.GetDeterministicValue()
+    X_BC = config.X_BC.GetDeterministicValue()
+    return (RigidTransform(X_PB) @ RigidTransform(X_BC)).GetAsMatrix4()

@@ -1,0 +1,105 @@
+"""MakeStation: the simulated Panda station, built from a Scenario, with <instance>.<signal> ports.
+
+Ports (the hardware station will offer the same ones):
+
+- inputs: panda.torque_commanded (7, Nm, gravity is compensated by the driver as on the real
+  robot), hand.position_commanded (1, m finger opening), hand.force_limit (1, N per finger).
+- outputs: panda.position_measured (7, rad), panda.velocity_estimated (7, rad/s),
+  panda.state_estimated (14: q, v), panda.torque_measured (7, Nm: the joint torques applied,
+  gravity compensation included), panda.torque_external (7, Nm: joint torques caused by contact,
+  in Drake's sign convention), hand.state_measured (2: width m, width rate m/s), and for every
+  camera NAME in the scenario: NAME.rgb_image, NAME.depth_image (32F, metres), NAME.label_image.
+Camera intrinsics and X_WC come from the scenario (ram_drake.station.scenario.camera_intrinsics,
+camera_pose_in_world), never from the simulator.
+"""
+
+from pydrake.geometry import Meshcat
+from pydrake.multibody.parsing import ModelDirectives, ProcessModelDirectives
+from pydrake.multibody.plant import AddMultibodyPlant, MultibodyPlant
+from pydrake.systems.framework import Diagram, DiagramBuilder
+from pydrake.systems.lcm import ApplyLcmBusConfig
+from pydrake.systems.primitives import Demultiplexer
+from pydrake.visualization import ApplyVisualizationConfig
+
+from ram_drake import panda
+from ram_drake.station.cameras import add_camera
+from ram_drake.station.hand_sim_driver import HandSimDriverSystem
+from ram_drake.station.models import make_parser
+from ram_drake.station.panda_sim_driver import make_arm_controller_plant, make_panda_sim_driver
+from ram_drake.station.scenario import Scenario, ScenarioError
+
+ARM_INSTANCE = "panda"
+HAND_INSTANCE = "hand"
+
+
+def MakeStation(scenario: Scenario, meshcat: Meshcat | None = None) -> Diagram:
+    """Build the simulated station diagram. With meshcat=None nothing is visualised (no sockets)."""
+    builder = DiagramBuilder()
+    plant, scene_graph = AddMultibodyPlant(scenario.plant_config, builder)
+    parser = make_parser(plant)
+    try:
+        ProcessModelDirectives(ModelDirectives(directives=scenario.directives), plant, parser)
+    except RuntimeError as error:
+        raise ScenarioError(f"directives: {error}") from None
+    for name in (ARM_INSTANCE, HAND_INSTANCE):
+        if not plant.HasModelInstanceNamed(name):
+            raise ScenarioError(f"directives: no model instance named {name!r} (the arm is 'panda', the hand 'hand')")
+    plant.Finalize()
+    arm = plant.GetModelInstanceByName(ARM_INSTANCE)
+    hand = plant.GetModelInstanceByName(HAND_INSTANCE)
+
+    _add_arm(builder, plant, arm, scenario)
+    _add_hand(builder, plant, hand)
+    for name, config in scenario.cameras.items():
+        if config.name != name:
+            raise ScenarioError(f"cameras.{name}: name is {config.name!r}; it must equal the key {name!r}")
+        sensor = add_camera(builder, config, plant, scene_graph)
+        builder.ExportOutput(sensor.color_image_output_port(), f"{name}.rgb_image")
+        builder.ExportOutput(sensor.depth_image_32F_output_port(), f"{name}.depth_image")
+        builder.ExportOutput(sensor.label_image_output_port(), f"{name}.label_image")
+
+    lcm_buses = ApplyLcmBusConfig(scenario.lcm_buses, builder)
+    if meshcat is not None:
+        ApplyVisualizationConfig(
+            scenario.visualization, builder, lcm_buses=lcm_buses, plant=plant,
+            scene_graph=scene_graph, meshcat=meshcat,
+        )
+    diagram = builder.Build()
+    diagram.set_name("station")
+    return diagram
+
+
+def _add_arm(builder: DiagramBuilder, plant: MultibodyPlant, arm, scenario: Scenario) -> None:
+    context = plant.CreateDefaultContext()
+    X_WB = plant.GetFrameByName("panda_link0", arm).CalcPoseInWorld(context)
+    X_7H = plant.CalcRelativeTransform(
+        context, plant.GetFrameByName("panda_link7", arm), plant.GetFrameByName("panda_hand")
+    )
+    controller_plant = make_arm_controller_plant(X_WB, X_7H)
+    driver = builder.AddNamedSystem(
+        f"{ARM_INSTANCE}.driver", make_panda_sim_driver(scenario.arm, controller_plant)
+    )
+    state = plant.get_state_output_port(arm)
+    builder.Connect(state, driver.GetInputPort("state"))
+    builder.Connect(driver.GetOutputPort("actuation"), plant.get_actuation_input_port(arm))
+    demux = builder.AddNamedSystem(
+        f"{ARM_INSTANCE}.state_demux", Demultiplexer([panda.NUM_JOINTS, panda.NUM_JOINTS])
+    )
+    builder.Connect(state, demux.get_input_port())
+    builder.ExportInput(driver.GetInputPort("torque_commanded"), f"{ARM_INSTANCE}.torque_commanded")
+    builder.ExportOutput(demux.get_output_port(0), f"{ARM_INSTANCE}.position_measured")
+    builder.ExportOutput(demux.get_output_port(1), f"{ARM_INSTANCE}.velocity_estimated")
+    builder.ExportOutput(state, f"{ARM_INSTANCE}.state_estimated")
+    builder.ExportOutput(driver.GetOutputPort("actuation"), f"{ARM_INSTANCE}.torque_measured")
+    builder.ExportOutput(
+        plant.get_generalized_contact_forces_output_port(arm), f"{ARM_INSTANCE}.torque_external"
+    )
+
+
+def _add_hand(builder: DiagramBuilder, plant: MultibodyPlant, hand) -> None:
+    driver = builder.AddNamedSystem(f"{HAND_INSTANCE}.driver", HandSimDriverSystem())
+    builder.Connect(plant.get_state_output_port(hand), driver.GetInputPort("state"))
+    builder.Connect(driver.GetOutputPort("desired_state"), plant.get_desired_state_input_port(hand))
+    builder.ExportInput(driver.GetInputPort("position_commanded"), f"{HAND_INSTANCE}.position_commanded")
+    builder.ExportInput(driver.GetInputPort("force_limit"), f"{HAND_INSTANCE}.force_limit")
+    builder.ExportOutput(driver.GetOutputPort("state_measured"), f"{HAND_INSTANCE}.state_measured")
