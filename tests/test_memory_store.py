@@ -90,6 +90,7 @@ def test_feature_caches_and_indexes_round_trip(tmp_path):
     ids, read_matrix = store.read_index("default-1a2b3c4d", "global")
     assert ids == [record.record_id]
     np.testing.assert_array_equal(read_matrix, matrix)
+    assert store.feature_namespaces() == ["default-1a2b3c4d"]
 
 
 def test_feature_and_index_inputs_are_validated(tmp_path):

@@ -326,6 +326,15 @@ class MemoryStore:
             )
         _write_npz_atomically(path, {"record_ids": np.array(record_ids, dtype=str), "matrix": matrix})
 
+    def feature_namespaces(self) -> list[str]:
+        """Namespaces that hold feature caches or indexes, sorted."""
+        directory = self._root / FEATURES_DIR
+        if not directory.is_dir():
+            return []
+        return sorted(
+            path.name for path in directory.iterdir() if path.is_dir() and _SAFE_NAME.match(path.name)
+        )
+
     def _feature_dir(self, namespace: str, create: bool = False) -> Path:
         directory = self._root / FEATURES_DIR / _checked_name(namespace, "feature namespace")
         if create:

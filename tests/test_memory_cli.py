@@ -1,0 +1,142 @@
+"""`ram-drake memory ...` run in-process through ram_drake.cli.main."""
+
+import json
+
+import numpy as np
+from PIL import Image
+
+from ram_drake.cli import main
+from ram_drake.memory.contact_sheet import CONTACT_COLOUR
+from ram_drake.memory.sources.hoi import HoiSequence, save_hoi_sequence
+from ram_drake.memory.sources.robot import RobotEpisode, save_robot_episode
+from ram_drake.memory.store import MemoryStore
+
+WIDTH, HEIGHT = 40, 30
+
+
+def object_mask() -> np.ndarray:
+    mask = np.zeros((HEIGHT, WIDTH), dtype=bool)
+    mask[8:24, 10:34] = True
+    return mask
+
+
+def write_image_and_mask(tmp_path):
+    rng = np.random.default_rng(0)
+    Image.fromarray(rng.integers(0, 256, (HEIGHT, WIDTH, 3), dtype=np.uint8)).save(tmp_path / "photo.png")
+    Image.fromarray(object_mask().astype(np.uint8) * 255).save(tmp_path / "mask.png")
+
+
+def write_episode(path, gripper_closes: bool = True) -> None:
+    """Camera at the world origin looking along +z (X_WC = I); the hand closes at step 4 at pixel
+    (20, 15) and then moves +2 px in u per step at 1 m depth."""
+    steps, f = 12, 50.0
+    uv = np.array([[5.0, 5.0]] * 4 + [[20.0 + 2 * i, 15.0] for i in range(steps - 4)])
+    p_WE = np.stack([(uv[:, 0] - 19.5) / f, (uv[:, 1] - 14.5) / f, np.ones(steps)], axis=1)
+    episode = RobotEpisode(
+        rgb=np.zeros((steps, HEIGHT, WIDTH, 3), np.uint8),
+        K=np.array([[f, 0, 19.5], [0, f, 14.5], [0, 0, 1]]),
+        X_WC=np.eye(4),
+        p_WE=p_WE,
+        gripper=(np.arange(steps) >= 4).astype(float) if gripper_closes else np.zeros(steps),
+        object_mask=object_mask(),
+        instruction="open the drawer",
+    )
+    save_robot_episode(path, episode)
+
+
+def test_add_custom_then_inspect_json(tmp_path, capsys):
+    write_image_and_mask(tmp_path)
+    memory = tmp_path / "new-memory"
+    status = main(
+        ["memory", "add-custom", str(memory), "--image", str(tmp_path / "photo.png"), "--task",
+         "open the drawer", "--object", "drawer", "--start", "12,10", "--end", "30,10",
+         "--mask", str(tmp_path / "mask.png")]
+    )  # fmt: skip
+    assert status == 0
+    assert "added 000000-" in capsys.readouterr().out
+    record = MemoryStore.open(memory).records()[0]
+    np.testing.assert_allclose(record.waypoints[[0, -1]], [[12, 10], [30, 10]])
+    np.testing.assert_array_equal(MemoryStore.open(memory).load_mask(record), object_mask())
+
+    assert main(["memory", "inspect", str(memory), "--json"]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert summary["records"] == 1
+    assert summary["tasks"] == {"open the drawer": {"total": 1, "custom": 1}}
+    assert summary["objects"] == {"drawer": 1}
+    assert summary["missing_files"] == []
+
+
+def test_inspect_sheet_writes_a_png_with_the_contact_drawn(tmp_path, capsys):
+    write_image_and_mask(tmp_path)
+    memory = tmp_path / "memory"
+    for start in ("12,10", "25,20"):
+        main(["memory", "add-custom", str(memory), "--image", str(tmp_path / "photo.png"), "--task",
+              "open the drawer", "--object", "drawer", "--start", start, "--end", "30,12"])  # fmt: skip
+    sheet = tmp_path / "sheet.png"
+    assert main(["memory", "inspect", str(memory), "--sheet", str(sheet)]) == 0
+    out = capsys.readouterr().out
+    assert "2 records, 1 tasks" in out and "open the drawer" in out
+    with Image.open(sheet) as image:
+        pixels = np.asarray(image.convert("RGB"))
+    assert pixels.shape == (240 * HEIGHT // WIDTH + 30, 2 * 240, 3)
+    assert np.all(pixels == CONTACT_COLOUR, axis=2).any()
+
+
+def test_add_custom_with_a_bad_click_fails_with_one_line(tmp_path, capsys):
+    write_image_and_mask(tmp_path)
+    status = main(
+        ["memory", "add-custom", str(tmp_path / "memory"), "--image", str(tmp_path / "photo.png"), "--task",
+         "open the drawer", "--object", "drawer", "--start", "2,2", "--end", "30,10", "--mask",
+         str(tmp_path / "mask.png")]
+    )  # fmt: skip
+    assert status == 2
+    err = capsys.readouterr().err
+    assert "start pixel (2, 2) is not on the object mask" in err and err.count("\n") == 1
+
+
+def test_add_robot_reports_each_episode_and_exits_nonzero_when_nothing_is_added(tmp_path, capsys):
+    write_episode(tmp_path / "episode_0001.npz")
+    write_episode(tmp_path / "episode_0002.npz", gripper_closes=False)
+    memory = tmp_path / "memory"
+    assert main(["memory", "add-robot", str(memory), str(tmp_path / "episode_0001.npz"),
+                 str(tmp_path / "episode_0002.npz")]) == 0  # fmt: skip
+    lines = capsys.readouterr().out.splitlines()
+    assert lines[0].startswith("[1/2] episode_0001: added 000000-")
+    assert lines[1].startswith("[2/2] episode_0002: skipped: the gripper never closes")
+    assert lines[2] == f"added 1 of 2 episodes to {memory}"
+    record = MemoryStore.open(memory).records()[0]
+    np.testing.assert_allclose(record.waypoints[:3], [[20, 15], [22, 15], [24, 15]], atol=1e-9)
+    assert record.object_name == "drawer"
+
+    assert main(["memory", "add-robot", str(memory), str(tmp_path / "episode_0002.npz")]) == 1
+    assert len(MemoryStore.open(memory)) == 1
+
+
+def test_add_hoi_adds_a_sequence(tmp_path, capsys):
+    keypoints = np.full((3, 21, 2), np.nan)
+    keypoints[:, 0] = [[15, 12], [20, 12], [25, 12]]
+    sequence = HoiSequence(
+        rgb=np.zeros((3, HEIGHT, WIDTH, 3), np.uint8),
+        hand_keypoints=keypoints,
+        object_masks=np.repeat(object_mask()[None], 3, axis=0),
+        segment=(0, 3),
+        task="pick up the mug",
+    )
+    save_hoi_sequence(tmp_path / "mug.npz", sequence)
+    assert main(["memory", "add-hoi", str(tmp_path / "memory"), str(tmp_path / "mug.npz")]) == 0
+    assert "[1/1] mug: added 000000-" in capsys.readouterr().out
+    assert MemoryStore.open(tmp_path / "memory").tasks() == ["pick up the mug"]
+
+
+def test_inspect_reports_missing_dirs_and_files(tmp_path, capsys):
+    assert main(["memory", "inspect", str(tmp_path / "nowhere")]) == 2
+    assert "does not exist; create one" in capsys.readouterr().err
+    write_image_and_mask(tmp_path)
+    memory = tmp_path / "memory"
+    main(["memory", "add-custom", str(memory), "--image", str(tmp_path / "photo.png"), "--task", "open it",
+          "--object", "drawer", "--start", "1,1", "--end", "5,5"])  # fmt: skip
+    record = MemoryStore.open(memory).records()[0]
+    (memory / record.image_path).unlink()
+    capsys.readouterr()
+    assert main(["memory", "inspect", str(memory)]) == 1
+    assert f"missing file: {record.record_id}: {record.image_path}" in capsys.readouterr().out
