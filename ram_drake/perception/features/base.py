@@ -1,0 +1,234 @@
+"""The feature-backend interface: dense per-pixel features, image and text embeddings, image-text score.
+
+Pixels are (u, v): u to the right (column), v down (row), with the centre of the top-left pixel at
+(0, 0). Dense features are never built at full resolution: a backend encodes an image once into a few
+feature maps (levels, each with a stride in pixels) and samples them, bilinearly, at the cell centres
+of a regular grid laid over the box that holds the object's mask (DenseFeatures).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from abc import ABC, abstractmethod
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import torch
+from torch.nn import functional
+
+from ram_drake.perception.errors import PerceptionError
+
+
+class LoadCounter:
+    """Counts model loads and image encodings (feature extractions), for `ram-drake perf`."""
+
+    def __init__(self) -> None:
+        self.model_loads = 0
+        self.feature_extractions = 0
+
+    def snapshot(self) -> tuple[int, int]:
+        return self.model_loads, self.feature_extractions
+
+
+COUNTERS = LoadCounter()
+
+
+def check_image(image: np.ndarray) -> np.ndarray:
+    """(H, W, 3) uint8 RGB, or a PerceptionError naming the shape or dtype found."""
+    image = np.asarray(image)
+    if image.ndim != 3 or image.shape[2] != 3:
+        raise PerceptionError(f"image must be (H, W, 3) RGB, got shape {image.shape}")
+    if image.dtype != np.uint8:
+        raise PerceptionError(f"image must be uint8 RGB (0-255), got {image.dtype}; convert it first")
+    return image
+
+
+def check_mask(mask: np.ndarray | None, image_shape: tuple[int, ...]) -> np.ndarray:
+    """A (H, W) bool object mask (the whole image when mask is None); empty -> PerceptionError."""
+    height, width = image_shape[:2]
+    if mask is None:
+        return np.ones((height, width), dtype=bool)
+    mask = np.asarray(mask)
+    if mask.shape != (height, width):
+        raise PerceptionError(f"mask is {mask.shape} but the image is {(height, width)}; they must match")
+    mask = mask.astype(bool)
+    if not mask.any():
+        raise PerceptionError("object mask is empty (no pixel set): segment the object or pass no mask")
+    return mask
+
+
+def mask_box(mask: np.ndarray, margin: float = 0.0) -> tuple[float, float, float, float]:
+    """(u_min, v_min, u_max, v_max): pixel-edge box around the mask, grown by margin x its size."""
+    v, u = np.nonzero(mask)
+    u_min, u_max = u.min() - 0.5, u.max() + 0.5
+    v_min, v_max = v.min() - 0.5, v.max() + 0.5
+    du, dv = margin * (u_max - u_min), margin * (v_max - v_min)
+    height, width = mask.shape
+    return (max(u_min - du, -0.5), max(v_min - dv, -0.5), min(u_max + du, width - 0.5),
+            min(v_max + dv, height - 0.5))
+
+
+@dataclass(frozen=True)
+class DenseFeatures:
+    """Features at the cell centres of a grid over a pixel box.
+
+    features: (Hg, Wg, C) float32; cell (row i, column j) has its centre at pixel
+    u = u_min + (j + 0.5) (u_max - u_min) / Wg, v = v_min + (i + 0.5) (v_max - v_min) / Hg.
+    cell_mask: (Hg, Wg) bool, whether each cell centre lies on the object mask.
+    """
+
+    features: np.ndarray
+    box: tuple[float, float, float, float]
+    cell_mask: np.ndarray
+
+    @property
+    def grid_shape(self) -> tuple[int, int]:
+        return self.features.shape[0], self.features.shape[1]
+
+    @property
+    def cell_size(self) -> tuple[float, float]:
+        """(du, dv) pixels per cell."""
+        rows, cols = self.grid_shape
+        u_min, v_min, u_max, v_max = self.box
+        return (u_max - u_min) / cols, (v_max - v_min) / rows
+
+    def cell_centers_uv(self) -> np.ndarray:
+        """(Hg, Wg, 2) pixel (u, v) of every cell centre."""
+        return grid_points(self.box, self.grid_shape)
+
+    def cells_to_uv(self, rows_cols: np.ndarray) -> np.ndarray:
+        """Continuous (row, col) cell coordinates (N, 2) -> pixels (N, 2) (u, v)."""
+        rows_cols = np.asarray(rows_cols, dtype=float)
+        du, dv = self.cell_size
+        u = self.box[0] + (rows_cols[:, 1] + 0.5) * du
+        v = self.box[1] + (rows_cols[:, 0] + 0.5) * dv
+        return np.stack([u, v], axis=1)
+
+
+def grid_points(box: tuple[float, float, float, float], grid_shape: tuple[int, int]) -> np.ndarray:
+    """(rows, cols, 2) pixel (u, v) of the cell centres of a rows x cols grid over box."""
+    rows, cols = grid_shape
+    u_min, v_min, u_max, v_max = box
+    u = u_min + (np.arange(cols) + 0.5) * (u_max - u_min) / cols
+    v = v_min + (np.arange(rows) + 0.5) * (v_max - v_min) / rows
+    uu, vv = np.meshgrid(u, v)
+    return np.stack([uu, vv], axis=-1)
+
+
+@dataclass
+class FeatureLevel:
+    """One encoder output: a (C, h, w) map whose pixel (x, y) covers image pixels [x s, (x + 1) s)."""
+
+    name: str
+    values: torch.Tensor  # (C, h, w) float32
+    stride: float  # image pixels per map pixel (may differ per axis for resized inputs: use stride_uv)
+    stride_uv: tuple[float, float] | None = None
+
+    def sample(self, uv: np.ndarray) -> torch.Tensor:
+        """Bilinear samples (N, C) at image pixels uv (N, 2); borders clamp."""
+        su, sv = self.stride_uv or (self.stride, self.stride)
+        _, h, w = self.values.shape
+        uv_t = torch.as_tensor(np.asarray(uv, dtype=np.float32))
+        x = (uv_t[:, 0] + 0.5) / su - 0.5  # map-pixel coordinates, centre of map pixel 0 at 0
+        y = (uv_t[:, 1] + 0.5) / sv - 0.5
+        gx = 2.0 * (x + 0.5) / w - 1.0  # align_corners=False convention
+        gy = 2.0 * (y + 0.5) / h - 1.0
+        grid = torch.stack([gx, gy], dim=-1)[None, None]  # (1, 1, N, 2)
+        out = functional.grid_sample(self.values[None], grid, mode="bilinear", padding_mode="border",
+                            align_corners=False)
+        return out[0, :, 0, :].T  # (N, C)
+
+
+class EncodedImage:
+    """An image after one encoder pass: sample dense features anywhere without re-encoding.
+
+    levels are L2-normalised per level at each sample and concatenated (a hypercolumn), so each
+    level weighs the same whatever its channel count.
+    """
+
+    def __init__(self, levels: list[FeatureLevel], image_shape: tuple[int, int]):
+        self.levels = levels
+        self.image_shape = image_shape  # (H, W)
+
+    @property
+    def channels(self) -> int:
+        return sum(level.values.shape[0] for level in self.levels)
+
+    def sample(self, uv: np.ndarray) -> np.ndarray:
+        """(N, C) float32 hypercolumns at pixels uv (N, 2)."""
+        parts = [functional.normalize(level.sample(uv), dim=1) for level in self.levels]
+        return torch.cat(parts, dim=1).numpy()
+
+    def dense(self, mask: np.ndarray | None, grid: int | tuple[int, int] = 32,
+              margin: float = 0.0) -> DenseFeatures:
+        """Features on a grid (rows, cols) of cells over the mask's box (grown by margin)."""
+        mask = check_mask(mask, self.image_shape)
+        grid_shape = (grid, grid) if isinstance(grid, int) else tuple(grid)
+        box = mask_box(mask, margin)
+        centers = grid_points(box, grid_shape)
+        flat = centers.reshape(-1, 2)
+        features = self.sample(flat).reshape(*grid_shape, -1)
+        u = np.clip(np.round(flat[:, 0]).astype(int), 0, mask.shape[1] - 1)
+        v = np.clip(np.round(flat[:, 1]).astype(int), 0, mask.shape[0] - 1)
+        cell_mask = mask[v, u].reshape(grid_shape)
+        if not cell_mask.any():  # a mask thinner than one cell: keep the cell nearest its centroid
+            vm, um = np.nonzero(mask)
+            d = np.hypot(flat[:, 0] - um.mean(), flat[:, 1] - vm.mean())
+            cell_mask.reshape(-1)[int(np.argmin(d))] = True
+        return DenseFeatures(features, box, cell_mask)
+
+
+class FeatureBackend(ABC):
+    """What every backend offers. Subclasses set `name` and `settings` (JSON-serialisable)."""
+
+    name: str = "abstract"
+
+    def __init__(self, settings: dict[str, Any]):
+        self.settings = dict(settings)
+
+    @property
+    def settings_key(self) -> str:
+        """Namespace of this backend's feature caches: name plus a hash of its settings."""
+        text = json.dumps({"name": self.name, **self.settings}, sort_keys=True)
+        return f"{self.name}-{hashlib.sha1(text.encode()).hexdigest()[:8]}"
+
+    def encode(self, image: np.ndarray) -> EncodedImage:
+        """One encoder pass over an (H, W, 3) uint8 RGB image (counted as a feature extraction)."""
+        image = check_image(image)
+        COUNTERS.feature_extractions += 1
+        with torch.inference_mode():
+            return self._encode(image)
+
+    @abstractmethod
+    def _encode(self, image: np.ndarray) -> EncodedImage: ...
+
+    @abstractmethod
+    def embed_encoded(self, encoded: EncodedImage, mask: np.ndarray | None) -> np.ndarray:
+        """(D,) unit global embedding of the masked object from an encoded image."""
+
+    @abstractmethod
+    def text_embedding(self, text: str) -> np.ndarray:
+        """(D',) unit text embedding."""
+
+    @abstractmethod
+    def semantic_vector(self, encoded: EncodedImage, mask: np.ndarray | None) -> np.ndarray:
+        """What the image-text score needs of an image (cached per memory record, so the score for any
+        text needs no re-encoding): e.g. class probabilities (ConSE) or a joint-space embedding (CLIP)."""
+
+    @abstractmethod
+    def score_semantic(self, semantic: np.ndarray, text: str) -> float:
+        """Image-text similarity s(I, N) from an image's semantic_vector and a text."""
+
+    def score_encoded(self, encoded: EncodedImage, mask: np.ndarray | None, text: str) -> float:
+        return self.score_semantic(self.semantic_vector(encoded, mask), text)
+
+    def dense_features(self, image: np.ndarray, mask: np.ndarray | None, grid: int = 32) -> DenseFeatures:
+        return self.encode(image).dense(mask, grid)
+
+    def global_embedding(self, image: np.ndarray, mask: np.ndarray | None = None) -> np.ndarray:
+        return self.embed_encoded(self.encode(image), mask)
+
+    def image_text_score(self, image: np.ndarray, text: str, mask: np.ndarray | None = None) -> float:
+        return self.score_encoded(self.encode(image), mask, text)
