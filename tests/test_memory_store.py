@@ -168,6 +168,12 @@ def edit_first_row(root: Path, edit) -> None:
             "line 1: field 'camera.X_WC'",
         ),
         (lambda row: row.update(colour="red"), "line 1: unknown field"),
+        (
+            lambda row: row.update(
+                camera={"intrinsics": {"width": 640, "height": 480, "fx": 1, "fy": 1, "cx": 0, "cy": 0}}
+            ),
+            "line 1: field 'camera.intrinsics' describes another image size",
+        ),
     ],
 )
 def test_schema_errors_name_the_line_and_field(tmp_path, edit, message):
@@ -303,6 +309,18 @@ def test_sigkill_mid_append_leaves_every_acknowledged_record_loadable(tmp_path):
         for record in store.records():
             assert store.load_image(record).shape == (16, 16, 3)
             assert store.load_mask(record).sum() == 64
+
+
+def test_concurrent_writers_are_serialised_by_the_lock(tmp_path):
+    root = tmp_path / "memory"
+    MemoryStore.open(root, create=True)
+    writers = [start_append_loop(root, 15) for _ in range(2)]
+    for writer in writers:
+        writer.communicate()
+        assert writer.returncode == 0
+    ids = [record.record_id for record in MemoryStore.open(root).records()]
+    assert len(ids) == 30 and len(set(ids)) == 30
+    assert [record_id.split("-")[0] for record_id in ids] == [f"{n:06d}" for n in range(30)]
 
 
 def test_concurrent_reader_never_sees_a_partial_record(tmp_path):

@@ -260,6 +260,8 @@ class MemoryStore:
                 )
             except RecordError as error:
                 raise MemoryStoreError(f"cannot append: {error}") from None
+            for directory in (IMAGES_DIR, MASKS_DIR):
+                (self._root / directory).mkdir(exist_ok=True)
             _write_png_atomically(self._root / record.image_path, image)
             _write_png_atomically(self._root / record.mask_path, mask.astype(np.uint8) * 255)
             _append_line(self._root / TABLE_FILE, json.dumps(_record_to_row(record), allow_nan=False))
@@ -489,6 +491,10 @@ def _row_to_record(row: Any, where: str) -> AffordanceRecord:
     if not isinstance(provenance, dict):
         raise MemoryStoreError(f"{where}: field 'provenance' must be an object")
     camera = _row_to_camera(row.get("camera"), where)
+    if camera is not None and (camera.intrinsics.width, camera.intrinsics.height) != tuple(size):
+        raise MemoryStoreError(
+            f"{where}: field 'camera.intrinsics' describes another image size than 'image_size'"
+        )
     try:
         return AffordanceRecord(
             record_id=row["id"],
