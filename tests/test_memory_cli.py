@@ -140,3 +140,28 @@ def test_inspect_reports_missing_dirs_and_files(tmp_path, capsys):
     capsys.readouterr()
     assert main(["memory", "inspect", str(memory)]) == 1
     assert f"missing file: {record.record_id}: {record.image_path}" in capsys.readouterr().out
+
+
+def test_add_custom_on_a_real_photo_with_a_binary_mask(tmp_path, real_rgbd_dir, capsys):
+    """A real 1280x720 RealSense frame and its 1-bit workspace mask (GraspNet example data)."""
+    scene = real_rgbd_dir / "graspnet-tabletop"
+    memory = tmp_path / "memory"
+    status = main(
+        ["memory", "add-custom", str(memory), "--image", str(scene / "color.png"), "--task",
+         "pick up the bottle", "--object", "bottle", "--start", "600,400", "--end", "600,300", "--mask",
+         str(scene / "workspace_mask.png"), "--waypoints", "5"]
+    )  # fmt: skip
+    assert status == 0
+    store = MemoryStore.open(memory)
+    record = store.records()[0]
+    assert record.image_size == (1280, 720)
+    np.testing.assert_allclose(record.waypoints[:, 1], [400, 375, 350, 325, 300])
+    with Image.open(scene / "color.png") as photo:
+        np.testing.assert_array_equal(store.load_image(record), np.asarray(photo.convert("RGB")))
+    with Image.open(scene / "workspace_mask.png") as mask:
+        np.testing.assert_array_equal(store.load_mask(record), np.asarray(mask))
+    # Outside the workspace mask (u < 242) the contact is refused.
+    assert main(["memory", "add-custom", str(memory), "--image", str(scene / "color.png"), "--task", "t",
+                 "--object", "o", "--start", "100,400", "--end", "600,300", "--mask",
+                 str(scene / "workspace_mask.png")]) == 2  # fmt: skip
+    assert "not on the object mask" in capsys.readouterr().err
