@@ -48,3 +48,57 @@ Smoke:
         base_frame: world
         translation: [-0.2, 0.5, 0.95]
         rotation: !Rpy { deg: [-130.09, 0.0, -120.47] }
+
+# Every option the scenario offers, set to a non-default value (the CLI smoke test runs it).
+OneOfEverything:
+  random_seed: 3
+  simulation_duration: 0.1
+  simulator_config:
+    integration_scheme: runge_kutta3
+    max_step_size: 0.01
+    publish_every_time_step: false
+  plant_config:
+    time_step: 0.005
+    discrete_contact_approximation: sap
+    sap_near_rigid_threshold: 0.1
+    contact_model: hydroelastic_with_fallback
+  directives:
+  - add_directives:
+      file: package://ram_drake_models/panda_on_table.dmd.yaml
+  arm:
+    gravity_compensation: true
+  hand:
+    default_force_limit: 30.0
+  cameras:
+    camera0:
+      name: camera0
+      width: 160
+      height: 120
+      focal: !FocalLength { x: 150.0, y: 150.0 }
+      center_x: 80.0
+      center_y: 60.0
+      renderer_class: RenderEngineVtk
+      renderer_name: vtk
+      X_PB:
+        base_frame: world
+        translation: [-0.2, 0.5, 0.95]
+        rotation: !Rpy { deg: [-130.09, 0.0, -120.47] }
+    overhead:
+      name: overhead
+      width: 96
+      height: 64
+      focal: !FovDegrees { y: 60.0 }
+      renderer_class: RenderEngineVtk
+      renderer_name: vtk_overhead
+      X_PB:
+        base_frame: world
+        translation: [0.6, 0.0, 1.4]
+        rotation: !Rpy { deg: [180.0, 0.0, 90.0] }
+  lcm_buses:
+    default:
+      lcm_url: memq://null
+  visualization:
+    publish_period: 0.05
+    publish_contacts: true
+    publish_proximity: true
+    enable_meshcat_creation: false

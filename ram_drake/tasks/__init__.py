@@ -1,1 +1,1 @@
-"""tasks"""
+"""The simulation task suite: objects, randomisation, success predicates and the benchmark."""
