@@ -13,7 +13,13 @@ from __future__ import annotations
 import argparse
 import json
 from collections import Counter
+from collections.abc import Callable
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:  # the store and sources import numpy and PIL: keep `ram-drake --help` light
+    from ram_drake.memory.sources.extraction import ExtractedRecord, IngestOutcome
+    from ram_drake.memory.store import MemoryStore
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -65,7 +71,7 @@ def pixel(text: str) -> tuple[float, float]:
     return u, v
 
 
-def store_summary(store) -> dict:
+def store_summary(store: MemoryStore) -> dict[str, Any]:
     """Counts per task, source and object, feature namespaces and missing files, as plain data."""
     records = store.records()
     tasks: dict[str, Counter] = {}
@@ -140,7 +146,7 @@ def add_custom(args: argparse.Namespace) -> None:
 def add_robot(args: argparse.Namespace) -> int:
     from ram_drake.memory.sources.robot import extract_robot_record, load_robot_episode
 
-    def extract(path: Path):
+    def extract(path: Path) -> ExtractedRecord:
         episode = load_robot_episode(path)
         return extract_robot_record(
             episode, episode_name=path.stem, task=args.task, object_name=args.object_name
@@ -152,7 +158,7 @@ def add_robot(args: argparse.Namespace) -> int:
 def add_hoi(args: argparse.Namespace) -> int:
     from ram_drake.memory.sources.hoi import extract_hoi_record, load_hoi_sequence
 
-    def extract(path: Path):
+    def extract(path: Path) -> ExtractedRecord:
         return extract_hoi_record(
             load_hoi_sequence(path), sequence_name=path.stem, object_name=args.object_name
         )
@@ -160,12 +166,14 @@ def add_hoi(args: argparse.Namespace) -> int:
     return _ingest(args.store, args.sequences, extract, "sequences")
 
 
-def _ingest(store_path: Path, paths: list[Path], extract, what: str) -> int:
+def _ingest(
+    store_path: Path, paths: list[Path], extract: Callable[[Path], ExtractedRecord], what: str
+) -> int:
     """Append what each file yields, print one line per file; exit status 1 if nothing was added."""
     from ram_drake.memory.sources.extraction import ingest_files
     from ram_drake.memory.store import MemoryStore
 
-    def report(number: int, total: int, outcome) -> None:
+    def report(number: int, total: int, outcome: IngestOutcome) -> None:
         result = f"added {outcome.record_id}" if outcome.added else f"skipped: {outcome.reason}"
         print(f"[{number}/{total}] {outcome.name}: {result}", flush=True)
 
