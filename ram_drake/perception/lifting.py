@@ -1,0 +1,192 @@
+"""3D lifting: a 2D affordance (contact pixel, image direction) plus depth -> contact point and direction.
+
+All 3D quantities are in the camera frame C (+x right, +y down, +z forward, metres).
+1. Back-project the contact c2D with its depth (the nearest valid depth pixel within a radius when the
+   contact's own depth is 0, NaN or inf) to c3D.
+2. Crop the point cloud to a ball around c3D (0.2 m, shrunk up to 20 times until it holds a workable
+   number of points), on a 1 cm voxel grid: real depth is quantised (~1 mm steps at 0.4 m), and 30
+   neighbours of a raw 1280x720 cloud span ~3 mm, which gave 20-30 deg of normal noise on the GraspNet
+   table; on the voxel grid the median error is 2.6 deg.
+3. Estimate normals (open3d, hybrid search radius 0.1 m, 30 neighbours), oriented toward the camera.
+4. KMeans (K = 5) on the normals; the unit cluster centres and their negations are 10 candidate
+   directions.
+5. Project c3D and c3D + s n for each candidate with the real perspective camera and keep the candidate
+   whose image direction makes the smallest angle with tau2D.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ram_drake.geometry import CameraIntrinsics, back_project, project_points, valid_depth_mask
+from ram_drake.perception.errors import DepthError, PerceptionError
+from ram_drake.perception.transfer import Affordance2D
+
+
+@dataclass(frozen=True)
+class LiftingConfig:
+    depth_search_radius_px: int = 10  # look this far for valid depth when the contact has none
+    crop_radius_m: float = 0.2
+    crop_shrink: float = 0.8  # radius factor per try while the crop holds too many points
+    crop_tries: int = 20
+    crop_min_points: int = 30
+    crop_max_points: int = 6000
+    voxel_size_m: float = 0.01  # 0: no voxel grid
+    normal_radius_m: float = 0.1
+    normal_max_nn: int = 30
+    clusters: int = 5
+    kmeans_fit_stride: int = 5  # fit KMeans on every n-th normal, then label all
+    probe_length_m: float = 0.05  # s in the projection of c3D + s n
+
+
+@dataclass(frozen=True)
+class Affordance3D:
+    """The lifted affordance in the camera frame C."""
+
+    contact_C: np.ndarray  # (3,) c3D, metres
+    direction_C: np.ndarray  # (3,) unit tau3D
+    contact_uv: np.ndarray  # (2,) the pixel whose depth gave c3D
+    candidates_C: np.ndarray  # (2K, 3) unit candidate directions (cluster centres and negations)
+    angles: np.ndarray  # (2K,) rad, image-space angle of each candidate to tau2D
+    crop_radius_m: float
+    crop_points: int
+
+
+def nearest_valid_depth_pixel(depth: np.ndarray, uv: np.ndarray, radius_px: int) -> tuple[int, int]:
+    """(u, v) of the valid depth pixel nearest to uv within radius_px, or DepthError."""
+    height, width = depth.shape
+    u0, v0 = int(round(float(uv[0]))), int(round(float(uv[1])))
+    if not (0 <= u0 < width and 0 <= v0 < height):
+        raise PerceptionError(
+            f"contact ({uv[0]:.1f}, {uv[1]:.1f}) lies outside the {width}x{height} depth image"
+        )
+    if valid_depth_mask(depth[v0, u0]):
+        return u0, v0
+    u_lo, u_hi = max(u0 - radius_px, 0), min(u0 + radius_px, width - 1)
+    v_lo, v_hi = max(v0 - radius_px, 0), min(v0 + radius_px, height - 1)
+    window = depth[v_lo:v_hi + 1, u_lo:u_hi + 1]
+    vv, uu = np.nonzero(valid_depth_mask(window))
+    if len(uu) == 0:
+        raise DepthError(
+            f"no valid depth (finite, > 0) within {radius_px} px of the contact ({u0}, {v0}); "
+            "check the depth image or raise LiftingConfig.depth_search_radius_px"
+        )
+    d2 = (uu + u_lo - u0) ** 2 + (vv + v_lo - v0) ** 2
+    within = d2 <= radius_px**2
+    if not within.any():
+        raise DepthError(f"no valid depth within {radius_px} px of the contact ({u0}, {v0})")
+    best = np.argmin(np.where(within, d2, np.inf))
+    return int(uu[best] + u_lo), int(vv[best] + v_lo)
+
+
+def crop_cloud(depth: np.ndarray, intrinsics: CameraIntrinsics, p_C: np.ndarray, config: LiftingConfig,
+               rng: np.random.Generator) -> tuple[np.ndarray, float]:
+    """Points (N, 3) of the depth image within a ball around p_C, and the ball's final radius."""
+    radius = config.crop_radius_m
+    # Only pixels whose ray can pass within the radius: a window around the projection of p_C.
+    half = int(np.ceil(max(intrinsics.fx, intrinsics.fy) * radius / max(p_C[2] - radius, 0.05))) + 1
+    (u0, v0), = project_points(intrinsics, p_C[None])
+    u_lo, u_hi = max(int(u0) - half, 0), min(int(u0) + half, intrinsics.width - 1)
+    v_lo, v_hi = max(int(v0) - half, 0), min(int(v0) + half, intrinsics.height - 1)
+    window = depth[v_lo:v_hi + 1, u_lo:u_hi + 1]
+    vv, uu = np.nonzero(valid_depth_mask(window))
+    uv = np.stack([uu + u_lo, vv + v_lo], axis=1).astype(float)
+    cloud = back_project(intrinsics, uv, window[vv, uu]) if len(uv) else np.zeros((0, 3))
+    cloud = cloud[np.linalg.norm(cloud - p_C, axis=1) <= radius]
+    if config.voxel_size_m > 0 and len(cloud):
+        import open3d as o3d
+
+        voxels = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(cloud)).voxel_down_sample(
+            config.voxel_size_m)
+        cloud = np.asarray(voxels.points)
+    distance = np.linalg.norm(cloud - p_C, axis=1)
+    for _ in range(config.crop_tries):
+        inside = distance <= radius
+        if inside.sum() <= config.crop_max_points:
+            break
+        radius *= config.crop_shrink
+    crop = cloud[distance <= radius]
+    if len(crop) < config.crop_min_points:
+        raise DepthError(
+            f"only {len(crop)} valid depth points within {radius:.3f} m of the contact (need "
+            f"{config.crop_min_points}): the depth around the contact is missing"
+        )
+    if len(crop) > config.crop_max_points:
+        crop = crop[rng.choice(len(crop), config.crop_max_points, replace=False)]
+    return crop, radius
+
+
+def estimate_normals(cloud_C: np.ndarray, radius: float = 0.1, max_nn: int = 30) -> np.ndarray:
+    """(N, 3) unit normals of a camera-frame cloud, each oriented toward the camera (the origin)."""
+    import open3d as o3d
+
+    cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.asarray(cloud_C, dtype=float)))
+    cloud.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=radius, max_nn=max_nn))
+    normals = np.asarray(cloud.normals)
+    flip = np.sum(normals * -np.asarray(cloud_C), axis=1) < 0  # must point from the point to the camera
+    normals[flip] *= -1
+    return normals
+
+
+def cluster_normals(normals: np.ndarray, clusters: int, fit_stride: int,
+                    seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """KMeans on unit normals, single-threaded: (unit centres (k, 3), member counts (k,)), largest
+    cluster first (k <= clusters)."""
+    from sklearn.cluster import KMeans
+    from threadpoolctl import threadpool_limits
+
+    fit_on = normals[::max(fit_stride, 1)]
+    clusters = min(clusters, len(np.unique(np.round(fit_on, 6), axis=0)))
+    with threadpool_limits(1):
+        kmeans = KMeans(n_clusters=clusters, n_init=10, random_state=seed).fit(fit_on)
+        labels = kmeans.predict(normals)
+    used = [k for k in range(clusters) if np.any(labels == k)]
+    centres = np.stack([normals[labels == k].mean(axis=0) for k in used])
+    counts = np.array([np.sum(labels == k) for k in used])
+    order = np.argsort(-counts, kind="stable")
+    return centres[order] / np.linalg.norm(centres[order], axis=1, keepdims=True), counts[order]
+
+
+def choose_direction(intrinsics: CameraIntrinsics, contact_C: np.ndarray, candidates_C: np.ndarray,
+                     direction_uv: np.ndarray, probe_length: float) -> np.ndarray:
+    """Angle (rad) between tau2D and the perspective image of each candidate direction at contact_C."""
+    direction_uv = np.asarray(direction_uv, dtype=float) / np.linalg.norm(direction_uv)
+    angles = np.full(len(candidates_C), np.pi)
+    (uv0,) = project_points(intrinsics, contact_C[None])
+    for index, n in enumerate(candidates_C):
+        s = probe_length
+        # Keep the probe in front of the camera (a candidate pointing at the camera from close by).
+        if contact_C[2] + s * n[2] <= 1e-3:
+            s = 0.5 * (contact_C[2] - 1e-3) / max(-n[2], 1e-9)
+        (uv1,) = project_points(intrinsics, (contact_C + s * n)[None])
+        image_direction = uv1 - uv0
+        length = np.linalg.norm(image_direction)
+        if length > 1e-6:
+            angles[index] = np.arccos(np.clip(image_direction @ direction_uv / length, -1.0, 1.0))
+    return angles
+
+
+def lift_affordance(affordance: Affordance2D, depth: np.ndarray, intrinsics: CameraIntrinsics,
+                    seed: int = 0, config: LiftingConfig = LiftingConfig()) -> Affordance3D:
+    """Lift a 2D affordance to 3D with a depth image (H, W) in metres (0, NaN, inf = invalid)."""
+    depth = np.asarray(depth, dtype=np.float32)
+    if depth.shape != (intrinsics.height, intrinsics.width):
+        raise PerceptionError(
+            f"depth is {depth.shape} but the intrinsics describe {intrinsics.height}x{intrinsics.width}"
+        )
+    rng = np.random.default_rng(seed)
+    u, v = nearest_valid_depth_pixel(depth, affordance.contact_uv, config.depth_search_radius_px)
+    contact_uv = np.array([u, v], dtype=float)
+    (contact_C,) = back_project(intrinsics, contact_uv[None], np.array([depth[v, u]]))
+    crop, radius = crop_cloud(depth, intrinsics, contact_C, config, rng)
+    normals = estimate_normals(crop, config.normal_radius_m, config.normal_max_nn)
+    centres, _ = cluster_normals(normals, config.clusters, config.kmeans_fit_stride, seed)
+    candidates = np.concatenate([centres, -centres])
+    angles = choose_direction(intrinsics, contact_C, candidates, affordance.direction_uv,
+                              config.probe_length_m)
+    best = int(np.argmin(angles))
+    return Affordance3D(contact_C=contact_C, direction_C=candidates[best], contact_uv=contact_uv,
+                        candidates_C=candidates, angles=angles, crop_radius_m=float(radius),
+                        crop_points=len(crop))

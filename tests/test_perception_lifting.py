@@ -1,0 +1,184 @@
+"""3D lifting on synthetic depth (planes, a box) and on real RealSense frames."""
+
+import numpy as np
+import open3d as o3d
+import pytest
+from PIL import Image
+
+from ram_drake.geometry import CameraIntrinsics, depth_to_point_cloud, project_points
+from ram_drake.perception.errors import DepthError, PerceptionError
+from ram_drake.perception.lifting import (
+    LiftingConfig,
+    cluster_normals,
+    estimate_normals,
+    lift_affordance,
+    nearest_valid_depth_pixel,
+)
+from ram_drake.perception.transfer import Affordance2D
+
+INTRINSICS = CameraIntrinsics(160, 120, 150.0, 150.0, 79.5, 59.5)
+
+
+def unit(v) -> np.ndarray:
+    v = np.asarray(v, dtype=float)
+    return v / np.linalg.norm(v)
+
+
+def rays(intrinsics: CameraIntrinsics) -> np.ndarray:
+    """(H, W, 3) ray directions with z = 1."""
+    u, v = np.meshgrid(np.arange(intrinsics.width), np.arange(intrinsics.height))
+    return np.stack([(u - intrinsics.cx) / intrinsics.fx, (v - intrinsics.cy) / intrinsics.fy,
+                     np.ones(u.shape)], axis=-1)
+
+
+def plane_depth(normal_C, point_C, intrinsics=INTRINSICS) -> np.ndarray:
+    """Depth (z) of the plane through point_C with normal normal_C, seen by every pixel."""
+    r = rays(intrinsics)
+    with np.errstate(divide="ignore"):
+        z = (np.asarray(normal_C) @ np.asarray(point_C)) / (r @ np.asarray(normal_C))
+    return np.where(z > 0, z, 0.0).astype(np.float32)
+
+
+def box_depth() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A box 1 m ahead, yawed 30 deg, on a table: depth, the front face's normal and a pixel on it."""
+    yaw = np.deg2rad(30.0)
+    front = np.array([np.sin(yaw), 0.0, -np.cos(yaw)])  # faces the camera, turned toward +x
+    side = np.array([-np.cos(yaw), 0.0, -np.sin(yaw)])
+    centre = np.array([0.0, -0.15, 1.0])  # above the optical axis: image directions differ in v
+    half = 0.2
+    r = rays(INTRINSICS)
+    depth = np.zeros(r.shape[:2])
+    best = np.full(r.shape[:2], np.inf)
+    for normal, tangent in ((front, side), (side, front)):
+        face_point = centre + half * normal
+        z = (normal @ face_point) / (r @ normal)
+        p = r * z[..., None]
+        local = p - face_point
+        inside = (np.abs(local @ tangent) <= half) & (np.abs(local[..., 1]) <= half) & (z > 0)
+        closer = inside & (z < best)
+        best[closer] = z[closer]
+    depth = np.where(np.isfinite(best), best, 0.0)
+    table = plane_depth(unit([0.0, -1.0, -0.1]), [0.0, 0.2, 1.0])
+    depth = np.where(depth > 0, depth, table).astype(np.float32)
+    (contact_uv,) = project_points(INTRINSICS, (centre + half * front + [-0.05, -0.05, 0.0])[None])
+    return depth, front, contact_uv
+
+
+FRONT_CENTRE = np.array([0.0, -0.15, 1.0]) + 0.2 * np.array([0.5, 0.0, -np.sqrt(0.75)])
+
+
+def affordance_at(contact_uv, direction_uv) -> Affordance2D:
+    contact_uv = np.asarray(contact_uv, dtype=float)
+    return Affordance2D(contact_uv=contact_uv, direction_uv=unit(direction_uv),
+                        waypoints_uv=np.stack([contact_uv, contact_uv + unit(direction_uv)]),
+                        similarity=np.ones(2), inliers=np.ones(2, bool), inlier_count=2, inlier_ratio=1.0)
+
+
+def image_direction(p_C, direction_C, length=0.05) -> np.ndarray:
+    uv = project_points(INTRINSICS, np.stack([p_C, p_C + length * direction_C]))
+    return unit(uv[1] - uv[0])
+
+
+def test_plane_normals_cluster_to_the_plane_normal():
+    normal = unit([0.3, -0.2, -1.0])
+    depth = plane_depth(normal, [0.0, 0.0, 1.0])
+    cloud, _ = depth_to_point_cloud(INTRINSICS, depth)
+    normals = estimate_normals(cloud[::3], radius=0.1, max_nn=30)
+    assert np.all(normals @ normal > 0.999)  # oriented toward the camera, all the same
+    centres, counts = cluster_normals(normals, clusters=5, fit_stride=5, seed=0)
+    assert np.all(centres @ normal > 0.999) and counts.sum() == len(normals)
+
+
+def test_lifting_a_box_face_returns_its_normal_when_tau2d_points_along_it():
+    depth, front, contact_uv = box_depth()
+    direction_uv = image_direction(FRONT_CENTRE, front)
+    lifted = lift_affordance(affordance_at(contact_uv, direction_uv), depth, INTRINSICS)
+    assert np.degrees(np.arccos(lifted.direction_C @ front)) < 5.0
+    assert len(lifted.candidates_C) == 10 and lifted.angles.min() == lifted.angles[
+        np.argmax(lifted.candidates_C @ lifted.direction_C)]
+    # c3D is the back-projected contact, on the front face.
+    assert abs((lifted.contact_C - FRONT_CENTRE) @ front) < 0.005
+
+
+def test_lifting_picks_the_pull_direction_opposite_the_camera_facing_normal():
+    depth, front, contact_uv = box_depth()
+    # tau2D pointing into the face: the negated normal wins (pushing a drawer closed).
+    direction_uv = -image_direction(FRONT_CENTRE, front)
+    lifted = lift_affordance(affordance_at(contact_uv, direction_uv), depth, INTRINSICS)
+    assert lifted.direction_C @ -front > np.cos(np.deg2rad(5.0))
+
+
+@pytest.mark.parametrize("invalid", [0.0, np.nan, np.inf])
+def test_invalid_depth_at_the_contact_uses_the_nearest_valid_pixel(invalid):
+    depth, front, contact_uv = box_depth()
+    u, v = np.round(contact_uv).astype(int)
+    depth[v - 3:v + 4, u - 3:u + 4] = invalid
+    direction_uv = image_direction(FRONT_CENTRE, front)
+    lifted = lift_affordance(affordance_at(contact_uv, direction_uv), depth, INTRINSICS)
+    assert 3 <= np.abs(lifted.contact_uv - [u, v]).max() <= 4
+    assert np.isfinite(lifted.contact_C).all()
+    assert lifted.direction_C @ front > np.cos(np.deg2rad(5.0))
+
+
+def test_missing_depth_around_the_contact_is_a_typed_error():
+    depth, _, contact_uv = box_depth()
+    depth[:, :] = np.nan
+    with pytest.raises(DepthError, match="no valid depth"):
+        lift_affordance(affordance_at(contact_uv, [1.0, 0.0]), depth, INTRINSICS)
+    with pytest.raises(PerceptionError, match="outside"):
+        nearest_valid_depth_pixel(depth, np.array([500.0, 10.0]), 5)
+    with pytest.raises(PerceptionError, match="intrinsics"):
+        lift_affordance(affordance_at(contact_uv, [1.0, 0.0]), depth[:60], INTRINSICS)
+
+
+def test_crop_shrinks_until_it_holds_a_workable_number_of_points():
+    depth, front, contact_uv = box_depth()
+    config = LiftingConfig(crop_max_points=500)
+    lifted = lift_affordance(affordance_at(contact_uv, [1.0, 0.0]), depth, INTRINSICS, config=config)
+    assert lifted.crop_radius_m < 0.2 and lifted.crop_points <= 500
+
+
+def graspnet_frame(real_rgbd_dir):
+    folder = real_rgbd_dir / "graspnet-tabletop"
+    depth = np.asarray(Image.open(folder / "depth.png")).astype(np.float32) / 1000.0
+    K = np.array([[631.549, 0.0, 638.435], [0.0, 631.208, 366.499], [0.0, 0.0, 1.0]])
+    intrinsics = CameraIntrinsics.from_matrix(K, depth.shape[1], depth.shape[0])
+    workspace = np.asarray(Image.open(folder / "workspace_mask.png")) > 0
+    return depth, intrinsics, workspace
+
+
+def table_plane(cloud: np.ndarray) -> np.ndarray:
+    """Unit normal (toward the camera) of the dominant plane, by least squares on the lowest points."""
+    centred = cloud - cloud.mean(axis=0)
+    normal = np.linalg.svd(centred, full_matrices=False)[2][2]
+    return normal if normal @ -cloud.mean(axis=0) > 0 else -normal
+
+
+def test_real_table_normals_cluster_to_one_direction(real_rgbd_dir):
+    depth, intrinsics, workspace = graspnet_frame(real_rgbd_dir)
+    # A bare patch of the green table mat, top left of the image (the objects lie right of it).
+    patch = np.zeros_like(workspace)
+    patch[20:200, 20:400] = True
+    cloud, _ = depth_to_point_cloud(intrinsics, depth, patch)
+    plane = table_plane(cloud)
+    # As lift_affordance does: a 1 cm voxel grid, then the authors' normal settings.
+    voxels = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(cloud)).voxel_down_sample(0.01)
+    cloud = np.asarray(voxels.points)
+    normals = estimate_normals(cloud, radius=0.1, max_nn=30)
+    angles = np.degrees(np.arccos(np.clip(normals @ plane, -1, 1)))
+    assert np.median(angles) < 5.0 and np.mean(angles < 15.0) > 0.9
+    centres, counts = cluster_normals(normals, clusters=5, fit_stride=5, seed=0)
+    assert np.degrees(np.arccos(centres[0] @ plane)) < 5.0  # the largest cluster is the table's
+    assert counts[0] > 0.25 * len(normals)
+
+
+def test_lifting_on_real_frames_handles_holes(real_rgbd_dir):
+    depth, intrinsics, workspace = graspnet_frame(real_rgbd_dir)
+    holes = np.argwhere(~np.isfinite(depth) | (depth <= 0))
+    v, u = holes[len(holes) // 2]  # a real hole
+    assert depth[v, u] == 0
+    affordance = affordance_at([float(u), float(v)], [0.0, -1.0])
+    lifted = lift_affordance(affordance, depth, intrinsics, config=LiftingConfig(depth_search_radius_px=40))
+    assert np.isfinite(lifted.contact_C).all() and 0.2 < lifted.contact_C[2] < 1.6
+    assert np.allclose(np.linalg.norm(lifted.candidates_C, axis=1), 1.0)
+    assert lifted.angles.min() == lifted.angles[np.argmax(lifted.candidates_C @ lifted.direction_C)]
