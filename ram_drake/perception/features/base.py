@@ -184,6 +184,8 @@ class FeatureBackend(ABC):
     """What every backend offers. Subclasses set `name` and `settings` (JSON-serialisable)."""
 
     name: str = "abstract"
+    # The semantic filter's score threshold for this backend's image-text score (authors: 0.1, CLIP).
+    semantic_threshold: float = 0.1
 
     def __init__(self, settings: dict[str, Any]):
         self.settings = dict(settings)

@@ -8,7 +8,7 @@
 - Image-text score: ConSE (Norouzi et al. 2014, "Zero-shot learning by convex combination of semantic
   embeddings"): the ImageNet class probabilities of the masked object weight the MiniLM embeddings of
   the top-T class names; the score is the cosine of that convex combination with the text's embedding.
-  Its range differs from CLIP's (see retrieval.DEFAULT_SEMANTIC_THRESHOLD for the calibration).
+  Its range differs from CLIP's (see DefaultBackend.semantic_threshold for the calibration).
 """
 
 from __future__ import annotations
@@ -55,6 +55,12 @@ class DefaultBackend(FeatureBackend):
     """EfficientNet-Lite0 + all-MiniLM-L6-v2; every weight ships in a PyPI package (no download)."""
 
     name = "default"
+    # Calibration (18 synthetic drawer/cabinet/microwave renders and a real living-room frame):
+    # image-image cosines of the pooled head features are 0.51-1.0 (mean 0.70); ConSE scores are
+    # 0.33-0.48 for the right object name and 0.28-0.37 for unrelated ones ("banana", "mug"), so the
+    # filter's product is ~0.15-0.45 and ConSE separates objects only weakly on flat renders; 0.15
+    # (against CLIP's 0.1) drops only clearly unrelated images.
+    semantic_threshold = 0.15
 
     def __init__(self, max_side: int | None = None, conse_top_t: int = 10, weights_path: str | None = None,
                  text_encoder: MiniLMTextEncoder | None = None):

@@ -1,0 +1,126 @@
+"""Features of memory records, computed once per backend and cached in the store.
+
+The cache namespace is the backend's settings_key, so changing a backend setting never mixes
+features. Per record it holds what a query needs, so a query never re-encodes the memory:
+- "global": (D,) unit image embedding (semantic filtering, image-image term);
+- "semantic": the backend's semantic vector (image-text term for ANY object name);
+- "imd_features": (P, C) float16 dense features at P fixed random mask cells of a 32x32 grid over the
+  mask's box (geometric retrieval; REFERENCE section 7: P = 256 keeps rank correlation 0.99);
+- "silhouette": (32, 32) float32, the mask on that grid (silhouette-overlap score);
+- "waypoint_features": (K, C) float16 dense features at the record's waypoints (2D transfer).
+The "global" and "semantic" rows of every record are also kept as store indexes.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import sys
+from collections.abc import Callable
+
+import numpy as np
+
+from ram_drake.memory.record import AffordanceRecord
+from ram_drake.perception.errors import PerceptionError
+from ram_drake.perception.features.base import FeatureBackend
+
+IMD_GRID = 32
+IMD_SAMPLES = 256
+FEATURE_NAMES = ("global", "semantic", "imd_features", "silhouette", "waypoint_features")
+INDEX_NAMES = ("global", "semantic")
+
+
+def record_sample_seed(record_id: str) -> int:
+    """A seed fixed by the record id, so the cached sample cells never depend on cache order."""
+    return int.from_bytes(hashlib.sha1(record_id.encode()).digest()[:4], "little")
+
+
+def compute_record_features(backend: FeatureBackend, record: AffordanceRecord, image: np.ndarray,
+                            mask: np.ndarray) -> dict[str, np.ndarray]:
+    """The cached arrays of one record (one encoder pass over its image)."""
+    encoded = backend.encode(image)
+    grid = encoded.dense(mask, IMD_GRID)
+    cells = np.flatnonzero(grid.cell_mask)
+    rng = np.random.default_rng(record_sample_seed(record.record_id))
+    if len(cells) > IMD_SAMPLES:
+        cells = np.sort(rng.choice(cells, IMD_SAMPLES, replace=False))
+    flat = grid.features.reshape(-1, grid.features.shape[2])
+    return {
+        "global": backend.embed_encoded(encoded, mask).astype(np.float32),
+        "semantic": np.asarray(backend.semantic_vector(encoded, mask), dtype=np.float32),
+        "imd_features": flat[cells].astype(np.float16),
+        "silhouette": grid.cell_mask.astype(np.float32),
+        "waypoint_features": encoded.sample(record.waypoints).astype(np.float16),
+    }
+
+
+def stderr_progress(done: int, total: int) -> None:
+    print(f"\rcaching memory features: {done}/{total}", end="\n" if done == total else "",
+          file=sys.stderr, flush=True)
+
+
+def ensure_memory_features(store, backend: FeatureBackend,
+                           progress: Callable[[int, int], None] | None = stderr_progress) -> int:
+    """Compute and cache the features of every record that lacks them, and extend the indexes.
+
+    store: a ram_drake.memory.store.MemoryStore. A record counts as cached when it is in the
+    namespace's "global" index (written after its features). progress(done, total) is called as
+    missing records are encoded (None: silent). Returns how many records were encoded.
+    """
+    namespace = backend.settings_key
+    records = store.records()
+    indexes = {name: store.read_index(namespace, name) for name in INDEX_NAMES}
+    rows: dict[str, dict[str, np.ndarray]] = {}
+    if all(index is not None for index in indexes.values()):
+        ids = indexes["global"][0]
+        for position, record_id in enumerate(ids):
+            rows[record_id] = {name: indexes[name][1][position] for name in INDEX_NAMES}
+    missing = [record for record in records if record.record_id not in rows]
+    for done, record in enumerate(missing, start=1):
+        arrays = compute_record_features(backend, record, store.load_image(record), store.load_mask(record))
+        store.write_features(namespace, record.record_id, arrays)
+        rows[record.record_id] = {name: arrays[name] for name in INDEX_NAMES}
+        if progress is not None:
+            progress(done, len(missing))
+    ids = [record.record_id for record in records]
+    if missing or any(index is None or index[0] != ids for index in indexes.values()):
+        for name in INDEX_NAMES:
+            matrix = np.stack([rows[i][name] for i in ids]) if ids else np.zeros((0, 1), np.float32)
+            store.write_index(namespace, name, ids, matrix)
+    return len(missing)
+
+
+class MemoryFeatures:
+    """A store's cached features for one backend, as a query reads them.
+
+    The global and semantic indexes are loaded once; the dense arrays of a record are read from the
+    store the first time a query needs them and kept. Call ensure_memory_features first.
+    """
+
+    def __init__(self, store, backend: FeatureBackend):
+        self.store = store
+        self.namespace = backend.settings_key
+        self.records = store.records()
+        matrices = {}
+        for name in INDEX_NAMES:
+            index = store.read_index(self.namespace, name)
+            if index is None or index[0] != [r.record_id for r in self.records]:
+                raise PerceptionError(
+                    f"memory {store.root} has no up-to-date {name!r} feature index for backend "
+                    f"{backend.settings_key}: run ensure_memory_features(store, backend) first"
+                )
+            matrices[name] = index[1].astype(np.float32)
+        self.global_embeddings = matrices["global"]  # (N, D)
+        self.semantic_vectors = matrices["semantic"]  # (N, S)
+        self._dense: dict[str, dict[str, np.ndarray]] = {}
+
+    def dense(self, record_id: str) -> dict[str, np.ndarray]:
+        """The record's cached arrays (imd_features, silhouette, waypoint_features, ...)."""
+        if record_id not in self._dense:
+            arrays = self.store.read_features(self.namespace, record_id)
+            if arrays is None or not set(FEATURE_NAMES) <= set(arrays):
+                raise PerceptionError(
+                    f"record {record_id} has no complete feature cache in {self.namespace}: "
+                    "rerun ensure_memory_features(store, backend)"
+                )
+            self._dense[record_id] = arrays
+        return self._dense[record_id]

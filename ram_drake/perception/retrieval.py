@@ -1,0 +1,203 @@
+"""Hierarchical retrieval (RAM section 3.2): task retrieval -> semantic filtering -> geometric retrieval.
+
+1. Task retrieval: the instruction's task phrase ("please open the drawer to find utensils" ->
+   "open the drawer") is compared with the memory's task texts by text-embedding cosine. An exact task
+   keeps its records; otherwise the most similar tasks above a floor are used (cross-task transfer).
+2. Semantic filtering: score = cos(v(I_S), v(I_T)) * s(I_S, N), N the object name. As in the authors'
+   code: sort descending, keep item 0, then keep an item only if its image similarity to the previously
+   kept item is below 0.8 (de-duplication) and its score is above the threshold; at most 30 go on.
+3. Geometric retrieval: Instance Matching Distance IMD(S, T) = mean over source mask samples p of
+   min_q ||F_S(p) - F_T(q)||_2 over the target's mask cells (one-directional), optionally combined with
+   the silhouette overlap of the two masks (REFERENCE section 4: it does as well or better than IMD).
+Each stage can be switched off for the paper's ablations.
+"""
+
+from __future__ import annotations
+
+import re
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+import torch
+
+from ram_drake.memory.object_names import object_name_from_task
+from ram_drake.memory.record import AffordanceRecord, RecordError
+from ram_drake.perception.errors import PerceptionError
+from ram_drake.perception.features.base import DenseFeatures, FeatureBackend
+from ram_drake.perception.memory_features import MemoryFeatures
+
+_POLITE_PREFIX = re.compile(r"^(please|can you|could you|would you|kindly|robot|now|go and|go)\b[\s,]*")
+# A purpose or follow-up clause ends the task phrase: "open the drawer to find utensils".
+_CLAUSE_BREAK = re.compile(r"\s(?:to|so that|so|in order to|and then|then|because|for me|please)\s.*$")
+
+
+@dataclass(frozen=True)
+class ParsedInstruction:
+    task: str  # e.g. "open the drawer"
+    object_name: str  # e.g. "drawer"
+
+
+def parse_instruction(instruction: str, known_objects: list[str] = ()) -> ParsedInstruction:
+    """The task phrase and object name of a free-form instruction.
+
+    known_objects: object names of the memory; the longest one that appears in the task phrase wins,
+    else the object is read off the phrase (words after the verb and article, up to a preposition).
+    """
+    text = " ".join(re.findall(r"[a-z0-9'-]+|,", instruction.lower()))
+    if not text.strip(" ,"):
+        raise PerceptionError("the instruction is empty: say what to do, e.g. 'open the drawer'")
+    while (match := _POLITE_PREFIX.match(text)) and match.end() > 0:
+        text = text[match.end():]
+    text = text.split(",")[0].strip()
+    task = _CLAUSE_BREAK.sub("", f" {text} ").strip() or text
+    for name in sorted(known_objects, key=len, reverse=True):
+        if re.search(rf"\b{re.escape(name.lower())}\b", task):
+            return ParsedInstruction(task, name)
+    try:
+        return ParsedInstruction(task, object_name_from_task(task))
+    except RecordError as error:
+        raise PerceptionError(f"cannot find the object in instruction {instruction!r}: {error}") from None
+
+
+@dataclass(frozen=True)
+class RetrievalConfig:
+    use_task_retrieval: bool = True
+    use_semantic_filter: bool = True
+    use_geometric_retrieval: bool = True
+    cross_task: bool = False  # ablation: never use the instruction's own task, only similar ones
+    exact_task_similarity: float = 0.95  # a memory task this similar counts as the same task
+    task_similarity_floor: float = 0.5  # cross-task fallback: tasks at least this similar
+    cross_task_margin: float = 0.05  # ... and within this of the most similar one
+    semantic_threshold: float | None = None  # None: the backend's calibrated semantic_threshold
+    dedup_similarity: float = 0.8
+    max_candidates: int = 30
+    silhouette_weight: float = 1.0  # 0: IMD alone; cost = IMD / max IMD + w (1 - silhouette IoU)
+
+
+@dataclass
+class RetrievalResult:
+    """Every stage's ranking, for inspection; best is the retrieved record."""
+
+    instruction: ParsedInstruction
+    matched_tasks: list[tuple[str, float]]  # (memory task, text similarity) used, best first
+    cross_task: bool  # True when the instruction's task was not in memory (or the ablation forced it)
+    task_candidates: list[str]  # record ids after task retrieval
+    semantic_scores: dict[str, float]  # record id -> cos(v_S, v_T) * s(I_S, N)
+    semantic_candidates: list[str]  # record ids kept by the semantic filter, by score
+    geometric: list[tuple[str, float, float, float]] = field(default_factory=list)  # (id, imd, iou, cost)
+    best: AffordanceRecord | None = None
+    stage_ms: dict[str, float] = field(default_factory=dict)  # task_retrieval, semantic_filter, geometric
+
+    @property
+    def ranked_ids(self) -> list[str]:
+        """The final ranking (geometric if run, else semantic, else task order)."""
+        if self.geometric:
+            return [row[0] for row in self.geometric]
+        return self.semantic_candidates or self.task_candidates
+
+
+def retrieve_tasks(backend: FeatureBackend, memory_tasks: list[str], task: str,
+                   config: RetrievalConfig) -> tuple[list[tuple[str, float]], bool]:
+    """Memory tasks to use for a task phrase: ([(task, similarity)], cross_task)."""
+    if not memory_tasks:
+        raise PerceptionError("the memory holds no records: add demonstrations before querying it")
+    query = backend.text_embedding(task)
+    similarity = np.array([float(backend.text_embedding(t) @ query) for t in memory_tasks])
+    order = np.argsort(-similarity)
+    exact = [i for i in order if memory_tasks[i] == task or similarity[i] >= config.exact_task_similarity]
+    if exact and not config.cross_task:
+        return [(memory_tasks[exact[0]], float(similarity[exact[0]]))], False
+    others = [i for i in order if i not in exact and similarity[i] >= config.task_similarity_floor]
+    if not others:
+        raise PerceptionError(
+            f"no task in memory resembles {task!r} (text similarity >= {config.task_similarity_floor}); "
+            f"memory tasks: {memory_tasks}"
+        )
+    best = similarity[others[0]]
+    chosen = [i for i in others if similarity[i] >= best - config.cross_task_margin]
+    return [(memory_tasks[i], float(similarity[i])) for i in chosen], True
+
+
+def semantic_filter(scores: np.ndarray, embeddings: np.ndarray, threshold: float, dedup_similarity: float,
+                    max_candidates: int) -> list[int]:
+    """The authors' rule over candidates' scores (N,) and unit image embeddings (N, D): kept indices."""
+    order = np.argsort(-scores, kind="stable")
+    if len(order) == 0:
+        return []
+    kept = [int(order[0])]
+    for index in order[1:]:
+        if len(kept) >= max_candidates:
+            break
+        if embeddings[index] @ embeddings[kept[-1]] < dedup_similarity and scores[index] > threshold:
+            kept.append(int(index))
+    return kept
+
+
+def instance_matching_distance(source_samples: np.ndarray, target_features: np.ndarray) -> float:
+    """IMD: mean over source samples (P, C) of the L2 distance to the nearest target feature (M, C)."""
+    source = torch.from_numpy(np.asarray(source_samples, dtype=np.float32))
+    target = torch.from_numpy(np.asarray(target_features, dtype=np.float32))
+    squared = (source * source).sum(1, keepdim=True) + (target * target).sum(1)[None]
+    squared -= 2.0 * source @ target.T
+    return float(squared.min(dim=1).values.clamp_min(0.0).sqrt().mean())
+
+
+def silhouette_iou(a: np.ndarray, b: np.ndarray) -> float:
+    """Intersection over union of two box-normalised silhouettes (same grid shape)."""
+    a, b = a > 0.5, b > 0.5
+    union = np.logical_or(a, b).sum()
+    return float(np.logical_and(a, b).sum() / union) if union else 0.0
+
+
+def retrieve(backend: FeatureBackend, memory: MemoryFeatures, instruction: str,
+             target_embedding: np.ndarray, target_grid: DenseFeatures,
+             config: RetrievalConfig = RetrievalConfig()) -> RetrievalResult:
+    """Run the enabled stages for one target (its unit global embedding and 32x32 dense grid)."""
+    clock = time.perf_counter()
+    records = memory.records
+    parsed = parse_instruction(instruction, sorted({r.object_name for r in records}))
+    if config.use_task_retrieval:
+        tasks, cross = retrieve_tasks(backend, sorted({r.task for r in records}), parsed.task, config)
+        task_set = {task for task, _ in tasks}
+        positions = [i for i, r in enumerate(records) if r.task in task_set]
+    else:
+        tasks, cross, positions = [], False, list(range(len(records)))
+    if not positions:
+        raise PerceptionError("the memory holds no records: add demonstrations before querying it")
+    result = RetrievalResult(parsed, tasks, cross, [records[i].record_id for i in positions], {}, [])
+    result.stage_ms["task_retrieval"] = 1e3 * (time.perf_counter() - clock)
+    clock = time.perf_counter()
+
+    embeddings = memory.global_embeddings[positions]
+    image_similarity = embeddings @ np.asarray(target_embedding, dtype=np.float32)
+    text_score = np.array([backend.score_semantic(memory.semantic_vectors[i], parsed.object_name)
+                           for i in positions])
+    scores = image_similarity * text_score
+    result.semantic_scores = {records[i].record_id: float(s) for i, s in zip(positions, scores, strict=True)}
+    if config.use_semantic_filter:
+        threshold = config.semantic_threshold
+        if threshold is None:
+            threshold = backend.semantic_threshold
+        kept = semantic_filter(scores, embeddings, threshold, config.dedup_similarity, config.max_candidates)
+    else:
+        kept = list(range(len(positions)))
+    result.semantic_candidates = [records[positions[k]].record_id for k in kept]
+    result.stage_ms["semantic_filter"] = 1e3 * (time.perf_counter() - clock)
+    clock = time.perf_counter()
+
+    if config.use_geometric_retrieval:
+        flat = target_grid.features.reshape(-1, target_grid.features.shape[2])
+        target_features = flat[target_grid.cell_mask.reshape(-1)]
+        rows = []
+        for record_id in result.semantic_candidates:
+            cached = memory.dense(record_id)
+            imd = instance_matching_distance(cached["imd_features"], target_features)
+            rows.append((record_id, imd, silhouette_iou(cached["silhouette"], target_grid.cell_mask)))
+        largest = max(max(row[1] for row in rows), 1e-12)
+        costs = [imd / largest + config.silhouette_weight * (1.0 - iou) for _, imd, iou in rows]
+        order = np.argsort(costs, kind="stable")
+        result.geometric = [(rows[i][0], rows[i][1], rows[i][2], float(costs[i])) for i in order]
+    result.stage_ms["geometric_retrieval"] = 1e3 * (time.perf_counter() - clock)
+    result.best = memory.store.get(result.ranked_ids[0])
+    return result

@@ -1,0 +1,153 @@
+"""Hierarchical retrieval: instruction parsing, task retrieval, semantic filter rule, IMD, ablations."""
+
+import numpy as np
+import pytest
+from test_perception_support import PatchBackend, default_backend
+
+from ram_drake.memory.store import MemoryStore
+from ram_drake.perception.errors import PerceptionError
+from ram_drake.perception.memory_features import IMD_GRID, MemoryFeatures, ensure_memory_features
+from ram_drake.perception.retrieval import (
+    RetrievalConfig,
+    instance_matching_distance,
+    parse_instruction,
+    retrieve,
+    retrieve_tasks,
+    semantic_filter,
+    silhouette_iou,
+)
+from ram_drake.perception.synthetic import build_synthetic_memory, draw_synthetic_object
+
+WIDTH, HEIGHT = 160, 120
+
+
+@pytest.fixture(scope="session")
+def default():
+    return default_backend()
+
+
+@pytest.fixture(scope="module")
+def memory_store(tmp_path_factory):
+    store = MemoryStore.open(tmp_path_factory.mktemp("memory") / "store", create=True)
+    build_synthetic_memory(store, 9, WIDTH, HEIGHT, seed=3)
+    return store
+
+
+@pytest.mark.parametrize(("instruction", "task", "name"), [
+    ("please open the drawer to find utensils", "open the drawer", "drawer"),
+    ("Open the microwave.", "open the microwave", "microwave"),
+    ("could you pick up the mug from the table", "pick up the mug from the table", "mug"),
+    ("Robot, close the cabinet door, then go home", "close the cabinet door", "cabinet door"),
+])
+def test_parse_instruction(instruction, task, name):
+    parsed = parse_instruction(instruction)
+    assert (parsed.task, parsed.object_name) == (task, name)
+
+
+def test_parse_instruction_prefers_the_memory_object_names_and_rejects_empty_text():
+    assert parse_instruction("open the top drawer", ["drawer", "cabinet"]).object_name == "drawer"
+    for empty in ("", "   ", ", ,"):
+        with pytest.raises(PerceptionError, match="empty"):
+            parse_instruction(empty)
+
+
+def test_task_retrieval_exact_cross_task_and_unknown(default):
+    tasks = ["open the cabinet", "open the drawer", "pick up the mug"]
+    config = RetrievalConfig()
+    matched, cross = retrieve_tasks(default, tasks, "open the drawer", config)
+    assert not cross and [t for t, _ in matched] == ["open the drawer"]
+    matched, cross = retrieve_tasks(default, tasks, "open the cupboard", config)
+    assert cross and matched[0][0] == "open the cabinet"
+    # The cross-task ablation skips the exact task even when it is present.
+    matched, cross = retrieve_tasks(default, tasks, "open the drawer", RetrievalConfig(cross_task=True))
+    assert cross and "open the drawer" not in [t for t, _ in matched]
+    with pytest.raises(PerceptionError, match="no task in memory resembles"):
+        retrieve_tasks(default, tasks, "sing a song about the weather", config)
+
+
+def test_semantic_filter_follows_the_authors_rule():
+    embeddings = np.array([[1.0, 0.0], [1.0, 0.0], [0.0, 1.0], [0.8, 0.6], [0.0, 1.0]])
+    scores = np.array([0.9, 0.8, 0.7, 0.05, 0.6])
+    # 0 kept; 1 duplicates 0 (similarity 1 >= 0.8); 2 kept; 4 duplicates 2; 3 is below the threshold.
+    assert semantic_filter(scores, embeddings, 0.1, 0.8, 30) == [0, 2]
+    assert semantic_filter(scores, embeddings, 0.01, 0.8, 30) == [0, 2, 3]
+    assert semantic_filter(scores, embeddings, 0.01, 0.8, 2) == [0, 2]
+    assert semantic_filter(np.array([0.0]), embeddings[:1], 0.5, 0.8, 30) == [0]  # item 0 always stays
+
+
+def test_imd_and_silhouette_known_answers():
+    rng = np.random.default_rng(0)
+    target = rng.normal(size=(50, 8)).astype(np.float32)
+    assert instance_matching_distance(target[:20], target) == pytest.approx(0.0, abs=1e-3)
+    shifted = target[:20] + np.array([0.3] + [0.0] * 7, dtype=np.float32)
+    assert instance_matching_distance(shifted, target) <= 0.3 + 1e-4
+    a, b = np.zeros((4, 4)), np.zeros((4, 4))
+    a[:2], b[:, :2] = 1, 1
+    assert silhouette_iou(a, a) == 1.0 and silhouette_iou(a, b) == pytest.approx(4 / 12)
+
+
+def query(backend, store, index, instruction, config):
+    ensure_memory_features(store, backend, progress=None)
+    memory = MemoryFeatures(store, backend)
+    record = store.records()[index]
+    encoded = backend.encode(store.load_image(record))
+    mask = store.load_mask(record)
+    return retrieve(backend, memory, instruction, backend.embed_encoded(encoded, mask),
+                    encoded.dense(mask, IMD_GRID), config), record
+
+
+@pytest.mark.parametrize("index", [0, 4, 8])
+def test_a_record_identical_to_the_target_has_the_lowest_imd(memory_store, index):
+    backend = PatchBackend()
+    config = RetrievalConfig(use_task_retrieval=False, use_semantic_filter=False, silhouette_weight=0.0)
+    result, record = query(backend, memory_store, index, "open the drawer", config)
+    assert result.best.record_id == record.record_id
+    assert result.geometric[0][1] == pytest.approx(0.0, abs=1e-2)
+    assert result.geometric[1][1] > 0.1
+    assert len(result.geometric) == len(memory_store)
+
+
+def test_stages_narrow_the_candidates_and_can_be_switched_off(memory_store, default):
+    result, record = query(default, memory_store, 1, "please open the cabinet", RetrievalConfig())
+    assert result.matched_tasks[0][0] == "open the cabinet" and not result.cross_task
+    cabinets = [r.record_id for r in memory_store.records() if r.task == "open the cabinet"]
+    assert result.task_candidates == cabinets
+    assert set(result.semantic_candidates) <= set(cabinets) and result.semantic_candidates
+    assert result.best.record_id == record.record_id  # the target is in memory: IMD 0, IoU 1
+    assert set(result.semantic_scores) == set(cabinets)
+
+    everything = RetrievalConfig(use_task_retrieval=False, use_semantic_filter=False,
+                                 use_geometric_retrieval=False)
+    result, _ = query(default, memory_store, 1, "open the cabinet", everything)
+    assert result.task_candidates == [r.record_id for r in memory_store.records()]
+    assert result.semantic_candidates == result.task_candidates and result.geometric == []
+    assert result.best.record_id == result.task_candidates[0]
+
+    result, _ = query(default, memory_store, 1, "open the cupboard", RetrievalConfig())
+    assert result.cross_task and result.matched_tasks[0][0] == "open the cabinet"
+
+
+def test_memory_features_are_cached_once_per_backend_settings(memory_store):
+    backend = PatchBackend()
+    ensure_memory_features(memory_store, backend, progress=None)
+    assert ensure_memory_features(memory_store, backend, progress=None) == 0  # nothing left to encode
+    other = PatchBackend(patch=3)
+    assert other.settings_key != backend.settings_key
+    progress = []
+    encoded = ensure_memory_features(memory_store, other, progress=lambda done, total: progress.append(done))
+    assert encoded == 9
+    assert progress == list(range(1, 10))
+    item = draw_synthetic_object("drawer", 99, WIDTH, HEIGHT)
+    memory_store.append(task=item.task, object_name="drawer", source="custom", waypoints=item.waypoints,
+                        image=item.image, mask=item.mask)
+    assert ensure_memory_features(memory_store, backend, progress=None) == 1
+    memory = MemoryFeatures(memory_store, backend)
+    cached = memory.dense(memory_store.records()[-1].record_id)
+    assert cached["imd_features"].dtype == np.float16 and cached["imd_features"].shape[0] <= 256
+    assert cached["waypoint_features"].shape[0] == len(item.waypoints)
+    assert memory.global_embeddings.shape[0] == len(memory_store)
+
+
+def test_querying_without_caches_is_a_typed_error(memory_store):
+    with pytest.raises(PerceptionError, match="ensure_memory_features"):
+        MemoryFeatures(memory_store, PatchBackend(patch=7))
