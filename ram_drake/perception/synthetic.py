@@ -14,6 +14,8 @@ from dataclasses import dataclass
 import numpy as np
 from PIL import Image, ImageDraw
 
+from ram_drake.geometry import CameraIntrinsics
+
 KINDS = {"drawer": "open the drawer", "cabinet": "open the cabinet", "microwave": "open the microwave"}
 
 
@@ -24,6 +26,16 @@ class SyntheticObject:
     image: np.ndarray  # (H, W, 3) uint8 RGB
     mask: np.ndarray  # (H, W) bool
     waypoints: np.ndarray  # (K, 2) pixels (u, v), waypoints[0] the contact on the handle
+    yaw: float  # rad, the front's turn about the vertical axis
+
+    def depth(self, intrinsics: CameraIntrinsics, distance_m: float = 1.0, wall_m: float = 2.0) -> np.ndarray:
+        """A depth image (metres) for this view: the front a plane at distance_m, turned by yaw, before
+        a wall at wall_m (the drawing's perspective is only approximate: for lifting, not for metrics)."""
+        u = np.arange(intrinsics.width)[None, :].repeat(intrinsics.height, axis=0)
+        x_over_z = (u - intrinsics.cx) / intrinsics.fx
+        # Plane through (0, 0, d) with normal (sin yaw, 0, -cos yaw): z = d cos / (cos - sin x/z).
+        front = distance_m * np.cos(self.yaw) / (np.cos(self.yaw) - np.sin(self.yaw) * x_over_z)
+        return np.where(self.mask, front, wall_m).astype(np.float32)
 
 
 def draw_synthetic_object(kind: str, seed: int, width: int = 640, height: int = 480,
@@ -101,7 +113,7 @@ def draw_synthetic_object(kind: str, seed: int, width: int = 640, height: int = 
     noise = rng.normal(0.0, 6.0, (height, width, 3))
     pixels = np.clip(np.asarray(image).astype(float) + noise, 0, 255).astype(np.uint8)
     waypoints = np.clip(waypoints, 0, [width - 1, height - 1])
-    return SyntheticObject(kind, KINDS[kind], pixels, np.asarray(mask_image) > 127, waypoints)
+    return SyntheticObject(kind, KINDS[kind], pixels, np.asarray(mask_image) > 127, waypoints, float(yaw))
 
 
 def build_synthetic_memory(store, count: int, width: int = 640, height: int = 480, seed: int = 0,

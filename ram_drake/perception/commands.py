@@ -1,0 +1,168 @@
+"""`ram-drake transfer` and `ram-drake perf perception` (heavy imports inside the handlers)."""
+
+from __future__ import annotations
+
+import argparse
+
+from ram_drake.perception.features import BACKEND_NAMES
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    transfer = subparsers.add_parser(
+        "transfer",
+        help="retrieve a demonstration and transfer its affordance onto an RGB-D image",
+        description="Run RAM perception on one image: retrieval from a memory store, 2D transfer, 3D "
+        "lifting. Writes OUT/result.json and OUT/transfer.png.",
+    )
+    transfer.add_argument("--rgb", required=True, help="target colour image (PNG/JPEG)")
+    transfer.add_argument("--depth", help="depth image: .npy float32 metres, or 16-bit PNG in millimetres")
+    transfer.add_argument("--intrinsics", help="fx,fy,cx,cy in pixels (needed with --depth)")
+    transfer.add_argument("--instruction", required=True, help='e.g. "open the drawer"')
+    transfer.add_argument("--memory", required=True, help="memory store directory")
+    transfer.add_argument("--mask", help="object mask PNG (nonzero = object); default: the whole image")
+    transfer.add_argument("--backend", default="default", choices=BACKEND_NAMES)
+    transfer.add_argument("--seed", type=int, default=0, help="RANSAC and KMeans seed")
+    transfer.add_argument("--out", required=True, help="output directory")
+    transfer.set_defaults(handler=run_transfer)
+
+    # `perf` is shared: another area may have created it (and its AREA subparsers) already.
+    perf = subparsers.choices.get("perf") or subparsers.add_parser("perf", help="performance measurements")
+    perf_areas = next((action for action in perf._actions if isinstance(action, argparse._SubParsersAction)),
+                      None) or perf.add_subparsers(dest="perf_area", metavar="AREA", required=True)
+    perception = perf_areas.add_parser(
+        "perception",
+        help="per-stage perception timings on a synthetic memory",
+        description="Build a synthetic memory (rendered-looking cabinets, drawers, microwaves) in a "
+        "temporary directory, cache its features, time queries and print one JSON object.",
+    )
+    perception.add_argument("--records", type=int, default=660, help="memory size (default 660)")
+    perception.add_argument("--backend", default="default", choices=BACKEND_NAMES)
+    perception.add_argument("--queries", type=int, default=5)
+    perception.add_argument("--width", type=int, default=640)
+    perception.add_argument("--height", type=int, default=480)
+    perception.add_argument("--json", action="store_true", help="print the JSON object only (the default "
+                            "output format; kept for scripts that pass it)")
+    perception.set_defaults(handler=run_perf_perception)
+
+
+class TransferArgumentError(ValueError):
+    """A `ram-drake transfer` argument is malformed."""
+
+
+def parse_intrinsics(text: str, width: int, height: int):
+    from ram_drake.geometry import CameraIntrinsics
+
+    try:
+        fx, fy, cx, cy = (float(part) for part in text.split(","))
+    except ValueError:
+        raise TransferArgumentError(
+            f"--intrinsics must be four comma-separated numbers fx,fy,cx,cy (pixels), got {text!r}"
+        ) from None
+    return CameraIntrinsics(width, height, fx, fy, cx, cy)
+
+
+def read_rgb(path: str):
+    import numpy as np
+    from PIL import Image
+
+    try:
+        with Image.open(path) as image:
+            return np.asarray(image.convert("RGB"))
+    except FileNotFoundError:
+        raise FileNotFoundError(f"--rgb {path} does not exist") from None
+
+
+def read_mask(path: str, shape: tuple[int, int]):
+    import numpy as np
+    from PIL import Image
+
+    try:
+        with Image.open(path) as image:
+            mask = np.asarray(image.convert("L")) > 0
+    except FileNotFoundError:
+        raise FileNotFoundError(f"--mask {path} does not exist") from None
+    if mask.shape != shape:
+        raise TransferArgumentError(
+            f"--mask is {mask.shape[1]}x{mask.shape[0]} but --rgb is {shape[1]}x{shape[0]}; they must match"
+        )
+    return mask
+
+
+def run_transfer(args: argparse.Namespace) -> None:
+    import json
+    import sys
+    from pathlib import Path
+
+    from ram_drake.geometry import load_depth_image
+    from ram_drake.memory.store import MemoryStore
+    from ram_drake.perception.features import make_backend
+    from ram_drake.perception.pipeline import RamPerception
+    from ram_drake.perception.visualization import transfer_figure
+
+    rgb = read_rgb(args.rgb)
+    height, width = rgb.shape[:2]
+    depth = intrinsics = None
+    if args.depth:
+        if not args.intrinsics:
+            raise TransferArgumentError("--depth needs --intrinsics fx,fy,cx,cy to lift the affordance to 3D")
+        depth = load_depth_image(args.depth)
+        if depth.shape != (height, width):
+            raise TransferArgumentError(
+                f"--depth is {depth.shape[1]}x{depth.shape[0]} but --rgb is {width}x{height}; they must match"
+            )
+    if args.intrinsics:
+        intrinsics = parse_intrinsics(args.intrinsics, width, height)
+    if args.mask:
+        mask = read_mask(args.mask, (height, width))
+    else:
+        mask = None
+        print("ram-drake transfer: no --mask given: the whole image is treated as the object",
+              file=sys.stderr)
+    store = MemoryStore.open(args.memory)
+    perception = RamPerception(store, make_backend(args.backend), seed=args.seed)
+    result = perception(rgb, depth, intrinsics, args.instruction, mask)
+
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    retrieval, a2, a3 = result.retrieval, result.affordance_2d, result.affordance_3d
+    summary = {
+        "instruction": args.instruction,
+        "task": retrieval.instruction.task,
+        "object_name": retrieval.instruction.object_name,
+        "retrieved_record": retrieval.best.record_id,
+        "retrieved_task": retrieval.best.task,
+        "cross_task": retrieval.cross_task,
+        "contact_2d": a2.contact_uv.tolist(),
+        "direction_2d": a2.direction_uv.tolist(),
+        "contact_3d": None if a3 is None else a3.contact_C.tolist(),
+        "direction_3d": None if a3 is None else a3.direction_C.tolist(),
+        "frame_3d": "camera (x right, y down, z forward; metres)",
+        "pixels": "(u, v): u right, v down",
+        "scores": {
+            "matched_tasks": retrieval.matched_tasks,
+            "semantic": {i: retrieval.semantic_scores[i] for i in retrieval.semantic_candidates},
+            "geometric": [{"record": i, "imd": imd, "silhouette_iou": iou, "cost": cost}
+                          for i, imd, iou, cost in retrieval.geometric],
+            "transfer_inlier_ratio": a2.inlier_ratio,
+            "transfer_similarity": a2.similarity.tolist(),
+            "lifting_angles_rad": None if a3 is None else a3.angles.tolist(),
+        },
+        "stage_ms": {**result.stage_ms, **retrieval.stage_ms},
+        "backend": perception.backend.settings_key,
+    }
+    (out / "result.json").write_text(json.dumps(summary, indent=2) + "\n")
+    figure = transfer_figure(retrieval.best, store.load_image(retrieval.best), rgb, a2)
+    figure.save(out / "transfer.png")
+    print(f"retrieved {retrieval.best.record_id} ({retrieval.best.task}); wrote {out / 'result.json'} and "
+          f"{out / 'transfer.png'}")
+
+
+def run_perf_perception(args: argparse.Namespace) -> None:
+    import json
+
+    from ram_drake.perception.perf import run_perception_perf
+
+    if args.records < 1 or args.queries < 1:
+        raise ValueError("--records and --queries must be at least 1")
+    report = run_perception_perf(args.records, args.backend, args.queries, args.width, args.height)
+    print(json.dumps(report))

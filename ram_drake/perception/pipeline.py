@@ -1,0 +1,96 @@
+"""RamPerception: retrieval, 2D transfer and 3D lifting over arrays, with the models loaded once.
+
+This is what the Drake LeafSystems wrap: the constructor loads the feature backend and the memory's
+cached features (computing what is missing); each call encodes the target image once.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ram_drake.geometry import CameraIntrinsics
+from ram_drake.perception.errors import PerceptionError
+from ram_drake.perception.features.base import FeatureBackend, check_image, check_mask
+from ram_drake.perception.lifting import Affordance3D, LiftingConfig, lift_affordance
+from ram_drake.perception.memory_features import IMD_GRID, MemoryFeatures, ensure_memory_features
+from ram_drake.perception.retrieval import RetrievalConfig, RetrievalResult, retrieve
+from ram_drake.perception.transfer import Affordance2D, TransferConfig, transfer_affordance
+
+STAGES = ("encode", "retrieval", "transfer", "lifting")
+
+
+@dataclass
+class PerceptionResult:
+    retrieval: RetrievalResult
+    affordance_2d: Affordance2D
+    affordance_3d: Affordance3D | None  # None when no depth was given
+    stage_ms: dict[str, float] = field(default_factory=dict)
+
+
+def transfer_grid_shape(mask: np.ndarray, cell_px: float, max_cells: int) -> tuple[int, int]:
+    """Grid (rows, cols) with cells of about cell_px pixels over the mask's box, at most max_cells a side."""
+    v, u = np.nonzero(mask)
+    rows = int(np.clip(np.ceil((v.max() - v.min() + 1) / cell_px), 1, max_cells))
+    cols = int(np.clip(np.ceil((u.max() - u.min() + 1) / cell_px), 1, max_cells))
+    return rows, cols
+
+
+class RamPerception:
+    """The RAM perception stack over one memory store and one feature backend."""
+
+    def __init__(self, store, backend: FeatureBackend, retrieval: RetrievalConfig | None = None,
+                 transfer: TransferConfig | None = None, lifting: LiftingConfig | None = None,
+                 transfer_cell_px: float = 4.0, transfer_max_cells: int = 96, seed: int = 0,
+                 progress=None):
+        """store: a MemoryStore. Missing feature caches are computed here (progress(done, total))."""
+        self.store = store
+        self.backend = backend
+        self.retrieval_config = retrieval or RetrievalConfig()
+        self.transfer_config = transfer or TransferConfig()
+        self.lifting_config = lifting or LiftingConfig()
+        self.transfer_cell_px = transfer_cell_px
+        self.transfer_max_cells = transfer_max_cells
+        self.seed = seed
+        ensure_memory_features(store, backend, progress=progress)
+        self.memory = MemoryFeatures(store, backend)
+
+    def __call__(self, rgb: np.ndarray, depth: np.ndarray | None, intrinsics: CameraIntrinsics | None,
+                 instruction: str, mask: np.ndarray | None = None) -> PerceptionResult:
+        """Retrieve, transfer and lift for one target view.
+
+        rgb: (H, W, 3) uint8. depth: (H, W) float metres (0/NaN/inf invalid) or None to stop at 2D.
+        mask: (H, W) bool object mask, or None for the whole image.
+        """
+        rgb = check_image(rgb)
+        mask = check_mask(mask, rgb.shape)
+        if depth is not None and intrinsics is None:
+            raise PerceptionError("lifting needs the camera intrinsics along with the depth image")
+        stage_ms: dict[str, float] = {}
+        start = time.perf_counter()
+        encoded = self.backend.encode(rgb)
+        target_embedding = self.backend.embed_encoded(encoded, mask)
+        target_grid = encoded.dense(mask, IMD_GRID)
+        stage_ms["encode"] = 1e3 * (time.perf_counter() - start)
+
+        start = time.perf_counter()
+        retrieval = retrieve(self.backend, self.memory, instruction, target_embedding, target_grid,
+                             self.retrieval_config)
+        stage_ms["retrieval"] = 1e3 * (time.perf_counter() - start)
+
+        start = time.perf_counter()
+        fine_shape = transfer_grid_shape(mask, self.transfer_cell_px, self.transfer_max_cells)
+        fine_grid = encoded.dense(mask, fine_shape)
+        source_features = self.memory.dense(retrieval.best.record_id)["waypoint_features"]
+        rng = np.random.default_rng(self.seed)
+        affordance_2d = transfer_affordance(source_features, fine_grid, mask, rng, self.transfer_config)
+        stage_ms["transfer"] = 1e3 * (time.perf_counter() - start)
+
+        affordance_3d = None
+        if depth is not None:
+            start = time.perf_counter()
+            affordance_3d = lift_affordance(affordance_2d, depth, intrinsics, self.seed, self.lifting_config)
+            stage_ms["lifting"] = 1e3 * (time.perf_counter() - start)
+        return PerceptionResult(retrieval, affordance_2d, affordance_3d, stage_ms)

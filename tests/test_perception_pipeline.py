@@ -1,0 +1,123 @@
+"""RamPerception end to end, its load/extraction counters, `ram-drake transfer` and `perf perception`."""
+
+import json
+
+import numpy as np
+import pytest
+from PIL import Image
+from test_perception_support import default_backend
+
+from ram_drake import cli
+from ram_drake.geometry import CameraIntrinsics
+from ram_drake.memory.store import MemoryStore
+from ram_drake.perception.errors import PerceptionError
+from ram_drake.perception.features.base import COUNTERS
+from ram_drake.perception.perf import STAGE_NAMES, run_perception_perf
+from ram_drake.perception.pipeline import RamPerception
+from ram_drake.perception.synthetic import build_synthetic_memory, draw_synthetic_object
+
+WIDTH, HEIGHT = 160, 120
+INTRINSICS = CameraIntrinsics.from_fov(WIDTH, HEIGHT, np.deg2rad(60.0))
+
+
+@pytest.fixture(scope="session")
+def default():
+    return default_backend()
+
+
+@pytest.fixture(scope="module")
+def store_path(tmp_path_factory):
+    path = tmp_path_factory.mktemp("pipeline") / "memory"
+    build_synthetic_memory(MemoryStore.open(path, create=True), 6, WIDTH, HEIGHT, seed=5)
+    return path
+
+
+@pytest.fixture(scope="module")
+def perception(store_path, default):
+    return RamPerception(MemoryStore.open(store_path), default)
+
+
+def test_a_query_loads_no_model_and_encodes_only_the_target(perception):
+    target = draw_synthetic_object("drawer", 1234, WIDTH, HEIGHT)
+    loads, extractions = COUNTERS.snapshot()
+    result = perception(target.image, target.depth(INTRINSICS), INTRINSICS, "please open the drawer",
+                        target.mask)
+    assert COUNTERS.snapshot() == (loads, extractions + 1)
+    assert result.retrieval.best.task == "open the drawer"
+    a2, a3 = result.affordance_2d, result.affordance_3d
+    assert target.mask[int(a2.contact_uv[1]), int(a2.contact_uv[0])]  # restricted to the mask
+    assert np.isclose(np.linalg.norm(a2.direction_uv), 1.0)
+    assert a3 is not None and np.isclose(np.linalg.norm(a3.direction_C), 1.0)
+    assert 0.9 < a3.contact_C[2] < 1.2  # on the synthetic front, ~1 m away
+    assert set(result.stage_ms) == {"encode", "retrieval", "transfer", "lifting"}
+
+
+def test_a_query_without_depth_stops_at_2d_and_bad_inputs_are_typed_errors(perception):
+    target = draw_synthetic_object("cabinet", 77, WIDTH, HEIGHT)
+    result = perception(target.image, None, None, "open the cabinet", target.mask)
+    assert result.affordance_3d is None and result.affordance_2d.inlier_count >= 2
+    with pytest.raises(PerceptionError, match="empty"):
+        perception(target.image, None, None, "open the cabinet", np.zeros((HEIGHT, WIDTH), bool))
+    with pytest.raises(PerceptionError, match="intrinsics"):
+        perception(target.image, target.depth(INTRINSICS), None, "open the cabinet", target.mask)
+    with pytest.raises(PerceptionError, match="uint8"):
+        perception(target.image.astype(float), None, None, "open the cabinet", target.mask)
+
+
+def test_perf_reports_zero_model_loads_and_one_extraction_per_query(default):
+    report = run_perception_perf(records=4, queries=2, width=WIDTH, height=HEIGHT, backend=default,
+                                 progress=lambda done, total: None)
+    assert report["records"] == 4 and report["backend"] == "default"
+    assert report["model_loads_per_query"] == 0.0
+    assert report["feature_extractions_per_query"] == 1.0
+    assert set(report["stage_ms"]) == set(STAGE_NAMES) and report["total_ms"] > 0
+
+
+@pytest.fixture
+def cached_backend(monkeypatch, default):
+    """`make_backend("default")` returns the session's backend (no reload inside cli.main)."""
+    import ram_drake.perception.features as features
+
+    monkeypatch.setattr(features, "make_backend", lambda name, **options: default)
+
+
+def test_transfer_command_writes_result_json_and_figure(tmp_path, store_path, cached_backend, capsys):
+    target = draw_synthetic_object("microwave", 4321, WIDTH, HEIGHT)
+    Image.fromarray(target.image).save(tmp_path / "rgb.png")
+    Image.fromarray(target.mask.astype(np.uint8) * 255).save(tmp_path / "mask.png")
+    depth_mm = np.round(target.depth(INTRINSICS) * 1000).astype(np.uint16)
+    Image.fromarray(depth_mm).save(tmp_path / "depth.png")
+    k = INTRINSICS
+    status = cli.main(["transfer", "--rgb", str(tmp_path / "rgb.png"), "--depth", str(tmp_path / "depth.png"),
+                       "--intrinsics", f"{k.fx},{k.fy},{k.cx},{k.cy}", "--instruction", "open the microwave",
+                       "--memory", str(store_path), "--mask", str(tmp_path / "mask.png"),
+                       "--out", str(tmp_path / "out")])
+    assert status == 0
+    result = json.loads((tmp_path / "out" / "result.json").read_text())
+    assert result["retrieved_task"] == "open the microwave" and len(result["contact_3d"]) == 3
+    assert np.isclose(np.linalg.norm(result["direction_2d"]), 1.0)
+    with Image.open(tmp_path / "out" / "transfer.png") as figure:
+        assert figure.size == (2 * WIDTH, HEIGHT)
+
+
+def test_transfer_command_errors_are_one_line(tmp_path, store_path, cached_backend, capsys):
+    target = draw_synthetic_object("drawer", 5, WIDTH, HEIGHT)
+    Image.fromarray(target.image).save(tmp_path / "rgb.png")
+    Image.fromarray(np.zeros((HEIGHT, WIDTH), np.uint8)).save(tmp_path / "empty.png")
+    np.save(tmp_path / "depth.npy", target.depth(INTRINSICS))
+    base = ["transfer", "--rgb", str(tmp_path / "rgb.png"), "--instruction", "open the drawer",
+            "--memory", str(store_path), "--out", str(tmp_path / "out")]
+    assert cli.main([*base, "--depth", str(tmp_path / "depth.npy"), "--intrinsics", "1,2,3"]) == 2
+    assert "fx,fy,cx,cy" in capsys.readouterr().err
+    assert cli.main([*base, "--mask", str(tmp_path / "empty.png")]) == 2
+    assert "mask is empty" in capsys.readouterr().err
+    assert cli.main([*base[:-4], "--memory", str(tmp_path / "nowhere"), "--out", str(tmp_path / "o")]) == 2
+    assert "does not exist" in capsys.readouterr().err
+
+
+def test_perf_command_prints_one_json_object(cached_backend, capsys):
+    status = cli.main(["perf", "perception", "--records", "3", "--queries", "1", "--width", str(WIDTH),
+                       "--height", str(HEIGHT), "--json"])
+    assert status == 0
+    report = json.loads(capsys.readouterr().out)
+    assert report["model_loads_per_query"] == 0 and report["feature_extractions_per_query"] == 1
