@@ -9,6 +9,8 @@ Ports (the hardware station will offer the same ones):
   gravity compensation included), panda.torque_external (7, Nm: joint torques caused by contact,
   in Drake's sign convention), hand.state_measured (2: width m, width rate m/s), and for every
   camera NAME in the scenario: NAME.rgb_image, NAME.depth_image (32F, metres), NAME.label_image.
+Simulation only: plant.body_poses (ground truth, for success checks and the oracle affordance; the
+hardware station has no such port and perception never reads it).
 Camera intrinsics and X_WC come from the scenario (ram_drake.station.scenario.camera_intrinsics,
 camera_pose_in_world), never from the simulator.
 """
@@ -36,15 +38,7 @@ def MakeStation(scenario: Scenario, meshcat: Meshcat | None = None) -> Diagram:
     """Build the simulated station diagram. With meshcat=None nothing is visualised (no sockets)."""
     builder = DiagramBuilder()
     plant, scene_graph = AddMultibodyPlant(scenario.plant_config, builder)
-    parser = make_parser(plant)
-    try:
-        ProcessModelDirectives(ModelDirectives(directives=scenario.directives), plant, parser)
-    except RuntimeError as error:
-        raise ScenarioError(f"directives: {error}") from None
-    for name in (ARM_INSTANCE, HAND_INSTANCE):
-        if not plant.HasModelInstanceNamed(name):
-            raise ScenarioError(f"directives: no model instance named {name!r} (the arm is 'panda', the hand 'hand')")
-    plant.Finalize()
+    _add_models(plant, scenario)
     arm = plant.GetModelInstanceByName(ARM_INSTANCE)
     hand = plant.GetModelInstanceByName(HAND_INSTANCE)
 
@@ -58,6 +52,8 @@ def MakeStation(scenario: Scenario, meshcat: Meshcat | None = None) -> Diagram:
         builder.ExportOutput(sensor.depth_image_32F_output_port(), f"{name}.depth_image")
         builder.ExportOutput(sensor.label_image_output_port(), f"{name}.label_image")
 
+    # Ground truth for evaluation and the simulation-only oracle; never wired to perception.
+    builder.ExportOutput(plant.get_body_poses_output_port(), "plant.body_poses")
     lcm_buses = ApplyLcmBusConfig(scenario.lcm_buses, builder)
     if meshcat is not None:
         ApplyVisualizationConfig(
@@ -69,13 +65,41 @@ def MakeStation(scenario: Scenario, meshcat: Meshcat | None = None) -> Diagram:
     return diagram
 
 
-def _add_arm(builder: DiagramBuilder, plant: MultibodyPlant, arm, scenario: Scenario) -> None:
+def MakeArmControllerPlant(scenario: Scenario) -> MultibodyPlant:
+    """The arm carrying the hand as a payload, mounted where the scenario's directives put it.
+
+    The model controllers and planners use (7 positions); identical to the one inside the driver.
+    """
+    plant = MultibodyPlant(time_step=0.0)
+    _add_models(plant, scenario)
+    return _controller_plant_for(plant)
+
+
+def _add_models(plant: MultibodyPlant, scenario: Scenario) -> None:
+    try:
+        ProcessModelDirectives(ModelDirectives(directives=scenario.directives), plant, make_parser(plant))
+    except RuntimeError as error:
+        raise ScenarioError(f"directives: {error}") from None
+    for name in (ARM_INSTANCE, HAND_INSTANCE):
+        if not plant.HasModelInstanceNamed(name):
+            raise ScenarioError(
+                f"directives: no model instance named {name!r} (the arm must be 'panda', the hand 'hand')"
+            )
+    plant.Finalize()
+
+
+def _controller_plant_for(plant: MultibodyPlant) -> MultibodyPlant:
     context = plant.CreateDefaultContext()
+    arm = plant.GetModelInstanceByName(ARM_INSTANCE)
     X_WB = plant.GetFrameByName("panda_link0", arm).CalcPoseInWorld(context)
     X_7H = plant.CalcRelativeTransform(
         context, plant.GetFrameByName("panda_link7", arm), plant.GetFrameByName("panda_hand")
     )
-    controller_plant = make_arm_controller_plant(X_WB, X_7H)
+    return make_arm_controller_plant(X_WB, X_7H)
+
+
+def _add_arm(builder: DiagramBuilder, plant: MultibodyPlant, arm, scenario: Scenario) -> None:
+    controller_plant = _controller_plant_for(plant)
     driver = builder.AddNamedSystem(
         f"{ARM_INSTANCE}.driver", make_panda_sim_driver(scenario.arm, controller_plant)
     )

@@ -1,0 +1,132 @@
+"""From a 3D affordance to joint goals: antipodal grasps near the contact, then IK, falling through.
+
+RAM's execution step (paper section 3.4, authors' code): among dense grasp proposals on the cropped
+cloud, take the one closest to c3D (within 0.05 m), grasp, then move along tau3D. Here proposals
+come from ram_drake.control.grasp, are ranked by distance to the contact, and the first whose
+pre-grasp and grasp poses both have IK solutions within the joint limits wins.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from pydrake.multibody.plant import MultibodyPlant
+
+from ram_drake import panda
+from ram_drake.control.grasp import GraspCandidate, GraspError, GraspSamplerConfig, sample_grasps
+from ram_drake.control.ik import IKError, IKSettings, solve_tcp_ik
+
+
+class GraspPlanningError(RuntimeError):
+    """No grasp near the contact could be sampled, or none of them is reachable (says why)."""
+
+
+@dataclass(frozen=True)
+class WorldAffordance:
+    """An affordance ready for execution: contact point and post-contact direction in the world W."""
+
+    p_WC: np.ndarray  # (3,) m
+    direction_W: np.ndarray  # (3,) unit
+
+    def __post_init__(self) -> None:
+        p = np.asarray(self.p_WC, dtype=float).reshape(3)
+        d = np.asarray(self.direction_W, dtype=float).reshape(3)
+        norm = np.linalg.norm(d)
+        if not (np.all(np.isfinite(p)) and np.isfinite(norm) and norm > 1e-9):
+            raise ValueError(f"affordance needs a finite contact and a non-zero direction, got {p}, {d}")
+        object.__setattr__(self, "p_WC", p)
+        object.__setattr__(self, "direction_W", d / norm)
+
+
+@dataclass(frozen=True)
+class GraspPlan:
+    """Where the hand goes: pre-grasp and grasp TCP poses (4x4 in W), their joint goals, the width."""
+
+    X_WG_pregrasp: np.ndarray
+    X_WG_grasp: np.ndarray
+    q_pregrasp: np.ndarray
+    q_grasp: np.ndarray
+    width: float  # m, the object's thickness between the pads
+    candidate: GraspCandidate
+    candidates_tried: int
+
+
+def empty_grasp_plan() -> GraspPlan:
+    """A GraspPlan with identity poses and the home posture: the model value of a plan-typed port."""
+    X = np.eye(4)
+    candidate = GraspCandidate(X, 0.0, 0.0, None, np.zeros(3), np.zeros(3), kind="antipodal")
+    return GraspPlan(X, X, panda.Q_HOME.copy(), panda.Q_HOME.copy(), 0.0, candidate, 0)
+
+
+@dataclass(frozen=True)
+class GraspPlannerConfig:
+    pregrasp_distance: float = 0.10  # m, back along the approach axis from the grasp
+    max_candidates: int = 20  # IK is tried on at most this many of the best-ranked candidates
+    sampler: GraspSamplerConfig = GraspSamplerConfig()
+    ik: IKSettings = IKSettings()
+
+
+def plan_grasp(
+    plant: MultibodyPlant,
+    cloud_W: np.ndarray,
+    affordance: WorldAffordance,
+    q_current: np.ndarray,
+    viewpoint_W: np.ndarray,
+    rng: np.random.Generator,
+    config: GraspPlannerConfig | None = None,
+    preferred_approach_W: np.ndarray | None = None,
+) -> GraspPlan:
+    """The best reachable grasp near affordance.p_WC on cloud_W (N, 3, world frame).
+
+    viewpoint_W: the camera position (orients the estimated normals). preferred_approach_W: the
+    approach to favour (default: into the surface at the contact, against its normal).
+    """
+    config = config or GraspPlannerConfig()
+    if preferred_approach_W is None:
+        preferred_approach_W = -surface_normal(cloud_W, affordance.p_WC, viewpoint_W)
+    try:
+        candidates = sample_grasps(
+            cloud_W, rng, viewpoint_W=viewpoint_W, p_WC=affordance.p_WC,
+            preferred_approach_W=preferred_approach_W, config=config.sampler,
+        )
+    except GraspError as error:
+        raise GraspPlanningError(f"no grasp candidate near the contact: {error}") from None
+    failures: list[str] = []
+    for k, candidate in enumerate(candidates[: config.max_candidates]):
+        for X_WG in _symmetric_variants(candidate.X_WG):
+            X_WG_pregrasp = X_WG.copy()
+            X_WG_pregrasp[:3, 3] -= config.pregrasp_distance * X_WG[:3, 2]
+            try:
+                q_pregrasp = solve_tcp_ik(plant, X_WG_pregrasp, q_current, settings=config.ik)
+                q_grasp = solve_tcp_ik(plant, X_WG, q_pregrasp, settings=config.ik)
+            except IKError as error:
+                failures.append(f"candidate {k}: {error}")
+                continue
+            return GraspPlan(X_WG_pregrasp, X_WG, q_pregrasp, q_grasp, candidate.width, candidate, k + 1)
+    tried = min(len(candidates), config.max_candidates)
+    raise GraspPlanningError(
+        f"none of the {tried} best grasps (of {len(candidates)}) near {np.round(affordance.p_WC, 3).tolist()} "
+        f"is reachable; first failure: {failures[0] if failures else 'none'}"
+    )
+
+
+def surface_normal(cloud_W: np.ndarray, p_WC: np.ndarray, viewpoint_W: np.ndarray, radius: float = 0.02) -> np.ndarray:
+    """Unit normal (facing the viewpoint) of the surface around p_WC: the least-variance direction."""
+    cloud_W = np.asarray(cloud_W, dtype=float)
+    near = cloud_W[np.linalg.norm(cloud_W - p_WC, axis=1) <= radius]
+    if len(near) < 3:
+        raise GraspPlanningError(
+            f"fewer than 3 cloud points within {radius} m of the contact {np.round(p_WC, 3).tolist()}"
+        )
+    _, _, Vt = np.linalg.svd(near - near.mean(axis=0), full_matrices=False)
+    normal = Vt[-1]
+    return normal if normal @ (np.asarray(viewpoint_W) - p_WC) > 0 else -normal
+
+
+def _symmetric_variants(X_WG: np.ndarray) -> list[np.ndarray]:
+    """The grasp and its twin turned 180 degrees about the approach axis (the hand is symmetric)."""
+    turned = X_WG.copy()
+    turned[:3, 0] *= -1
+    turned[:3, 1] *= -1
+    return [X_WG, turned]

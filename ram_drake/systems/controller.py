@@ -1,0 +1,172 @@
+"""The impedance controller: joint or Cartesian impedance at the Panda's TCP, as a Drake LeafSystem."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+from pydrake.common.value import AbstractValue
+from pydrake.multibody.plant import MultibodyPlant
+from pydrake.multibody.tree import JacobianWrtVariable
+from pydrake.systems.framework import BasicVector, Context, DiscreteValues, LeafSystem
+
+from ram_drake import panda
+from ram_drake.control.impedance import (
+    CartesianImpedanceGains,
+    JointImpedanceGains,
+    cartesian_impedance_torque,
+    joint_impedance_torque,
+    limit_torque,
+)
+from ram_drake.systems.plant_context import declare_plant_context_cache
+
+
+@dataclass(frozen=True)
+class ImpedanceSetpoint:
+    """What the controller tracks: a joint target, or a TCP pose with a nullspace posture.
+
+    mode "joint": q_desired, dq_desired (rad, rad/s) with joint_gains.
+    mode "cartesian": X_WG_desired (4x4 TCP pose in W), V_WG_desired ([w; v], world), with
+    cartesian_gains; q_desired is then the nullspace posture.
+    """
+
+    mode: str
+    q_desired: np.ndarray
+    dq_desired: np.ndarray = field(default_factory=lambda: np.zeros(panda.NUM_JOINTS))
+    X_WG_desired: np.ndarray | None = None
+    V_WG_desired: np.ndarray | None = None
+    joint_gains: JointImpedanceGains | None = None
+    cartesian_gains: CartesianImpedanceGains | None = None
+
+    @classmethod
+    def hold(cls, q: np.ndarray, gains: JointImpedanceGains | None = None) -> ImpedanceSetpoint:
+        return cls("joint", np.asarray(q, dtype=float), joint_gains=gains)
+
+
+@dataclass(frozen=True)
+class ControllerConfig:
+    """Gains and limits of the impedance controller (defaults in the range Franka's examples use)."""
+
+    control_period: float = 0.002  # s, the torque update period (the Panda's own loop runs at 1 ms)
+    joint_stiffness: tuple[float, ...] = (600.0, 600.0, 600.0, 600.0, 250.0, 150.0, 50.0)  # Nm/rad
+    joint_damping_ratio: float = 1.0  # joint damping 2 zeta sqrt(K)
+    cartesian_damping_ratio: float = 1.0  # Cartesian damping 2 zeta Lambda^1/2 K^1/2 (see below)
+    cartesian_translational: float = 600.0  # N/m
+    cartesian_rotational: float = 30.0  # Nm/rad
+    nullspace_stiffness: float = 10.0  # Nm/rad
+    compensate_gravity: bool = False  # the Panda (and PandaSimDriver) already compensates gravity
+    dtau_max: float = panda.DTAU_MAX  # Nm/s
+
+    def joint_gains(self) -> JointImpedanceGains:
+        return JointImpedanceGains.from_stiffness(np.array(self.joint_stiffness), self.joint_damping_ratio)
+
+    def cartesian_gains(self) -> CartesianImpedanceGains:
+        return CartesianImpedanceGains.isotropic(
+            self.cartesian_translational, self.cartesian_rotational, self.cartesian_damping_ratio,
+            self.nullspace_stiffness,
+        )
+
+
+def inertia_shaped_damping(
+    gains: CartesianImpedanceGains, J_WG: np.ndarray, mass_matrix: np.ndarray, damping_ratio: float
+) -> CartesianImpedanceGains:
+    """Replace the damping with D = 2 zeta Lambda^1/2 (Lambda^-1/2 K Lambda^-1/2)^1/2 Lambda^1/2.
+
+    Lambda = (J M^-1 J^T)^-1 is the TCP's apparent inertia. For unit inertia this is the familiar
+    2 zeta sqrt(K); with the arm's real inertia (2-5 kg at the TCP) it keeps the response critically
+    damped at zeta = 1, where 2 sqrt(K) alone overshoots by ~20%.
+    """
+    task_inertia = np.linalg.pinv(J_WG @ np.linalg.solve(mass_matrix, J_WG.T))
+    root = _symmetric_sqrt(task_inertia)
+    inverse_root = np.linalg.pinv(root)
+    damping = 2.0 * damping_ratio * root @ _symmetric_sqrt(inverse_root @ gains.stiffness @ inverse_root) @ root
+    return replace(gains, damping=damping)
+
+
+def _symmetric_sqrt(A: np.ndarray) -> np.ndarray:
+    eigenvalues, eigenvectors = np.linalg.eigh(0.5 * (A + A.T))
+    return (eigenvectors * np.sqrt(np.clip(eigenvalues, 0.0, None))) @ eigenvectors.T
+
+
+class ImpedanceController(LeafSystem):
+    """Torque commands for the Panda from an ImpedanceSetpoint, saturated and rate-limited.
+
+    .. pydrake_system::
+
+        name: ImpedanceController
+        input_ports:
+        - panda.state_estimated
+        - setpoint
+        output_ports:
+        - panda.torque_commanded
+
+    The torque is recomputed every control_period from the measured state (a discrete update, as on
+    the real robot) with Coriolis terms from `controller_plant` (the arm carrying the hand; gravity
+    too if config.compensate_gravity), then limited to |tau| <= tau_max and |dtau/dt| <= dtau_max.
+    Until a setpoint is connected-and-given, the controller holds the measured posture.
+    """
+
+    def __init__(self, controller_plant: MultibodyPlant, config: ControllerConfig | None = None):
+        super().__init__()
+        self._plant = controller_plant
+        self._config = config or ControllerConfig()
+        self._tcp = controller_plant.GetFrameByName("panda_tcp")
+        n = panda.NUM_JOINTS
+        self._state = self.DeclareVectorInputPort("panda.state_estimated", 2 * n)
+        self._setpoint = self.DeclareAbstractInputPort(
+            "setpoint", AbstractValue.Make(ImpedanceSetpoint.hold(panda.Q_HOME))
+        )
+        self._plant_context = declare_plant_context_cache(self, controller_plant, self._state)
+        self._torque = self.DeclareDiscreteState(n)
+        self.DeclarePeriodicDiscreteUpdateEvent(self._config.control_period, 0.0, self._UpdateTorque)
+        self.DeclareVectorOutputPort(
+            "panda.torque_commanded", n, self._CalcTorque, {self.discrete_state_ticket(self._torque)}
+        )
+
+    @property
+    def config(self) -> ControllerConfig:
+        return self._config
+
+    def desired_torque(self, context: Context) -> np.ndarray:
+        """The impedance law's torque (Nm) before saturation and rate limiting."""
+        plant_context = self._plant_context.Eval(context)
+        x = self._state.Eval(context)
+        n = panda.NUM_JOINTS
+        q, dq = x[:n], x[n:]
+        setpoint = self._setpoint.Eval(context) if self._setpoint.HasValue(context) else None
+        if setpoint is None:
+            setpoint = ImpedanceSetpoint.hold(q)
+        coriolis = self._plant.CalcBiasTerm(plant_context)
+        gravity = (
+            self._plant.CalcGravityGeneralizedForces(plant_context) if self._config.compensate_gravity else None
+        )
+        if setpoint.mode == "joint":
+            return joint_impedance_torque(
+                q, dq, setpoint.q_desired, setpoint.dq_desired,
+                setpoint.joint_gains or self._config.joint_gains(), coriolis, gravity,
+            )
+        if setpoint.mode != "cartesian" or setpoint.X_WG_desired is None:
+            raise ValueError(f"setpoint mode {setpoint.mode!r} needs X_WG_desired for 'cartesian' or 'joint'")
+        world = self._plant.world_frame()
+        X_WG = self._tcp.CalcPoseInWorld(plant_context).GetAsMatrix4()
+        J_WG = self._plant.CalcJacobianSpatialVelocity(
+            plant_context, JacobianWrtVariable.kV, self._tcp, np.zeros(3), world, world
+        )
+        gains = setpoint.cartesian_gains or self._config.cartesian_gains()
+        mass_matrix = self._plant.CalcMassMatrix(plant_context)
+        gains = inertia_shaped_damping(gains, J_WG, mass_matrix, self._config.cartesian_damping_ratio)
+        return cartesian_impedance_torque(
+            X_WG, setpoint.X_WG_desired, J_WG, q, dq, setpoint.q_desired, gains, coriolis, gravity,
+            V_WGd=setpoint.V_WG_desired,
+        )
+
+    def _UpdateTorque(self, context: Context, discrete_state: DiscreteValues) -> None:
+        tau_prev = context.get_discrete_state(self._torque).get_value()
+        tau = limit_torque(
+            self.desired_torque(context), tau_prev, self._config.control_period,
+            dtau_max=self._config.dtau_max,
+        )
+        discrete_state.set_value(self._torque, tau)
+
+    def _CalcTorque(self, context: Context, output: BasicVector) -> None:
+        output.SetFromVector(context.get_discrete_state(self._torque).get_value())
