@@ -8,11 +8,13 @@ from ram_drake.control.grasp import (
     GraspSamplerConfig,
     estimate_normals,
     sample_antipodal_grasps,
+    sample_enclosing_grasps,
+    sample_grasps,
 )
 from ram_drake.geometry import CameraIntrinsics, depth_to_point_cloud, load_depth_image
 from ram_drake.panda import HAND_OPENING_MAX
 
-X_AXIS, Y_AXIS, _ = np.eye(3)
+X_AXIS, Y_AXIS, Z_AXIS = np.eye(3)
 
 
 def box_surface(size, spacing=0.002, center=(0.0, 0.0, 0.0)):
@@ -80,8 +82,8 @@ def test_a_block_is_grasped_only_across_its_narrow_side():
 
 def test_a_block_wider_than_the_hand_has_no_grasp():
     block, normals = box_surface([0.10, 0.12, 0.10], spacing=0.003)
-    with pytest.raises(GraspError, match=r"no grasp survived from 300 seeds: \d+ found no opposite surface "
-                                         r"within the 0\.080 m opening"):
+    with pytest.raises(GraspError, match=r"no antipodal grasp survived from 300 seeds: \d+ seeds found no "
+                                         r"opposite surface within the 0\.080 m opening"):
         sample_antipodal_grasps(block, np.random.default_rng(0), normals_W=normals)
 
 
@@ -99,6 +101,54 @@ def test_grasps_into_a_wall_are_rejected():
     for c in blocked:
         assert approach(c) @ Y_AXIS > 0.3  # only from the front, towards the wall
         assert abs(closing_axis(c) @ Y_AXIS) < 0.9  # a finger behind the bar would be in the wall
+
+
+def single_view_handle():
+    """A bar handle in front of a cabinet front, as a camera in front and above sees it: only the
+    bar's front (-y) and top (+z) faces and the wall's front."""
+    bar, bar_normals = box_surface([0.2, 0.02, 0.02])
+    seen = (bar_normals[:, 1] < -0.5) | (bar_normals[:, 2] > 0.5)
+    wall, wall_normals = wall_behind_bar()
+    return np.concatenate([bar[seen], wall]), np.concatenate([bar_normals[seen], wall_normals])
+
+
+def test_a_single_view_handle_has_no_antipodal_grasp_but_enclosing_ones():
+    cloud, normals = single_view_handle()
+    p_WC = np.array([0.0, -0.01, 0.0])
+    with pytest.raises(GraspError, match="no antipodal grasp survived"):
+        sample_antipodal_grasps(cloud, np.random.default_rng(0), normals_W=normals, p_WC=p_WC)
+    viewpoint = np.array([0.0, -0.5, 0.3])
+    candidates = sample_enclosing_grasps(cloud, np.random.default_rng(0), normals_W=normals, p_WC=p_WC,
+                                         viewpoint_W=viewpoint)
+    assert {c.kind for c in candidates} == {"enclosing"}
+    for c in candidates:
+        # Across the bar, within one rotation step (180 / 8 deg) at its edges, never along it.
+        assert abs(closing_axis(c) @ X_AXIS) <= np.sin(np.pi / 8) + 1e-9
+        assert abs(closing_axis(c) @ Y_AXIS) < 0.9  # no finger in the wall
+        assert 0.0195 <= c.width <= 0.0285 + 0.004 * 2  # the bar's side, or its diagonal at an edge
+        assert approach(c) @ Y_AXIS > 0.3  # from the front
+    straight = [c for c in candidates if approach(c) @ Y_AXIS > 0.999]
+    assert len(straight) > 0
+    for c in straight:  # pads centred on the bar, half a pad behind its front face
+        assert abs(closing_axis(c) @ Z_AXIS) > 0.999
+        assert c.width == pytest.approx(0.02, abs=1e-3)
+        np.testing.assert_allclose(c.X_WG[1:3, 3], [0.0, 0.0], atol=1.5e-3)
+        np.testing.assert_allclose(c.pregrasp_pose(0.1)[:3, 3], c.X_WG[:3, 3] - 0.1 * Y_AXIS, atol=1e-9)
+
+
+def test_sample_grasps_merges_both_kinds_and_reports_both_failures():
+    bar, normals = box_surface([0.2, 0.02, 0.02])
+    config = GraspSamplerConfig(num_seeds=60)
+    merged = sample_grasps(bar, np.random.default_rng(4), normals_W=normals, p_WC=[0.0, -0.01, 0.0],
+                           config=config)
+    assert {c.kind for c in merged} == {"antipodal", "enclosing"}
+    bins = np.array([c.distance_to_contact // config.distance_resolution for c in merged])
+    assert np.all(np.diff(bins) >= 0)
+    table, table_normals = wall_behind_bar(y=0.0)  # a flat expanse, grasped far from its edges
+    with pytest.raises(GraspError, match="no antipodal grasp survived.* / no enclosing grasp survived.* "
+                                         "collided with the cloud"):
+        sample_grasps(table, np.random.default_rng(0), normals_W=table_normals, p_WC=np.zeros(3),
+                      config=config)
 
 
 def test_candidates_are_ranked_by_distance_to_the_contact_point():
@@ -168,8 +218,8 @@ def test_grasps_exist_on_a_real_tabletop_frame(real_rgbd_dir):
     cloud_C, _ = depth_to_point_cloud(intrinsics, load_depth_image(str(frame / "depth.png")))
     p_CO = meta["poses"][:, 3, 6]  # object 6's centre in the camera frame
     crop = cloud_C[np.linalg.norm(cloud_C - p_CO, axis=1) < 0.15]
-    candidates = sample_antipodal_grasps(crop, np.random.default_rng(0), viewpoint_W=np.zeros(3), p_WC=p_CO)
-    assert len(candidates) > 0
+    candidates = sample_grasps(crop, np.random.default_rng(0), viewpoint_W=np.zeros(3), p_WC=p_CO)
+    assert {c.kind for c in candidates} == {"antipodal", "enclosing"}
     for c in candidates:
         assert 0.0 < c.width <= HAND_OPENING_MAX
         assert c.distance_to_contact <= 0.05

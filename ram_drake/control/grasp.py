@@ -1,22 +1,26 @@
-"""Antipodal grasp candidates for the Franka Panda hand, sampled on a point cloud.
+"""Grasp candidates for the Franka Panda hand, sampled on a point cloud.
 
 RAM executes an affordance by grasping near the lifted contact point c3D (the authors: among dense
 grasp proposals, the one closest by position, within 0.05 m) and then moving along tau3D. This
-module proposes those grasps:
+module proposes those grasps. Seed points are drawn with a caller-seeded numpy Generator,
+optionally within `contact_radius` of a requested contact point p_WC; each seed gives hand poses
+in one of two ways:
 
-1. seed points are drawn (with a caller-seeded numpy Generator), optionally within
-   `contact_radius` of a requested contact point p_WC;
-2. from each seed, the opposite surface is searched along the seed's inward normal -n within the
-   hand's opening (within `line_radius` of the normal line); the outermost such point whose normal
-   lies inside the friction cone about the closing axis (half-angle atan(mu)) becomes the second
-   contact, and -n the closing axis y_G;
-3. the hand is turned about the closing axis to several approach directions z_G (starting from the
-   one closest to the preferred approach), the TCP at the contacts' midpoint;
-4. a pose is rejected when cloud points fall inside the open fingers or the hand body (swept back
-   along the approach by `approach_distance`), or in the fingers' closing path beyond the contacts,
-   or when fewer than `min_points_between_pads` points lie between the pads;
-5. survivors are scored (antipodality, pad coverage, approach alignment) and ranked: by distance of
-   the TCP to p_WC (in bins of `distance_resolution`), then by score.
+- antipodal (`sample_antipodal_grasps`): the opposite surface is searched along the seed's inward
+  normal -n within the hand's opening (within `line_radius` of the normal line); the outermost such
+  point whose normal lies inside the friction cone about the closing axis (half-angle atan(mu))
+  becomes the second contact and -n the closing axis y_G; the hand is turned about y_G to several
+  approach directions z_G (the first the closest to the preferred approach), TCP at the midpoint.
+- enclosing (`sample_enclosing_grasps`), for single-view clouds whose far sides are unseen (a
+  drawer handle seen from the front): the hand approaches along -n, the TCP half a pad length
+  behind the seed, the closing axis turned about z_G; the grasp width is the extent of the points
+  between the pads along y_G and the TCP is centred on it. Nothing checks the unseen far side.
+
+Every pose is rejected when cloud points fall inside the open fingers or the hand body (swept back
+along the approach by `approach_distance`), or in the fingers' closing path beyond the contacts,
+or when fewer than `min_points_between_pads` points lie between the pads. Survivors are scored
+(antipodality, pad coverage, approach alignment) and ranked: by distance of the TCP to p_WC (in
+bins of `distance_resolution`), then by score.
 
 Gripper frame G is Drake's / Franka's `panda_tcp` frame: origin midway between the fingertip pads,
 z_G the approach direction (pointing out of the hand, towards the object), y_G the closing axis
@@ -26,6 +30,7 @@ frame W.
 
 from __future__ import annotations
 
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 
 import numpy as np
@@ -89,8 +94,10 @@ class GraspCandidate:
     """One hand pose: X_WG (4x4, panda_tcp frame: z approach, y closing axis), in the cloud's frame W.
 
     width: separation of the two contacts along y_G (m), what the fingers close to.
-    p_WA, p_WB: the seed contact and the opposite one (the fingers touch at p_WA +/- width/2 y_G).
+    p_WA, p_WB: the cloud points where the fingers close (the seed and the opposite contact for
+    antipodal grasps; the outermost points between the pads for enclosing ones).
     score: in [0, 1], higher is better. distance_to_contact: TCP to p_WC (m), None without p_WC.
+    kind: "antipodal" or "enclosing".
     """
 
     X_WG: np.ndarray
@@ -99,6 +106,13 @@ class GraspCandidate:
     distance_to_contact: float | None
     p_WA: np.ndarray
     p_WB: np.ndarray
+    kind: str
+
+    def pregrasp_pose(self, distance: float) -> np.ndarray:
+        """X_WG backed off by `distance` (m) against the approach direction: where the approach starts."""
+        X_WG = self.X_WG.copy()
+        X_WG[:3, 3] -= distance * self.X_WG[:3, 2]
+        return X_WG
 
 
 def estimate_normals(cloud_W: np.ndarray, viewpoint_W: np.ndarray, radius: float = 0.015,
@@ -154,13 +168,18 @@ def _validated_cloud(cloud_W: np.ndarray,
 
 def _approach_directions(y_G: np.ndarray, preferred_W: np.ndarray, count: int) -> np.ndarray:
     """`count` unit vectors perpendicular to y_G, evenly spaced, the first closest to preferred_W."""
-    z0 = preferred_W - (preferred_W @ y_G) * y_G
-    if np.linalg.norm(z0) < 1e-6:  # the preferred approach is along the closing axis: any start
-        z0 = np.cross(y_G, [1.0, 0.0, 0.0] if abs(y_G[0]) < 0.9 else [0.0, 1.0, 0.0])
-    z0 /= np.linalg.norm(z0)
-    z1 = np.cross(y_G, z0)
-    angles = 2 * np.pi * np.arange(count) / count
-    return np.cos(angles)[:, None] * z0 + np.sin(angles)[:, None] * z1
+    return _directions_about(y_G, preferred_W, 2 * np.pi, count)
+
+
+def _directions_about(axis: np.ndarray, preferred: np.ndarray, span: float, count: int) -> np.ndarray:
+    """`count` unit vectors perpendicular to axis, spread over `span` rad, the first closest to preferred."""
+    v0 = preferred - (preferred @ axis) * axis
+    if np.linalg.norm(v0) < 1e-6:  # preferred is along the axis: start anywhere
+        v0 = np.cross(axis, [1.0, 0.0, 0.0] if abs(axis[0]) < 0.9 else [0.0, 1.0, 0.0])
+    v0 /= np.linalg.norm(v0)
+    v1 = np.cross(axis, v0)
+    angles = span * np.arange(count) / count
+    return np.cos(angles)[:, None] * v0 + np.sin(angles)[:, None] * v1
 
 
 def _pad_coverage(x: np.ndarray, z: np.ndarray) -> float:
@@ -171,28 +190,95 @@ def _pad_coverage(x: np.ndarray, z: np.ndarray) -> float:
     return len(set(zip(cell_x.tolist(), cell_z.tolist(), strict=True))) / PAD_COVERAGE_CELLS**2
 
 
-def _opposite_contact(p_A: np.ndarray, n_A: np.ndarray, cloud_W: np.ndarray, normals_W: np.ndarray,
-                      tree: cKDTree, config: GraspSamplerConfig) -> tuple[int, float, float] | str:
-    """(index of the opposite contact B, width along -n_A, antipodality in [0, 1]), or why there is none.
+def rank_grasps(candidates: list[GraspCandidate], distance_resolution: float) -> list[GraspCandidate]:
+    """Best first: by TCP distance to the contact point in bins of distance_resolution (m), then score.
 
-    The fingers close along the seed's normal line, so only B's normal is tested against the cone.
+    RAM's authors take the grasp closest to the contact point; binning lets the score decide among
+    grasps about equally close. Candidates without a contact point are ranked by score alone.
     """
+    if any(c.distance_to_contact is None for c in candidates):
+        return sorted(candidates, key=lambda c: -c.score)
+    return sorted(candidates, key=lambda c: (int(c.distance_to_contact // distance_resolution), -c.score))
+
+
+@dataclass(frozen=True)
+class _HandPose:
+    """A proposed pose before the collision check: rotation, TCP, width, antipodality, contacts."""
+
+    R_WG: np.ndarray
+    p_WG: np.ndarray
+    width: float
+    antipodality: float
+    p_WA: np.ndarray
+    p_WB: np.ndarray
+
+
+def _antipodal_poses(i: int, cloud_W: np.ndarray, normals_W: np.ndarray, tree: cKDTree,
+                     preferred_at: Callable[[np.ndarray], np.ndarray], config: GraspSamplerConfig,
+                     ) -> Iterator[_HandPose | str]:
+    """Poses closing along seed i's normal onto an opposite surface in its friction cone, or why none.
+
+    The fingers close along the seed's normal line, so only the opposite contact's normal is tested
+    against the cone.
+    """
+    p_A, n_A = cloud_W[i], normals_W[i]
     opening = config.approach_opening
     neighbours = np.array(tree.query_ball_point(p_A, opening + config.line_radius), dtype=int)
     offsets = cloud_W[neighbours] - p_A
     along = offsets @ -n_A
     across = np.linalg.norm(offsets + along[:, None] * n_A, axis=1)
-    on_line = (along > config.min_width) & (along <= opening) & (across <= config.line_radius)
-    if not np.any(on_line):
-        return "width"
+    on_line = np.flatnonzero((along > config.min_width) & (along <= opening) & (across <= config.line_radius))
+    if len(on_line) == 0:
+        yield "width"
+        return
     cos_cone = np.cos(np.arctan(config.friction_coefficient))
     cos_B = normals_W[neighbours[on_line]] @ -n_A
     antipodal = np.flatnonzero(cos_B >= cos_cone)
     if len(antipodal) == 0:
-        return "antipodal"
-    best = antipodal[np.argmax(along[on_line][antipodal])]  # the outermost surface
-    antipodality = (cos_B[best] - cos_cone) / (1.0 - cos_cone)
-    return int(neighbours[on_line][best]), float(along[on_line][best]), float(antipodality)
+        yield "antipodal"
+        return
+    best = antipodal[np.argmax(along[on_line[antipodal]])]  # the outermost surface
+    width = float(along[on_line[best]])
+    y_G = -n_A
+    p_WG = p_A + 0.5 * width * y_G
+    antipodality = float((cos_B[best] - cos_cone) / (1.0 - cos_cone))
+    for z_G in _directions_about(y_G, preferred_at(p_WG), 2 * np.pi, config.num_rotations):
+        yield _HandPose(np.column_stack([np.cross(y_G, z_G), y_G, z_G]), p_WG, width, antipodality, p_A,
+                        cloud_W[neighbours[on_line[best]]])
+
+
+def _enclosing_poses(i: int, cloud_W: np.ndarray, normals_W: np.ndarray, tree: cKDTree,
+                     preferred_at: Callable[[np.ndarray], np.ndarray], config: GraspSamplerConfig,
+                     ) -> Iterator[_HandPose | str]:
+    """Poses approaching seed i along -n, closing across whatever lies between the pads.
+
+    The closing directions start across the local surface's long axis (the principal axis of the
+    points in the pads' depth band, seen along z_G) and turn about z_G; the caller keeps only the
+    collision-free poses across the part's narrowest extent. (preferred_at is unused: the approach
+    is fixed by the normal.)
+    """
+    z_G = -normals_W[i]
+    p_entry = cloud_W[i] + 0.5 * FINGER_PAD_LENGTH * z_G
+    nearby = cloud_W[tree.query_ball_point(p_entry, config.approach_opening)]
+    offsets = nearby - p_entry
+    band = offsets[np.abs(offsets @ z_G) <= FINGER_PAD_LENGTH / 2]
+    in_plane = band - np.outer(band @ z_G, z_G)
+    in_plane -= in_plane.mean(axis=0)
+    long_axis = np.linalg.eigh(in_plane.T @ in_plane)[1][:, -1]
+    half_span = np.pi  # the hand is symmetric: y_G and -y_G give the same grasp
+    for y_G in _directions_about(z_G, np.cross(z_G, long_axis), half_span, config.num_rotations):
+        R_WG = np.column_stack([np.cross(y_G, z_G), y_G, z_G])
+        p_G = (nearby - p_entry) @ R_WG
+        between = ((np.abs(p_G[:, 0]) <= FINGER_PAD_WIDTH / 2) & (np.abs(p_G[:, 2]) <= FINGER_PAD_LENGTH / 2)
+                   & (np.abs(p_G[:, 1]) < config.approach_opening / 2))
+        if np.count_nonzero(between) < config.min_points_between_pads:
+            yield "support"
+            continue
+        y_between = np.where(between, p_G[:, 1], np.nan)
+        low, high = np.nanargmin(y_between), np.nanargmax(y_between)
+        width = float(p_G[high, 1] - p_G[low, 1])
+        p_WG = p_entry + 0.5 * (p_G[high, 1] + p_G[low, 1]) * y_G
+        yield _HandPose(R_WG, p_WG, width, 0.0, nearby[low], nearby[high])
 
 
 def _hand_pose_coverage(p_G: np.ndarray, width: float, config: GraspSamplerConfig) -> float | str:
@@ -242,24 +328,10 @@ def _prepared_cloud(cloud_W: np.ndarray, normals_W: np.ndarray | None, viewpoint
     return cloud_W, normals_W
 
 
-def sample_antipodal_grasps(
-    cloud_W: np.ndarray,
-    rng: np.random.Generator,
-    normals_W: np.ndarray | None = None,
-    viewpoint_W: np.ndarray | None = None,
-    p_WC: np.ndarray | None = None,
-    preferred_approach_W: np.ndarray | None = None,
-    config: GraspSamplerConfig | None = None,
-) -> list[GraspCandidate]:
-    """Grasp candidates on cloud_W (N, 3), best first.
-
-    normals_W: unit outward normals (N, 3); if None they are estimated with open3d and oriented
-    towards viewpoint_W (the camera position in W), which is then required. p_WC: the requested
-    contact point; candidates are kept within config.contact_radius of it and ranked by distance.
-    preferred_approach_W: the approach direction to favour; default the camera ray through the grasp
-    when viewpoint_W is given, else straight down (-z_W).
-    Raises GraspError for an unusable cloud or when no candidate survives.
-    """
+def _sample_grasps(kind: str, cloud_W: np.ndarray, rng: np.random.Generator, normals_W: np.ndarray | None,
+                   viewpoint_W: np.ndarray | None, p_WC: np.ndarray | None,
+                   preferred_approach_W: np.ndarray | None, config: GraspSamplerConfig | None,
+                   ) -> list[GraspCandidate]:
     config = config or GraspSamplerConfig()
     if p_WC is not None:
         p_WC = np.asarray(p_WC, dtype=float).reshape(3)
@@ -272,55 +344,125 @@ def sample_antipodal_grasps(
                              f"contact point {np.round(p_WC, 3)}")
     seeds = rng.choice(seed_pool, size=min(config.num_seeds, len(seed_pool)), replace=False)
 
-    tree = cKDTree(cloud_W)
-    rejected = {"width": 0, "antipodal": 0, "far": 0, "collision": 0, "support": 0}
-    candidates = []
-    weights = config.antipodal_weight + config.coverage_weight + config.alignment_weight
-    for i in seeds:
-        p_A, n_A = cloud_W[i], normals_W[i]
-        contact = _opposite_contact(p_A, n_A, cloud_W, normals_W, tree, config)
-        if isinstance(contact, str):
-            rejected[contact] += 1
-            continue
-        j, width, antipodality = contact
-        y_G = -n_A
-        p_WG = p_A + 0.5 * width * y_G
-        if p_WC is not None and np.linalg.norm(p_WG - p_WC) > config.contact_radius:
-            rejected["far"] += 1
-            continue
+    def preferred_at(p_WG: np.ndarray) -> np.ndarray:
         if preferred_approach_W is not None:
             preferred = np.asarray(preferred_approach_W, dtype=float)
         elif viewpoint_W is not None:
-            preferred = p_WG - np.asarray(viewpoint_W, dtype=float)
+            preferred = p_WG - np.asarray(viewpoint_W, dtype=float)  # the camera ray
         else:
             preferred = np.array([0.0, 0.0, -1.0])
-        preferred = preferred / np.linalg.norm(preferred)
-        local_W = cloud_W[tree.query_ball_point(p_WG, HAND_REACH)] - p_WG
-        for z_G in _approach_directions(y_G, preferred, config.num_rotations):
-            R_WG = np.column_stack([np.cross(y_G, z_G), y_G, z_G])
-            coverage = _hand_pose_coverage(local_W @ R_WG, width, config)
+        return preferred / np.linalg.norm(preferred)
+
+    propose = _antipodal_poses if kind == "antipodal" else _enclosing_poses
+    tree = cKDTree(cloud_W)
+    rejected = dict.fromkeys(("width", "antipodal", "far", "wider", "collision", "support"), 0)
+    weights = config.antipodal_weight + config.coverage_weight + config.alignment_weight
+    candidates = []
+    for i in seeds:
+        # Every hand point of every pose of this seed lies within this ball.
+        local = cloud_W[tree.query_ball_point(cloud_W[i], HAND_REACH + config.approach_opening)]
+        survivors = []
+        for pose in propose(i, cloud_W, normals_W, tree, preferred_at, config):
+            if isinstance(pose, str):
+                rejected[pose] += 1
+                continue
+            coverage = _hand_pose_coverage((local - pose.p_WG) @ pose.R_WG, pose.width, config)
             if isinstance(coverage, str):
                 rejected[coverage] += 1
                 continue
-            alignment = 0.5 * (1.0 + float(z_G @ preferred))
-            score = (config.antipodal_weight * antipodality + config.coverage_weight * coverage
+            survivors.append((pose, coverage))
+        if kind == "enclosing" and survivors:
+            # Close across the part's narrowest extent: a handle across the bar, not obliquely along it.
+            widest = min(pose.width for pose, _ in survivors) + config.closing_tolerance
+            rejected["wider"] += sum(pose.width > widest for pose, _ in survivors)
+            survivors = [(pose, coverage) for pose, coverage in survivors if pose.width <= widest]
+        for pose, coverage in survivors:
+            distance = None if p_WC is None else float(np.linalg.norm(pose.p_WG - p_WC))
+            if distance is not None and distance > config.contact_radius:
+                rejected["far"] += 1
+                continue
+            alignment = 0.5 * (1.0 + float(pose.R_WG[:, 2] @ preferred_at(pose.p_WG)))
+            score = (config.antipodal_weight * pose.antipodality + config.coverage_weight * coverage
                      + config.alignment_weight * alignment) / weights
             X_WG = np.eye(4)
-            X_WG[:3, :3], X_WG[:3, 3] = R_WG, p_WG
-            distance = None if p_WC is None else float(np.linalg.norm(p_WG - p_WC))
-            candidates.append(GraspCandidate(X_WG, width, float(score), distance, p_A.copy(),
-                                             cloud_W[j].copy()))
-
+            X_WG[:3, :3], X_WG[:3, 3] = pose.R_WG, pose.p_WG
+            candidates.append(GraspCandidate(X_WG, pose.width, float(score), distance, pose.p_WA.copy(),
+                                             pose.p_WB.copy(), kind))
     if not candidates:
-        raise GraspError(
-            f"no grasp survived from {len(seeds)} seeds: {rejected['width']} found no opposite surface "
-            f"within the {config.approach_opening:.3f} m opening, {rejected['antipodal']} none inside the "
-            f"friction cone (mu {config.friction_coefficient}), {rejected['far']} were centred more than "
-            f"{config.contact_radius} m from the contact point; of the hand poses, {rejected['collision']} "
-            f"collided with the cloud and {rejected['support']} held fewer than "
-            f"{config.min_points_between_pads} points between the pads"
-        )
-    if p_WC is None:
-        return sorted(candidates, key=lambda c: -c.score)
-    return sorted(candidates,
-                  key=lambda c: (int(c.distance_to_contact // config.distance_resolution), -c.score))
+        reasons = {
+            "width": f"seeds found no opposite surface within the {config.approach_opening:.3f} m opening",
+            "antipodal": f"seeds found none inside the friction cone (mu {config.friction_coefficient})",
+            "far": f"hand poses were centred more than {config.contact_radius} m from the contact point",
+            "wider": "collision-free hand poses closed wider than their seed's narrowest one",
+            "collision": "hand poses collided with the cloud",
+            "support": f"hand poses held fewer than {config.min_points_between_pads} points between the pads",
+        }
+        counted = "; ".join(f"{rejected[key]} {text}" for key, text in reasons.items() if rejected[key])
+        raise GraspError(f"no {kind} grasp survived from {len(seeds)} seeds: {counted}")
+    return rank_grasps(candidates, config.distance_resolution)
+
+
+def sample_antipodal_grasps(
+    cloud_W: np.ndarray,
+    rng: np.random.Generator,
+    normals_W: np.ndarray | None = None,
+    viewpoint_W: np.ndarray | None = None,
+    p_WC: np.ndarray | None = None,
+    preferred_approach_W: np.ndarray | None = None,
+    config: GraspSamplerConfig | None = None,
+) -> list[GraspCandidate]:
+    """Antipodal grasp candidates on cloud_W (N, 3), best first; both contact surfaces must be seen.
+
+    normals_W: unit outward normals (N, 3); if None they are estimated with open3d and oriented
+    towards viewpoint_W (the camera position in W), which is then required. p_WC: the requested
+    contact point; candidates are kept within config.contact_radius of it and ranked by distance.
+    preferred_approach_W: the approach direction to favour; default the camera ray through the grasp
+    when viewpoint_W is given, else straight down (-z_W).
+    Raises GraspError for an unusable cloud or when no candidate survives, counting the reasons.
+    """
+    return _sample_grasps("antipodal", cloud_W, rng, normals_W, viewpoint_W, p_WC, preferred_approach_W,
+                          config)
+
+
+def sample_enclosing_grasps(
+    cloud_W: np.ndarray,
+    rng: np.random.Generator,
+    normals_W: np.ndarray | None = None,
+    viewpoint_W: np.ndarray | None = None,
+    p_WC: np.ndarray | None = None,
+    preferred_approach_W: np.ndarray | None = None,
+    config: GraspSamplerConfig | None = None,
+) -> list[GraspCandidate]:
+    """Enclosing grasp candidates on cloud_W (N, 3), best first, for single views.
+
+    The fingers close across what lies between the pads; the unseen far side of the grasped part is
+    assumed free (nothing there can be checked). Arguments, ranking and errors as for
+    sample_antipodal_grasps; the antipodality term of the score is 0 (unknown).
+    """
+    return _sample_grasps("enclosing", cloud_W, rng, normals_W, viewpoint_W, p_WC, preferred_approach_W,
+                          config)
+
+
+def sample_grasps(
+    cloud_W: np.ndarray,
+    rng: np.random.Generator,
+    normals_W: np.ndarray | None = None,
+    viewpoint_W: np.ndarray | None = None,
+    p_WC: np.ndarray | None = None,
+    preferred_approach_W: np.ndarray | None = None,
+    config: GraspSamplerConfig | None = None,
+) -> list[GraspCandidate]:
+    """Antipodal and enclosing candidates together, ranked as one list (arguments as for either).
+
+    At equal distance to p_WC an antipodal grasp usually ranks first: its score adds antipodality.
+    Raises GraspError, with both samplers' reasons, only when neither finds a candidate.
+    """
+    candidates, failures = [], []
+    for sampler in (sample_antipodal_grasps, sample_enclosing_grasps):
+        try:
+            candidates += sampler(cloud_W, rng, normals_W, viewpoint_W, p_WC, preferred_approach_W, config)
+        except GraspError as error:
+            failures.append(str(error))
+    if not candidates:
+        raise GraspError(" / ".join(dict.fromkeys(failures)))  # a bad cloud fails both the same way
+    return rank_grasps(candidates, (config or GraspSamplerConfig()).distance_resolution)
