@@ -148,9 +148,11 @@ class EncodedImage:
     level weighs the same whatever its channel count.
     """
 
-    def __init__(self, levels: list[FeatureLevel], image_shape: tuple[int, int]):
+    def __init__(self, levels: list[FeatureLevel], image_shape: tuple[int, int],
+                 extras: dict[str, Any] | None = None):
         self.levels = levels
         self.image_shape = image_shape  # (H, W)
+        self.extras = extras or {}  # backend-specific results of the same pass (e.g. a semantic encoding)
 
     @property
     def channels(self) -> int:

@@ -1,0 +1,206 @@
+"""Feature backends: the offline default one, and every neural loader on a tiny random model."""
+
+import json
+
+import numpy as np
+import pytest
+import torch
+from test_perception_support import PatchBackend, default_backend, textured_image
+
+from ram_drake.perception.errors import PerceptionError, WeightsNotFoundError
+from ram_drake.perception.features import make_backend
+from ram_drake.perception.features.base import COUNTERS
+
+HEIGHT, WIDTH = 120, 160
+MASK = np.zeros((HEIGHT, WIDTH), dtype=bool)
+MASK[30:90, 40:130] = True
+
+
+@pytest.fixture(scope="session")
+def default():
+    return default_backend()
+
+
+@pytest.fixture(scope="module")
+def image():
+    return textured_image(HEIGHT, WIDTH, seed=4)
+
+
+def test_default_backend_runs_offline_with_the_documented_shapes(default, image):
+    _, extractions = COUNTERS.snapshot()
+    encoded = default.encode(image)
+    assert COUNTERS.feature_extractions == extractions + 1
+    shapes = {level.name: tuple(level.values.shape) for level in encoded.levels}
+    # TensorFlow "SAME" padding: ceil(size / stride) at strides 8, 16, 32, 32.
+    assert shapes == {"block4": (40, 15, 20), "block10": (112, 8, 10), "block15": (320, 4, 5),
+                      "head": (1280, 4, 5)}
+    dense = encoded.dense(MASK, 32)
+    assert dense.features.shape == (32, 32, 1752) and np.isfinite(dense.features).all()
+    # Each level is unit-norm at every sample: the hypercolumn's norm is sqrt(4).
+    np.testing.assert_allclose(np.linalg.norm(dense.features, axis=2), 2.0, rtol=1e-4)
+    assert dense.cell_mask.all()  # a rectangle mask fills its own box
+    u_min, v_min, u_max, v_max = dense.box
+    assert (u_min, v_min, u_max, v_max) == (39.5, 29.5, 129.5, 89.5)
+    embedding = default.embed_encoded(encoded, MASK)
+    assert embedding.shape == (1280,) and np.isclose(np.linalg.norm(embedding), 1.0)
+    text = default.text_embedding("open the drawer")
+    assert text.shape == (384,) and np.isclose(np.linalg.norm(text), 1.0)
+    assert -1.0 <= default.image_text_score(image, "drawer", MASK) <= 1.0
+    probabilities = default.semantic_vector(encoded, MASK)
+    assert probabilities.shape == (1000,) and np.isclose(probabilities.sum(), 1.0, atol=1e-5)
+
+
+def test_default_backend_settings_key_names_its_settings(default):
+    assert default.settings_key.startswith("default-")
+    assert default.settings_key == default_backend().settings_key
+    other = type(default).__new__(type(default))
+    other.settings = {**default.settings, "max_side": 320}
+    assert other.settings_key != default.settings_key
+
+
+def test_conse_score_ranks_the_predicted_class_name_first(default):
+    names = default.class_names
+    probabilities = np.zeros(1000, np.float32)
+    probabilities[names.index("microwave")] = 0.9
+    probabilities[names.index("refrigerator")] = 0.1
+    scores = {text: default.score_semantic(probabilities, text) for text in ("microwave", "banana", "dog")}
+    assert scores["microwave"] > 0.8 and scores["microwave"] > scores["banana"] + 0.3
+    assert scores["microwave"] > scores["dog"] + 0.3
+
+
+def test_unknown_backend_name_is_a_typed_error():
+    with pytest.raises(PerceptionError, match="unknown feature backend"):
+        make_backend("resnet")
+
+
+# --- tiny random models through the real loading code --------------------------------------------
+
+TINY_CLIP = {"embed_dim": 16, "vision_cfg": {"image_size": 32, "layers": 2, "width": 32, "patch_size": 8,
+                                             "head_width": 16},
+             "text_cfg": {"context_length": 16, "vocab_size": 49408, "width": 32, "heads": 2, "layers": 1}}
+
+
+@pytest.fixture(scope="module")
+def tiny_clip(tmp_path_factory):
+    import open_clip
+
+    folder = tmp_path_factory.mktemp("clip")
+    (folder / "ram-test-tiny-clip.json").write_text(json.dumps(TINY_CLIP))
+    open_clip.add_model_config(folder / "ram-test-tiny-clip.json")
+    torch.manual_seed(0)
+    model = open_clip.create_model("ram-test-tiny-clip")
+    with torch.no_grad():
+        model.visual.proj.fill_(0.25)  # a recognisable value: the loaded weights must carry it
+    torch.save(model.state_dict(), folder / "weights.pt")
+    return folder / "weights.pt"
+
+
+def test_clip_backend_loads_a_checkpoint_and_encodes(tiny_clip, image):
+    from ram_drake.perception.features.clip import ClipBackend
+
+    loads = COUNTERS.model_loads
+    backend = ClipBackend("ram-test-tiny-clip", weights_path=str(tiny_clip))
+    assert COUNTERS.model_loads == loads + 1
+    assert torch.all(backend.model.visual.proj == 0.25)
+    encoded = backend.encode(image)
+    assert tuple(encoded.levels[0].values.shape) == (32, 4, 4)  # 32 px input, patch 8
+    dense = encoded.dense(MASK, 8)
+    assert dense.features.shape == (8, 8, 32) and np.isfinite(dense.features).all()
+    embedding = backend.embed_encoded(encoded, MASK)
+    assert embedding.shape == (16,) and np.isclose(np.linalg.norm(embedding), 1.0)
+    score = backend.score_semantic(backend.semantic_vector(encoded, MASK), "drawer")
+    assert score == pytest.approx(float(embedding @ backend.text_embedding("drawer")), abs=1e-6)
+    assert backend.semantic_threshold == 0.1
+
+
+def test_clip_backend_without_weights_says_what_to_download(tmp_path):
+    from ram_drake.perception.features.clip import ClipBackend
+
+    with pytest.raises(WeightsNotFoundError, match="huggingface-cli download laion/"):
+        ClipBackend("ViT-B-16", "laion2b_s34b_b88k")
+    with pytest.raises(WeightsNotFoundError, match="does not exist"):
+        ClipBackend("ViT-B-16", weights_path=str(tmp_path / "missing.pt"))
+
+
+@pytest.fixture(scope="module")
+def tiny_dinov2(tmp_path_factory):
+    from transformers import Dinov2Config, Dinov2Model
+
+    folder = tmp_path_factory.mktemp("dinov2")
+    torch.manual_seed(0)
+    config = Dinov2Config(hidden_size=32, num_hidden_layers=2, num_attention_heads=2, intermediate_size=64,
+                          patch_size=14, image_size=56)
+    Dinov2Model(config).save_pretrained(folder)
+    return folder
+
+
+def test_dinov2_backend_loads_a_local_model_and_encodes(tiny_dinov2, image):
+    from ram_drake.perception.features.dinov2 import Dinov2Backend
+
+    loads = COUNTERS.model_loads
+    backend = Dinov2Backend(model_dir=str(tiny_dinov2), image_size=112, semantic=PatchBackend())
+    assert COUNTERS.model_loads == loads + 1
+    encoded = backend.encode(image)
+    assert tuple(encoded.levels[0].values.shape) == (32, 6, 8)  # 84x112 input, patch 14
+    assert encoded.dense(MASK, 8).features.shape == (8, 8, 32)
+    # The semantic stage is the companion's.
+    companion = PatchBackend().global_embedding(image, MASK)
+    np.testing.assert_allclose(backend.embed_encoded(encoded, MASK), companion)
+    with pytest.raises(WeightsNotFoundError, match="huggingface-cli download facebook/dinov2-base"):
+        Dinov2Backend(model_dir=str(tiny_dinov2 / "missing"), semantic=PatchBackend())
+
+
+@pytest.fixture(scope="module")
+def tiny_stable_diffusion(tmp_path_factory):
+    from diffusers import AutoencoderKL, DDPMScheduler, UNet2DConditionModel
+    from transformers import CLIPTextConfig, CLIPTextModel, CLIPTokenizer
+
+    root = tmp_path_factory.mktemp("sd")
+    torch.manual_seed(0)
+    UNet2DConditionModel(block_out_channels=(32, 64), layers_per_block=1, sample_size=8, in_channels=4,
+                         out_channels=4, down_block_types=("DownBlock2D", "CrossAttnDownBlock2D"),
+                         up_block_types=("CrossAttnUpBlock2D", "UpBlock2D"), cross_attention_dim=32,
+                         attention_head_dim=8).save_pretrained(root / "unet")
+    AutoencoderKL(block_out_channels=[32, 64], in_channels=3, out_channels=3, latent_channels=4,
+                  down_block_types=["DownEncoderBlock2D"] * 2,
+                  up_block_types=["UpDecoderBlock2D"] * 2).save_pretrained(root / "vae")
+    CLIPTextModel(CLIPTextConfig(vocab_size=64, hidden_size=32, intermediate_size=37, num_hidden_layers=1,
+                                 num_attention_heads=4, max_position_embeddings=77, bos_token_id=0,
+                                 eos_token_id=1, pad_token_id=1)).save_pretrained(root / "text_encoder")
+    vocab = {"<|startoftext|>": 0, "<|endoftext|>": 1}
+    for index, letter in enumerate("abcdefghijklmnopqrstuvwxyz"):
+        vocab[letter], vocab[f"{letter}</w>"] = 2 + index, 28 + index
+    (root / "vocab.json").write_text(json.dumps(vocab))
+    (root / "merges.txt").write_text("#version: 0.2\n")
+    CLIPTokenizer(str(root / "vocab.json"), str(root / "merges.txt")).save_pretrained(root / "tokenizer")
+    DDPMScheduler(num_train_timesteps=1000).save_pretrained(root / "scheduler")
+    return root
+
+
+def test_dift_backend_loads_a_diffusers_directory_and_encodes(tiny_stable_diffusion, image):
+    from ram_drake.perception.features.dift import DiftBackend
+
+    loads = COUNTERS.model_loads
+    backend = DiftBackend(model_dir=str(tiny_stable_diffusion), image_size=64, ensemble_size=2,
+                          semantic=PatchBackend())
+    assert COUNTERS.model_loads == loads + 1
+    assert backend.settings["t"] == 261 and backend.settings["up_ft_index"] == 1
+    first, second = backend.encode(image), backend.encode(image)
+    level = first.levels[0]
+    assert tuple(level.values.shape) == (32, 32, 32)  # up-block 1 of the tiny UNet, at latent size
+    assert level.stride_uv == (WIDTH / 32, HEIGHT / 32)
+    torch.testing.assert_close(level.values, second.levels[0].values)  # seeded noise: deterministic
+    assert first.dense(MASK, 8).features.shape == (8, 8, 32)
+    with pytest.raises(WeightsNotFoundError, match="stable-diffusion-2-1"):
+        DiftBackend(model_dir=str(tiny_stable_diffusion / "missing"), semantic=PatchBackend())
+
+
+def test_sd_dinov2_concatenates_unit_dift_and_dinov2_features(tiny_stable_diffusion, tiny_dinov2, image):
+    from ram_drake.perception.features.sd_dinov2 import SdDinov2Backend
+
+    backend = SdDinov2Backend(sd_model_dir=str(tiny_stable_diffusion), dinov2_model_dir=str(tiny_dinov2),
+                              dinov2_image_size=112, semantic=PatchBackend(), image_size=64, ensemble_size=1)
+    dense = backend.dense_features(image, MASK, 8)
+    assert dense.features.shape == (8, 8, 64)
+    np.testing.assert_allclose(np.linalg.norm(dense.features[..., :32], axis=2), 1.0, rtol=1e-4)
+    np.testing.assert_allclose(np.linalg.norm(dense.features[..., 32:], axis=2), 1.0, rtol=1e-4)
