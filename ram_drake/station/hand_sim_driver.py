@@ -27,12 +27,14 @@ class HandSimDriverSystem(LeafSystem):
         output_ports:
         - desired_state
         - state_measured
+        - grasp_state
 
     position_commanded: desired opening (m, 0 .. 0.08), the distance between the finger pads.
     force_limit: the most each finger may press with (N, clipped to the hand's 70 N).
     state: the hand instance's [q1, q2, v1, v2] (each finger's travel along its own axis, m).
     desired_state: [q1_d, q2_d, 0, 0] for the plant's PD actuators. state_measured: [width (m),
-    width rate (m/s)].
+    width rate (m/s)]. grasp_state: 1 while holding something (closing, fingers stopped short of
+    the command by more than 2 mm, width above 2 mm), else 0: the Franka Hand's `is_grasped`.
     """
 
     def __init__(self):
@@ -42,6 +44,7 @@ class HandSimDriverSystem(LeafSystem):
         self._state = self.DeclareVectorInputPort("state", 4)
         self.DeclareVectorOutputPort("desired_state", 4, self.CalcDesiredState)
         self.DeclareVectorOutputPort("state_measured", 2, self.CalcStateMeasured)
+        self.DeclareVectorOutputPort("grasp_state", 1, self.CalcGraspState)
 
     def CalcDesiredState(self, context, output: BasicVector) -> None:
         q = self._state.Eval(context)[:2]
@@ -54,3 +57,20 @@ class HandSimDriverSystem(LeafSystem):
     def CalcStateMeasured(self, context, output: BasicVector) -> None:
         q1, q2, v1, v2 = self._state.Eval(context)
         output.SetFromVector([q1 + q2, v1 + v2])
+
+    def CalcGraspState(self, context, output: BasicVector) -> None:
+        q1, q2, v1, v2 = self._state.Eval(context)
+        width_commanded = self._position.Eval(context)[0]
+        output.SetFromVector([float(is_holding(q1 + q2, v1 + v2, width_commanded))])
+
+
+MIN_OBJECT_WIDTH = 0.002  # m: closed narrower than this, the fingers hold nothing
+STALL_GAP = 0.002  # m: fingers this far short of their command are blocked by an object
+STOPPED_RATE = 0.01  # m/s
+
+
+def is_holding(width: float, width_rate: float, width_commanded: float) -> bool:
+    """Whether a closing hand has stopped on an object (rather than on itself or in free motion)."""
+    return bool(
+        width > MIN_OBJECT_WIDTH and width - width_commanded > STALL_GAP and abs(width_rate) < STOPPED_RATE
+    )

@@ -7,7 +7,8 @@ Ports (the hardware station will offer the same ones):
 - outputs: panda.position_measured (7, rad), panda.velocity_estimated (7, rad/s),
   panda.state_estimated (14: q, v), panda.torque_measured (7, Nm: the joint torques applied,
   gravity compensation included), panda.torque_external (7, Nm: joint torques caused by contact,
-  in Drake's sign convention), hand.state_measured (2: width m, width rate m/s), and for every
+  in Drake's sign convention), hand.state_measured (2: width m, width rate m/s), hand.grasp_state
+  (1: 1 while holding an object, else 0), and for every
   camera NAME in the scenario: NAME.rgb_image, NAME.depth_image (32F, metres), NAME.label_image.
 Simulation only: plant.body_poses (ground truth, for success checks and the oracle affordance; the
 hardware station has no such port and perception never reads it).
@@ -127,3 +128,4 @@ def _add_hand(builder: DiagramBuilder, plant: MultibodyPlant, hand) -> None:
     builder.ExportInput(driver.GetInputPort("position_commanded"), f"{HAND_INSTANCE}.position_commanded")
     builder.ExportInput(driver.GetInputPort("force_limit"), f"{HAND_INSTANCE}.force_limit")
     builder.ExportOutput(driver.GetOutputPort("state_measured"), f"{HAND_INSTANCE}.state_measured")
+    builder.ExportOutput(driver.GetOutputPort("grasp_state"), f"{HAND_INSTANCE}.grasp_state")

@@ -70,7 +70,8 @@ def build_episode_diagram(
     builder.Connect(controller.GetOutputPort("panda.torque_commanded"), station.GetInputPort("panda.torque_commanded"))
     builder.Connect(sequencer.GetOutputPort("setpoint"), controller.GetInputPort("setpoint"))
     builder.Connect(station.GetOutputPort("panda.state_estimated"), sequencer.GetInputPort("panda.state_estimated"))
-    builder.Connect(station.GetOutputPort("hand.state_measured"), sequencer.GetInputPort("hand.state_measured"))
+    for port in ("hand.state_measured", "hand.grasp_state"):
+        builder.Connect(station.GetOutputPort(port), sequencer.GetInputPort(port))
     for port in ("hand.position_commanded", "hand.force_limit"):
         builder.Connect(sequencer.GetOutputPort(port), station.GetInputPort(port))
     builder.Connect(affordance, sequencer.GetInputPort("affordance"))

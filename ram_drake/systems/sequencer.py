@@ -138,6 +138,7 @@ class Sequencer(LeafSystem):
         input_ports:
         - panda.state_estimated
         - hand.state_measured
+        - hand.grasp_state
         - affordance
         - grasp_plan
         output_ports:
@@ -158,6 +159,7 @@ class Sequencer(LeafSystem):
         n = panda.NUM_JOINTS
         self._arm_state = self.DeclareVectorInputPort("panda.state_estimated", 2 * n)
         self._hand_state = self.DeclareVectorInputPort("hand.state_measured", 2)
+        self._grasp_state = self.DeclareVectorInputPort("hand.grasp_state", 1)
         self._affordance = self.DeclareAbstractInputPort(
             "affordance", AbstractValue.Make(WorldAffordance(np.zeros(3), np.array([1.0, 0, 0])))
         )
@@ -252,12 +254,15 @@ class Sequencer(LeafSystem):
         return self._enter(s, Phase.CLOSE, t, line=None, X_WG_hold=s.plan.X_WG_grasp)
 
     def _update_close(self, context: Context, s: SequencerState, t: float) -> SequencerState:
-        width, rate = self._hand_state.Eval(context)
+        width, _ = self._hand_state.Eval(context)
+        holding = self._grasp_state.Eval(context)[0] > 0.5
         elapsed = t - s.phase_start
-        if elapsed < 0.2 or (abs(rate) > 0.005 and elapsed < self._config.close_timeout):
+        if elapsed < 0.2 or (not holding and elapsed < self._config.close_timeout):
             return s
-        if width < self._config.min_grasp_width:
-            return self._fail(s, t, f"grasp missed: the fingers closed to {1000 * width:.1f} mm", s.X_WG_hold)
+        if not holding:
+            return self._fail(
+                s, t, f"grasp missed: the hand closed to {1000 * width:.1f} mm holding nothing", s.X_WG_hold
+            )
         X_WG = self._tcp_pose(context)
         p = X_WG[:3, 3]
         direction = s.affordance.direction_W
@@ -286,6 +291,12 @@ class Sequencer(LeafSystem):
             pull, direction_W=direction, p_window_start=p_window, t_window_start=t_window, p_last=p,
             travelled=travelled, progress_time=progress_time, progress_travelled=progress_travelled, yaw=yaw,
         )
+        width, _ = self._hand_state.Eval(context)
+        if width < c.min_grasp_width:
+            return self._fail(
+                replace(s, pull=pull), t, f"lost the grasp after {travelled:.3f} m of post-contact motion",
+                self._tcp_pose(context),
+            )
         finished = travelled >= c.post_contact_distance
         stalled = t - progress_time >= c.stall_time
         if not (finished or stalled):
