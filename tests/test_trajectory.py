@@ -97,6 +97,17 @@ def test_a_start_in_the_margin_band_may_move_away_from_its_limit():
     np.testing.assert_allclose(trajectory.sample(trajectory.duration)[0], Q_HOME, atol=1e-9)
 
 
+def test_position_extrema_are_exact_for_a_start_that_must_brake():
+    limits = JointLimits.panda()
+    dq0, ddq0 = np.zeros(7), np.zeros(7)
+    dq0[0], ddq0[0] = limits.dq_max[0], 0.9 * limits.ddq_max[0]  # at the limit, still accelerating
+    trajectory = plan_joint_motion(JointState(Q_HOME, dq0, ddq0), Q_HOME, limits)
+    assert trajectory.segments[0].profiles[0][0].brake.duration > 0  # ruckig's brake pre-trajectory
+    ts = np.arange(0.0, trajectory.duration, 1e-4)
+    q, _, _ = trajectory.sample_many(ts)
+    assert trajectory.position_extrema()[1][0] == pytest.approx(q[:, 0].max(), abs=1e-8)
+
+
 def test_bad_inputs_raise_trajectory_errors():
     limits = JointLimits.panda()
     with pytest.raises(TrajectoryError, match="goal q must have 7 entries"):

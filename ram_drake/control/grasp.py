@@ -46,9 +46,10 @@ FINGERTIP_Z = FINGER_PAD_LENGTH / 2  # the fingertips reach this far past the TC
 FINGER_LENGTH = 0.054  # along z_G, from the hand body's front face to the fingertip
 HAND_FRONT_Z = FINGERTIP_Z - FINGER_LENGTH  # the hand body's front face (the fingers' base)
 HAND_BODY_SIZE = (0.06, 0.20, 0.07)  # along x_G, y_G, z_G: the box behind the fingers
-# Everything the hand occupies lies within this distance of the TCP (with a 0.1 m approach sweep).
+MAX_APPROACH_DISTANCE = 0.1  # the longest approach sweep the collision check supports
+# Everything the hand occupies, swept along the longest approach, lies within this distance of the TCP.
 HAND_REACH = float(np.linalg.norm([HAND_BODY_SIZE[0] / 2, HAND_BODY_SIZE[1] / 2,
-                                   FINGER_LENGTH + HAND_BODY_SIZE[2] + 0.1]))
+                                   FINGER_LENGTH + HAND_BODY_SIZE[2] + MAX_APPROACH_DISTANCE]))
 PAD_COVERAGE_CELLS = 5  # the pad footprint is split into 5 x 5 cells to measure contact coverage
 
 
@@ -58,14 +59,16 @@ class GraspError(ValueError):
 
 @dataclass(frozen=True)
 class GraspSamplerConfig:
-    """Parameters of the antipodal sampler (lengths in metres)."""
+    """Parameters of both samplers (lengths in metres)."""
 
     num_seeds: int = 300  # seed points tried
-    num_rotations: int = 8  # approach directions tried about each closing axis
+    num_rotations: int = 8  # antipodal: approaches about the closing axis; enclosing: closing axes
     friction_coefficient: float = 0.7  # mu: the friction cone's half-angle is atan(mu)
     line_radius: float = 0.004  # how far from the seed's normal line the opposite contact may lie
     min_width: float = 0.003  # contacts closer than this are one surface, not two
-    closing_tolerance: float = 0.004  # points this far beyond a contact along y_G are still contact
+    # Points this far beyond a contact along y_G are still contact; enclosing grasps at most this much
+    # wider than their seed's narrowest are kept.
+    closing_tolerance: float = 0.004
     min_points_between_pads: int = 10  # fewer: nothing solid to hold
     max_collision_points: int = 0  # cloud points allowed inside the hand (noise allowance)
     approach_opening: float = HAND_OPENING_MAX  # finger separation while approaching
@@ -83,8 +86,9 @@ class GraspSamplerConfig:
         if not 0 < self.approach_opening <= HAND_OPENING_MAX:
             raise GraspError(f"approach_opening must be in (0, {HAND_OPENING_MAX}] m, "
                              f"got {self.approach_opening}")
-        if not 0 <= self.approach_distance <= 0.1:
-            raise GraspError(f"approach_distance must be in [0, 0.1] m, got {self.approach_distance}")
+        if not 0 <= self.approach_distance <= MAX_APPROACH_DISTANCE:
+            raise GraspError(f"approach_distance must be in [0, {MAX_APPROACH_DISTANCE}] m, "
+                             f"got {self.approach_distance}")
         if self.num_seeds < 1 or self.num_rotations < 1 or self.friction_coefficient <= 0:
             raise GraspError("num_seeds and num_rotations must be >= 1 and friction_coefficient > 0")
 
@@ -164,11 +168,6 @@ def _validated_cloud(cloud_W: np.ndarray,
     if not np.all(np.isfinite(norms) & (norms > 1e-9)):
         raise GraspError("normals_W has zero or non-finite normals; pass unit outward normals or None")
     return cloud_W, normals_W / norms[:, None]
-
-
-def _approach_directions(y_G: np.ndarray, preferred_W: np.ndarray, count: int) -> np.ndarray:
-    """`count` unit vectors perpendicular to y_G, evenly spaced, the first closest to preferred_W."""
-    return _directions_about(y_G, preferred_W, 2 * np.pi, count)
 
 
 def _directions_about(axis: np.ndarray, preferred: np.ndarray, span: float, count: int) -> np.ndarray:

@@ -251,7 +251,10 @@ def plan_joint_motion(
 
     Raises JointLimitError when the start lies outside [q_min, q_max], the goal outside the limits
     shrunk by the margin, or the planned motion's position extrema leave them (for example a start
-    moving fast towards a limit); TrajectoryError when ruckig rejects the input or cannot plan.
+    moving fast towards a limit); TrajectoryError when ruckig rejects the input or cannot plan, or
+    the start's velocity or acceleration exceeds the planning limits. A start that cannot avoid
+    passing dq_max (at the limit and still accelerating) is braked by ruckig at full jerk and
+    exceeds dq_max for its first milliseconds.
     """
     n = limits.num_joints
     q0 = _as_vector("start q", start.q, n)
