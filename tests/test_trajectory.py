@@ -120,6 +120,10 @@ def test_bad_inputs_raise_trajectory_errors():
         plan_joint_motion(JointState(Q_HOME, fast, np.zeros(7)), Q_HOME, limits)
     with pytest.raises(TrajectoryError, match="velocity_scale"):
         JointLimits.panda(velocity_scale=1.5)
+    with pytest.raises(TrajectoryError, match=r"q_min \+ 2 \* position_margin < q_max"):
+        JointLimits.panda(position_margin=1.6)  # joint 4 spans only 3.0 rad
+    with pytest.raises(TrajectoryError, match="dq_max must hold 7 finite values"):
+        JointLimits(Q_MIN, Q_MAX, DQ_MAX[:6], DQ_MAX, DQ_MAX)
 
 
 def test_waypoints_chain_into_one_continuous_trajectory():

@@ -68,6 +68,19 @@ class JointLimits:
     position_margin: float = 0.0  # rad
     joint_names: tuple[str, ...] = ARM_JOINT_NAMES
 
+    def __post_init__(self) -> None:
+        n = len(self.joint_names)
+        arrays = {"q_min": self.q_min, "q_max": self.q_max, "dq_max": self.dq_max, "ddq_max": self.ddq_max,
+                  "dddq_max": self.dddq_max}
+        for name, value in arrays.items():
+            if np.shape(value) != (n,) or not np.all(np.isfinite(value)):
+                raise TrajectoryError(f"{name} must hold {n} finite values (one per joint), got {value}")
+        if np.any(np.asarray(self.q_min) + 2 * self.position_margin >= self.q_max):
+            raise TrajectoryError("every joint needs q_min + 2 * position_margin < q_max")
+        for name in ("dq_max", "ddq_max", "dddq_max"):
+            if np.any(np.asarray(arrays[name]) <= 0):
+                raise TrajectoryError(f"{name} must be positive on every joint, got {arrays[name]}")
+
     @classmethod
     def panda(
         cls,
