@@ -98,6 +98,14 @@ def test_transfer_command_writes_result_json_and_figure(tmp_path, store_path, ca
     assert np.isclose(np.linalg.norm(result["direction_2d"]), 1.0)
     with Image.open(tmp_path / "out" / "transfer.png") as figure:
         assert figure.size == (2 * WIDTH, HEIGHT)
+    assert result["scores"]["geometric"] and not result["cross_task"]
+    status = cli.main(["transfer", "--rgb", str(tmp_path / "rgb.png"), "--instruction", "open the microwave",
+                       "--memory", str(store_path), "--no-geometric-retrieval", "--no-task-retrieval",
+                       "--out", str(tmp_path / "ablation")])
+    assert status == 0
+    ablation = json.loads((tmp_path / "ablation" / "result.json").read_text())
+    assert ablation["scores"]["geometric"] == [] and ablation["contact_3d"] is None
+    assert "whole image" in capsys.readouterr().err
 
 
 def test_transfer_command_errors_are_one_line(tmp_path, store_path, cached_backend, capsys):

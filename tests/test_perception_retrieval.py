@@ -107,6 +107,14 @@ def test_a_record_identical_to_the_target_has_the_lowest_imd(memory_store, index
     assert len(result.geometric) == len(memory_store)
 
 
+def test_with_the_default_backend_the_identical_record_has_the_lowest_imd(memory_store, default):
+    config = RetrievalConfig(use_task_retrieval=False, use_semantic_filter=False, silhouette_weight=0.0)
+    result, record = query(default, memory_store, 5, "open the microwave", config)
+    assert result.best.record_id == record.record_id
+    assert result.geometric[0][1] < 0.01  # fp16 cache rounding only
+    assert min(row[1] for row in result.geometric[1:]) > 0.1
+
+
 def test_stages_narrow_the_candidates_and_can_be_switched_off(memory_store, default):
     result, record = query(default, memory_store, 1, "please open the cabinet", RetrievalConfig())
     assert result.matched_tasks[0][0] == "open the cabinet" and not result.cross_task

@@ -5,13 +5,13 @@ import pytest
 from test_perception_support import PatchBackend, default_backend, textured_image
 
 from ram_drake.perception.errors import PerceptionError
-from ram_drake.perception.pipeline import transfer_grid_shape
 from ram_drake.perception.transfer import (
     TransferConfig,
     affordance_from_waypoints,
     fit_line_ransac,
     match_waypoints,
     transfer_affordance,
+    transfer_grid,
 )
 
 HEIGHT, WIDTH, BORDER = 120, 160, 32
@@ -34,7 +34,7 @@ def shifted_pair(dx: int, dy: int, seed: int = 1) -> tuple[np.ndarray, np.ndarra
 def transferred(backend, source, target, waypoints=WAYPOINTS, cell_px=2.0):
     full = np.ones((HEIGHT, WIDTH), dtype=bool)
     source_features = backend.encode(source).sample(waypoints)
-    grid = backend.encode(target).dense(full, transfer_grid_shape(full, cell_px, 160))
+    grid = transfer_grid(backend.encode(target), full, TransferConfig(cell_px=cell_px, max_cells=160))
     return match_waypoints(source_features, grid, full)[0]
 
 
@@ -70,6 +70,19 @@ def test_restricting_to_the_mask_keeps_matches_on_the_object():
     assert mask[uv[:, 1].astype(int), uv[:, 0].astype(int)].all()
 
 
+def test_without_the_mask_restriction_a_grown_box_finds_matches_off_the_object():
+    source, target = shifted_pair(4, 3)
+    mask = np.zeros((HEIGHT, WIDTH), dtype=bool)
+    mask[40:80, 50:90] = True  # the waypoints' matches reach past its right edge
+    backend = PatchBackend()
+    config = TransferConfig(restrict_to_mask=False, box_margin=0.5, cell_px=1.0, max_cells=160)
+    grid = transfer_grid(backend.encode(target), mask, config)
+    features = backend.encode(source).sample(WAYPOINTS)
+    affordance = transfer_affordance(features, grid, mask, np.random.default_rng(0), config)
+    np.testing.assert_allclose(affordance.waypoints_uv, WAYPOINTS + [4, 3], atol=2.0)
+    assert not mask[int(affordance.waypoints_uv[-1, 1]), int(affordance.waypoints_uv[-1, 0])]
+
+
 @pytest.mark.parametrize("direction", [(0.0, 1.0), (0.0, -1.0), (1.0, 0.0), (-1.0, 0.0), (0.6, -0.8)])
 def test_ransac_finds_lines_in_any_orientation_with_outliers(direction):
     rng = np.random.default_rng(3)
@@ -91,7 +104,7 @@ def test_vertical_and_horizontal_motion_give_the_right_direction_end_to_end():
     source, target = shifted_pair(5, -3)
     backend = PatchBackend()
     full = np.ones((HEIGHT, WIDTH), dtype=bool)
-    grid = backend.encode(target).dense(full, transfer_grid_shape(full, 1.0, 160))
+    grid = transfer_grid(backend.encode(target), full, TransferConfig(cell_px=1.0, max_cells=160))
     for direction in ([0.0, 1.0], [1.0, 0.0]):
         waypoints = np.array([60.0, 40.0]) + np.arange(8)[:, None] * 6.0 * np.array(direction)
         features = backend.encode(source).sample(waypoints)

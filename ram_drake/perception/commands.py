@@ -22,6 +22,15 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     transfer.add_argument("--mask", help="object mask PNG (nonzero = object); default: the whole image")
     transfer.add_argument("--backend", default="default", choices=BACKEND_NAMES)
     transfer.add_argument("--seed", type=int, default=0, help="RANSAC and KMeans seed")
+    ablations = transfer.add_argument_group("retrieval stages (the paper's ablations)")
+    ablations.add_argument("--no-task-retrieval", action="store_true", help="search every task's records")
+    ablations.add_argument("--no-semantic-filter", action="store_true")
+    ablations.add_argument("--no-geometric-retrieval", action="store_true",
+                           help="take the best semantic candidate")
+    ablations.add_argument("--cross-task", action="store_true",
+                           help="never use the instruction's own task, only similar ones")
+    ablations.add_argument("--silhouette-weight", type=float, default=1.0,
+                           help="weight of the silhouette overlap beside IMD (0: IMD alone)")
     transfer.add_argument("--out", required=True, help="output directory")
     transfer.set_defaults(handler=run_transfer)
 
@@ -96,7 +105,9 @@ def run_transfer(args: argparse.Namespace) -> None:
     from ram_drake.geometry import load_depth_image
     from ram_drake.memory.store import MemoryStore
     from ram_drake.perception.features import make_backend
+    from ram_drake.perception.memory_features import stderr_progress
     from ram_drake.perception.pipeline import RamPerception
+    from ram_drake.perception.retrieval import RetrievalConfig
     from ram_drake.perception.visualization import transfer_figure
 
     rgb = read_rgb(args.rgb)
@@ -119,7 +130,12 @@ def run_transfer(args: argparse.Namespace) -> None:
         print("ram-drake transfer: no --mask given: the whole image is treated as the object",
               file=sys.stderr)
     store = MemoryStore.open(args.memory)
-    perception = RamPerception(store, make_backend(args.backend), seed=args.seed)
+    retrieval_config = RetrievalConfig(use_task_retrieval=not args.no_task_retrieval,
+                                       use_semantic_filter=not args.no_semantic_filter,
+                                       use_geometric_retrieval=not args.no_geometric_retrieval,
+                                       cross_task=args.cross_task, silhouette_weight=args.silhouette_weight)
+    perception = RamPerception(store, make_backend(args.backend), retrieval=retrieval_config, seed=args.seed,
+                               progress=stderr_progress)
     result = perception(rgb, depth, intrinsics, args.instruction, mask)
 
     out = Path(args.out)

@@ -17,7 +17,7 @@ from ram_drake.perception.features.base import FeatureBackend, check_image, chec
 from ram_drake.perception.lifting import Affordance3D, LiftingConfig, lift_affordance
 from ram_drake.perception.memory_features import IMD_GRID, MemoryFeatures, ensure_memory_features
 from ram_drake.perception.retrieval import RetrievalConfig, RetrievalResult, retrieve
-from ram_drake.perception.transfer import Affordance2D, TransferConfig, transfer_affordance
+from ram_drake.perception.transfer import Affordance2D, TransferConfig, transfer_affordance, transfer_grid
 
 STAGES = ("encode", "retrieval", "transfer", "lifting")
 
@@ -30,29 +30,18 @@ class PerceptionResult:
     stage_ms: dict[str, float] = field(default_factory=dict)
 
 
-def transfer_grid_shape(mask: np.ndarray, cell_px: float, max_cells: int) -> tuple[int, int]:
-    """Grid (rows, cols) with cells of about cell_px pixels over the mask's box, at most max_cells a side."""
-    v, u = np.nonzero(mask)
-    rows = int(np.clip(np.ceil((v.max() - v.min() + 1) / cell_px), 1, max_cells))
-    cols = int(np.clip(np.ceil((u.max() - u.min() + 1) / cell_px), 1, max_cells))
-    return rows, cols
-
-
 class RamPerception:
     """The RAM perception stack over one memory store and one feature backend."""
 
     def __init__(self, store, backend: FeatureBackend, retrieval: RetrievalConfig | None = None,
                  transfer: TransferConfig | None = None, lifting: LiftingConfig | None = None,
-                 transfer_cell_px: float = 4.0, transfer_max_cells: int = 96, seed: int = 0,
-                 progress=None):
+                 seed: int = 0, progress=None):
         """store: a MemoryStore. Missing feature caches are computed here (progress(done, total))."""
         self.store = store
         self.backend = backend
         self.retrieval_config = retrieval or RetrievalConfig()
         self.transfer_config = transfer or TransferConfig()
         self.lifting_config = lifting or LiftingConfig()
-        self.transfer_cell_px = transfer_cell_px
-        self.transfer_max_cells = transfer_max_cells
         self.seed = seed
         ensure_memory_features(store, backend, progress=progress)
         self.memory = MemoryFeatures(store, backend)
@@ -81,8 +70,7 @@ class RamPerception:
         stage_ms["retrieval"] = 1e3 * (time.perf_counter() - start)
 
         start = time.perf_counter()
-        fine_shape = transfer_grid_shape(mask, self.transfer_cell_px, self.transfer_max_cells)
-        fine_grid = encoded.dense(mask, fine_shape)
+        fine_grid = transfer_grid(encoded, mask, self.transfer_config)
         source_features = self.memory.dense(retrieval.best.record_id)["waypoint_features"]
         rng = np.random.default_rng(self.seed)
         affordance_2d = transfer_affordance(source_features, fine_grid, mask, rng, self.transfer_config)

@@ -18,7 +18,7 @@ import torch
 from torch.nn import functional
 
 from ram_drake.perception.errors import PerceptionError
-from ram_drake.perception.features.base import DenseFeatures
+from ram_drake.perception.features.base import DenseFeatures, EncodedImage, mask_box
 
 
 @dataclass(frozen=True)
@@ -37,9 +37,21 @@ class Affordance2D:
 @dataclass(frozen=True)
 class TransferConfig:
     restrict_to_mask: bool = True  # match only pixels on the target's object mask
+    box_margin: float = 0.0  # grow the target grid's box by this fraction (useful without the mask)
+    cell_px: float = 4.0  # target grid cell size, pixels (half the default backend's finest stride)
+    max_cells: int = 96  # at most this many cells a side
     ransac_threshold_px: float = 5.0  # inlier distance to the line
     ransac_min_samples: int = 2  # points per hypothesis (2 = a minimal line)
     ransac_trials: int = 1000
+
+
+def transfer_grid(encoded: EncodedImage, mask: np.ndarray, config: TransferConfig = TransferConfig()
+                  ) -> DenseFeatures:
+    """The target's dense features for transfer: cells of about config.cell_px over the mask's box."""
+    u_min, v_min, u_max, v_max = mask_box(mask, config.box_margin)
+    rows = int(np.clip(np.ceil((v_max - v_min) / config.cell_px), 1, config.max_cells))
+    cols = int(np.clip(np.ceil((u_max - u_min) / config.cell_px), 1, config.max_cells))
+    return encoded.dense(mask, (rows, cols), config.box_margin)
 
 
 def match_waypoints(source_features: np.ndarray, target: DenseFeatures,
