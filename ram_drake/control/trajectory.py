@@ -250,7 +250,7 @@ def _check_within_rate(what: str, values: np.ndarray, bound: np.ndarray, unit: s
         i = int(np.argmax(over))
         raise TrajectoryError(
             f"{what} of {limits.joint_names[i]} is {values[i]:.4f} {unit}, beyond the planning limit "
-            f"{bound[i]:.4f} {unit}; start from a slower state or raise the limit scale factors"
+            f"{bound[i]:.4f} {unit}; lower it or raise the limit scale factors"
         )
 
 
