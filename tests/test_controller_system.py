@@ -4,20 +4,18 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from pydrake.common.value import AbstractValue
-from pydrake.systems.analysis import Simulator
-from pydrake.systems.framework import DiagramBuilder
-from pydrake.systems.primitives import ConstantValueSource, ConstantVectorSource, VectorLogSink
 
 from ram_drake import panda
 from ram_drake.control.ik import tcp_pose
 from ram_drake.station.scenario import load_scenario
-from ram_drake.station.station import MakeArmControllerPlant, MakeStation
-from ram_drake.systems.controller import ControllerConfig, ImpedanceController, ImpedanceSetpoint
+from ram_drake.station.station import MakeArmControllerPlant
+from ram_drake.systems.controller import ControllerConfig, ImpedanceSetpoint
+from ram_drake.systems.step_response import Response, simulate_response
 
 SCENARIO = load_scenario(
     Path(__file__).resolve().parents[1] / "diagrams" / "default.yaml", "Default", "{cameras: {}}"
 )
+PERIOD = ControllerConfig().control_period
 
 
 @pytest.fixture(scope="module")
@@ -25,75 +23,64 @@ def controller_plant():
     return MakeArmControllerPlant(SCENARIO)
 
 
-def simulate(controller_plant, setpoint: ImpedanceSetpoint | None, duration: float, config=None):
-    builder = DiagramBuilder()
-    station = builder.AddNamedSystem("station", MakeStation(SCENARIO))
-    controller = builder.AddNamedSystem("controller", ImpedanceController(controller_plant, config))
-    if setpoint is not None:
-        source = builder.AddSystem(ConstantValueSource(AbstractValue.Make(setpoint)))
-        builder.Connect(source.get_output_port(), controller.GetInputPort("setpoint"))
-    builder.Connect(station.GetOutputPort("panda.state_estimated"), controller.GetInputPort("panda.state_estimated"))
-    builder.Connect(controller.GetOutputPort("panda.torque_commanded"), station.GetInputPort("panda.torque_commanded"))
-    for port, value in (("hand.position_commanded", [0.08]), ("hand.force_limit", [20.0])):
-        source = builder.AddSystem(ConstantVectorSource(value))
-        builder.Connect(source.get_output_port(), station.GetInputPort(port))
-    period = controller.config.control_period
-    state_log = builder.AddSystem(VectorLogSink(14, publish_period=period))
-    torque_log = builder.AddSystem(VectorLogSink(7, publish_period=period))
-    builder.Connect(station.GetOutputPort("panda.state_estimated"), state_log.get_input_port())
-    builder.Connect(controller.GetOutputPort("panda.torque_commanded"), torque_log.get_input_port())
-    diagram = builder.Build()
-    simulator = Simulator(diagram)
-    simulator.AdvanceTo(duration)
-    context = simulator.get_context()
-    return state_log.FindLog(context), torque_log.FindLog(context)
-
-
-def assert_within_torque_limits(torque_log, period):
-    tau = torque_log.data()
-    assert np.all(np.abs(tau) <= panda.TAU_MAX[:, None] + 1e-9)
-    rates = np.abs(np.diff(tau, axis=1)) / period
-    assert rates.max() <= panda.DTAU_MAX * (1 + 1e-9)
+def assert_within_torque_limits(response: Response) -> None:
+    assert np.all(np.abs(response.torque) <= panda.TAU_MAX[:, None] + 1e-9)
+    assert response.max_torque_rate() <= panda.DTAU_MAX * (1 + 1e-9)
 
 
 def test_joint_step_settles_without_overshoot(controller_plant):
     step = np.array([0.2, 0.15, -0.1, 0.15, 0.2, -0.15, 0.3])
     q_goal = panda.Q_HOME + step
-    states, torques = simulate(controller_plant, ImpedanceSetpoint("joint", q_goal), 2.5)
-    q = states.data()[:7]
-    progress = (q - panda.Q_HOME[:, None]) / step[:, None]
+    response = simulate_response(
+        SCENARIO, ImpedanceSetpoint("joint", q_goal), 2.5, controller_plant=controller_plant
+    )
+    progress = (response.q - panda.Q_HOME[:, None]) / step[:, None]
     assert progress.max() <= 1.05
-    assert np.abs(q[:, -1] - q_goal).max() < 0.01
-    assert_within_torque_limits(torques, ControllerConfig().control_period)
+    assert np.abs(response.q[:, -1] - q_goal).max() < 0.01
+    assert_within_torque_limits(response)
 
 
 @pytest.mark.parametrize("axis", [0, 2])
 def test_cartesian_step_settles_without_overshoot(controller_plant, axis):
-    X_goal = tcp_pose(controller_plant, panda.Q_HOME)
+    X_start = tcp_pose(controller_plant, panda.Q_HOME)
+    X_goal = X_start.copy()
     X_goal[axis, 3] += 0.05
     setpoint = ImpedanceSetpoint("cartesian", panda.Q_HOME, X_WG_desired=X_goal)
-    states, torques = simulate(controller_plant, setpoint, 2.5)
-    positions = np.array([tcp_pose(controller_plant, q)[:3, 3] for q in states.data()[:7].T[::5]])
-    progress = (positions[:, axis] - positions[0, axis]) / 0.05
-    assert progress.max() <= 1.05
-    assert np.linalg.norm(positions[-1] - X_goal[:3, 3]) < 0.005
-    assert_within_torque_limits(torques, ControllerConfig().control_period)
+    response = simulate_response(SCENARIO, setpoint, 2.5, controller_plant=controller_plant)
+    assert response.overshoot(X_start[:3, 3], X_goal[:3, 3]) <= 0.05
+    assert response.settling_time(X_start[:3, 3], X_goal[:3, 3]) < 1.5
+    assert np.linalg.norm(response.p_WG[-1] - X_goal[:3, 3]) < 0.005
+    assert_within_torque_limits(response)
 
 
 def test_far_setpoint_saturates_at_tau_max_and_the_rate_limit(controller_plant):
     q_goal = panda.Q_HOME.copy()
     q_goal[0] += 1.5  # 600 Nm/rad x 1.5 rad: far beyond joint 1's 87 Nm
-    states, torques = simulate(controller_plant, ImpedanceSetpoint("joint", q_goal), 0.3)
-    tau = torques.data()
-    assert tau[0].max() == pytest.approx(panda.TAU_MAX[0])
-    assert_within_torque_limits(torques, ControllerConfig().control_period)
+    response = simulate_response(
+        SCENARIO, ImpedanceSetpoint("joint", q_goal), 0.3, controller_plant=controller_plant
+    )
+    assert response.torque[0].max() == pytest.approx(panda.TAU_MAX[0])
+    assert_within_torque_limits(response)
     # Reaching 87 Nm from 0 at 1000 Nm/s takes at least 87 ms.
-    first = torques.sample_times()[np.argmax(tau[0] >= panda.TAU_MAX[0] - 1e-9)]
+    first = response.times[np.argmax(response.torque[0] >= panda.TAU_MAX[0] - 1e-9)]
     assert first >= 0.087 - 1e-9
+
+
+def test_disturbance_is_rejected_back_to_the_setpoint(controller_plant):
+    X_home = tcp_pose(controller_plant, panda.Q_HOME)
+    kick = np.array([0.5, -0.4, 0.3, 0.5, 0.0, 0.0, 0.0])  # rad/s
+    setpoint = ImpedanceSetpoint("cartesian", panda.Q_HOME, X_WG_desired=X_home)
+    response = simulate_response(
+        SCENARIO, setpoint, 2.0, initial_velocity=kick, controller_plant=controller_plant
+    )
+    excursion = np.linalg.norm(response.p_WG - X_home[:3, 3], axis=1)
+    assert excursion.max() > 0.01  # the kick really moved the hand
+    assert excursion[-1] < 0.003
+    assert_within_torque_limits(response)
 
 
 def test_without_a_setpoint_it_only_damps(controller_plant):
     # An unconnected setpoint means "stay where you are": no pull anywhere, damping only.
-    states, torques = simulate(controller_plant, None, 1.0)
-    assert np.abs(torques.data()).max() < 0.5
-    assert np.abs(states.data()[:7, -1] - panda.Q_HOME).max() < 1e-3
+    response = simulate_response(SCENARIO, None, 1.0, controller_plant=controller_plant)
+    assert np.abs(response.torque).max() < 0.5
+    assert np.abs(response.q[:, -1] - panda.Q_HOME).max() < 1e-3

@@ -155,3 +155,20 @@ def test_library_opens_no_socket_without_meshcat_or_lcm():
     )
     assert result.returncode == 0, result.stderr
     assert result.stdout.strip().splitlines()[-1] == "0"
+
+
+def test_grasp_state_reports_empty_when_closing_on_nothing(station):
+    context = fixed_context(station, width=0.0)
+    Simulator(station, context).AdvanceTo(0.6)
+    width, _ = station.GetOutputPort("hand.state_measured").Eval(context)
+    assert width < 0.002
+    assert station.GetOutputPort("hand.grasp_state").Eval(context)[0] == 0.0
+
+
+def test_is_holding_needs_blocked_stopped_fingers():
+    from ram_drake.station.hand_sim_driver import is_holding
+
+    assert is_holding(width=0.02, width_rate=0.0, width_commanded=0.0)  # stopped on a 2 cm object
+    assert not is_holding(width=0.02, width_rate=-0.05, width_commanded=0.0)  # still closing
+    assert not is_holding(width=0.0005, width_rate=0.0, width_commanded=0.0)  # closed on nothing
+    assert not is_holding(width=0.08, width_rate=0.0, width_commanded=0.08)  # open, as commanded
