@@ -11,7 +11,7 @@ from ram_drake.perception.transfer import (
     fit_line_ransac,
     match_waypoints,
     transfer_affordance,
-    transfer_grid,
+    transfer_box,
 )
 
 HEIGHT, WIDTH, BORDER = 120, 160, 32
@@ -31,17 +31,16 @@ def shifted_pair(dx: int, dy: int, seed: int = 1) -> tuple[np.ndarray, np.ndarra
     return source, target
 
 
-def transferred(backend, source, target, waypoints=WAYPOINTS, cell_px=2.0):
+def transferred(backend, source, target, waypoints=WAYPOINTS):
     full = np.ones((HEIGHT, WIDTH), dtype=bool)
     source_features = backend.encode(source).sample(waypoints)
-    grid = transfer_grid(backend.encode(target), full, TransferConfig(cell_px=cell_px, max_cells=160))
-    return match_waypoints(source_features, grid, full)[0]
+    return match_waypoints(source_features, backend.encode(target), transfer_box(full), full)[0]
 
 
 @pytest.mark.parametrize("shift", [(7, 4), (-9, 5), (12, -6), (0, 0)])
 def test_patch_backend_transfers_every_waypoint_by_the_shift(shift):
     source, target = shifted_pair(*shift)
-    uv = transferred(PatchBackend(), source, target, cell_px=1.0)  # cells centred on pixels
+    uv = transferred(PatchBackend(), source, target)
     np.testing.assert_allclose(uv, WAYPOINTS + shift, atol=2.0)
 
 
@@ -65,8 +64,8 @@ def test_restricting_to_the_mask_keeps_matches_on_the_object():
     mask = np.zeros((HEIGHT, WIDTH), dtype=bool)
     mask[60:100, 100:150] = True  # the waypoints' true matches lie off this mask
     backend = PatchBackend()
-    grid = backend.encode(target).dense(mask, 32)
-    uv, _ = match_waypoints(backend.encode(source).sample(WAYPOINTS), grid, mask)
+    features = backend.encode(source).sample(WAYPOINTS)
+    uv, _ = match_waypoints(features, backend.encode(target), transfer_box(mask), mask)
     assert mask[uv[:, 1].astype(int), uv[:, 0].astype(int)].all()
 
 
@@ -75,10 +74,9 @@ def test_without_the_mask_restriction_a_grown_box_finds_matches_off_the_object()
     mask = np.zeros((HEIGHT, WIDTH), dtype=bool)
     mask[40:80, 50:90] = True  # the waypoints' matches reach past its right edge
     backend = PatchBackend()
-    config = TransferConfig(restrict_to_mask=False, box_margin=0.5, cell_px=1.0, max_cells=160)
-    grid = transfer_grid(backend.encode(target), mask, config)
+    config = TransferConfig(restrict_to_mask=False, box_margin=0.5)
     features = backend.encode(source).sample(WAYPOINTS)
-    affordance = transfer_affordance(features, grid, mask, np.random.default_rng(0), config)
+    affordance = transfer_affordance(features, backend.encode(target), mask, np.random.default_rng(0), config)
     np.testing.assert_allclose(affordance.waypoints_uv, WAYPOINTS + [4, 3], atol=2.0)
     assert not mask[int(affordance.waypoints_uv[-1, 1]), int(affordance.waypoints_uv[-1, 0])]
 
@@ -104,11 +102,11 @@ def test_vertical_and_horizontal_motion_give_the_right_direction_end_to_end():
     source, target = shifted_pair(5, -3)
     backend = PatchBackend()
     full = np.ones((HEIGHT, WIDTH), dtype=bool)
-    grid = transfer_grid(backend.encode(target), full, TransferConfig(cell_px=1.0, max_cells=160))
+    encoded = backend.encode(target)
     for direction in ([0.0, 1.0], [1.0, 0.0]):
         waypoints = np.array([60.0, 40.0]) + np.arange(8)[:, None] * 6.0 * np.array(direction)
         features = backend.encode(source).sample(waypoints)
-        affordance = transfer_affordance(features, grid, full, np.random.default_rng(0), TransferConfig())
+        affordance = transfer_affordance(features, encoded, full, np.random.default_rng(0), TransferConfig())
         np.testing.assert_allclose(affordance.direction_uv, direction, atol=0.05)
         np.testing.assert_allclose(affordance.contact_uv, waypoints[0] + [5, -3], atol=2.0)
 
@@ -118,6 +116,10 @@ def test_degenerate_inputs_raise_typed_errors():
         fit_line_ransac(np.full((5, 2), 3.0), np.random.default_rng(0))
     with pytest.raises(PerceptionError, match="at least 2"):
         fit_line_ransac(np.zeros((1, 2)), np.random.default_rng(0))
-    grid = PatchBackend().encode(textured_image(40, 40, 0)).dense(None, 8)
+    encoded = PatchBackend().encode(textured_image(40, 40, 0))
     with pytest.raises(PerceptionError, match="channels"):
-        match_waypoints(np.zeros((3, 7)), grid)
+        match_waypoints(np.zeros((3, 7)), encoded, (-0.5, -0.5, 39.5, 39.5))
+    mask = np.zeros((40, 40), dtype=bool)
+    mask[0, 0] = True
+    with pytest.raises(PerceptionError, match="no pixel inside"):
+        match_waypoints(np.zeros((3, 75)), encoded, (10.5, 10.5, 20.5, 20.5), mask)

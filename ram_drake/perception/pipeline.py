@@ -17,7 +17,7 @@ from ram_drake.perception.features.base import FeatureBackend, check_image, chec
 from ram_drake.perception.lifting import Affordance3D, LiftingConfig, lift_affordance
 from ram_drake.perception.memory_features import IMD_GRID, MemoryFeatures, ensure_memory_features
 from ram_drake.perception.retrieval import RetrievalConfig, RetrievalResult, retrieve
-from ram_drake.perception.transfer import Affordance2D, TransferConfig, transfer_affordance, transfer_grid
+from ram_drake.perception.transfer import Affordance2D, TransferConfig, transfer_affordance
 
 STAGES = ("encode", "retrieval", "transfer", "lifting")
 
@@ -70,10 +70,9 @@ class RamPerception:
         stage_ms["retrieval"] = 1e3 * (time.perf_counter() - start)
 
         start = time.perf_counter()
-        fine_grid = transfer_grid(encoded, mask, self.transfer_config)
         source_features = self.memory.dense(retrieval.best.record_id)["waypoint_features"]
         rng = np.random.default_rng(self.seed)
-        affordance_2d = transfer_affordance(source_features, fine_grid, mask, rng, self.transfer_config)
+        affordance_2d = transfer_affordance(source_features, encoded, mask, rng, self.transfer_config)
         stage_ms["transfer"] = 1e3 * (time.perf_counter() - start)
 
         affordance_3d = None

@@ -1,9 +1,10 @@
 """2D affordance transfer: dense correspondence of the source waypoints, then a robust line fit.
 
 For each source waypoint (a feature vector, sampled from the memory record's image), the cosine
-similarity to every cell of the target's dense feature grid is scored at grid resolution, the score map
-is bilinearly upsampled to pixels (REFERENCE section 4: as accurate as scoring every pixel, ~100x
-cheaper), optionally restricted to the target's object mask, and its arg-max is the transferred point.
+similarity to the target's features is scored at each feature map's own resolution and bilinearly
+upsampled to every pixel of the object's box (REFERENCE section 4: as accurate as sampling every
+pixel, ~100x cheaper), optionally restricted to the target's object mask; its arg-max is the
+transferred point.
 A RANSAC line fit (total least squares, any orientation) removes outliers: the contact is the first
 transferred waypoint and the direction is the line's, oriented along the waypoint order.
 Pixels are (u, v), u right, v down.
@@ -14,11 +15,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-import torch
-from torch.nn import functional
 
 from ram_drake.perception.errors import PerceptionError
-from ram_drake.perception.features.base import DenseFeatures, EncodedImage, mask_box
+from ram_drake.perception.features.base import EncodedImage, mask_box
 
 
 @dataclass(frozen=True)
@@ -37,61 +36,75 @@ class Affordance2D:
 @dataclass(frozen=True)
 class TransferConfig:
     restrict_to_mask: bool = True  # match only pixels on the target's object mask
-    box_margin: float = 0.0  # grow the target grid's box by this fraction (useful without the mask)
-    cell_px: float = 4.0  # target grid cell size, pixels (half the default backend's finest stride)
-    max_cells: int = 96  # at most this many cells a side
+    box_margin: float = 0.0  # grow the searched box around the mask by this fraction (without the mask)
+    refine_radius_px: int = 8  # refine each match with full hypercolumns this close to it (0: off)
     ransac_threshold_px: float = 5.0  # inlier distance to the line
     ransac_min_samples: int = 2  # points per hypothesis (2 = a minimal line)
     ransac_trials: int = 1000
 
 
-def transfer_grid(encoded: EncodedImage, mask: np.ndarray, config: TransferConfig = TransferConfig()
-                  ) -> DenseFeatures:
-    """The target's dense features for transfer: cells of about config.cell_px over the mask's box."""
-    u_min, v_min, u_max, v_max = mask_box(mask, config.box_margin)
-    rows = int(np.clip(np.ceil((v_max - v_min) / config.cell_px), 1, config.max_cells))
-    cols = int(np.clip(np.ceil((u_max - u_min) / config.cell_px), 1, config.max_cells))
-    return encoded.dense(mask, (rows, cols), config.box_margin)
+def transfer_box(mask: np.ndarray, config: TransferConfig = TransferConfig()
+                 ) -> tuple[float, float, float, float]:
+    """The target pixels searched for matches: the mask's box grown by config.box_margin."""
+    return mask_box(mask, config.box_margin)
 
 
-def match_waypoints(source_features: np.ndarray, target: DenseFeatures,
-                    target_mask: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """Nearest neighbour (cosine) of each source feature (K, C) among the target's pixels.
+def match_waypoints(source_features: np.ndarray, target: EncodedImage, box: tuple[float, float, float, float],
+                    target_mask: np.ndarray | None = None, refine_radius_px: int = 8
+                    ) -> tuple[np.ndarray, np.ndarray]:
+    """Nearest neighbour (cosine) of each source feature (K, C) among the target's pixels in box.
 
-    target_mask: (H, W) bool; when given, only pixels on it are candidates.
+    box: (u_min, v_min, u_max, v_max) pixel edges; target_mask: (H, W) bool, when given only pixels
+    on it are candidates. Coarse: level-resolution scores upsampled to every pixel (interpolated
+    cosines blur the peak by up to a stride). Fine: full hypercolumns sampled at every pixel within
+    refine_radius_px of the coarse pick (0: no refinement).
     Returns (uv (K, 2) pixels, similarity (K,)).
     """
-    source = np.asarray(source_features, dtype=np.float32)
-    if source.ndim != 2 or source.shape[1] != target.features.shape[2]:
-        raise PerceptionError(
-            f"source features are {source.shape} but the target has {target.features.shape[2]} channels: "
-            "both must come from the same backend and settings"
-        )
-    rows, cols, channels = target.features.shape
-    flat = np.ascontiguousarray(target.features.reshape(-1, channels))
-    cells = functional.normalize(torch.from_numpy(flat), dim=1)
-    queries = functional.normalize(torch.from_numpy(source), dim=1)
-    scores = (queries @ cells.T).reshape(-1, 1, rows, cols)  # (K, 1, rows, cols)
-
-    # Every whole pixel inside the grid's box, and its continuous cell coordinates.
-    u_min, v_min, u_max, v_max = target.box
+    u_min, v_min, u_max, v_max = box
     u = np.arange(int(np.ceil(u_min)), int(np.floor(u_max)) + 1)
     v = np.arange(int(np.ceil(v_min)), int(np.floor(v_max)) + 1)
-    uu, vv = np.meshgrid(u, v)
-    gx = 2.0 * (uu - u_min) / (u_max - u_min) - 1.0  # align_corners=False: -1 and 1 are the box edges
-    gy = 2.0 * (vv - v_min) / (v_max - v_min) - 1.0
-    grid = torch.from_numpy(np.stack([gx, gy], axis=-1).astype(np.float32))[None]
-    upsampled = functional.grid_sample(scores, grid.expand(len(source), -1, -1, -1), mode="bilinear",
-                              padding_mode="border", align_corners=False)[:, 0]  # (K, Hp, Wp)
+    uu, vv = (grid.reshape(-1) for grid in np.meshgrid(u, v))
     if target_mask is not None:
-        on_object = torch.from_numpy(np.asarray(target_mask, dtype=bool)[vv, uu])
-        if not bool(on_object.any()):
-            raise PerceptionError("target mask has no pixel inside the feature grid's box")
-        upsampled = upsampled.masked_fill(~on_object, -np.inf)
-    best = upsampled.reshape(len(source), -1).max(dim=1)
-    flat = best.indices.numpy()
-    uv = np.stack([uu.reshape(-1)[flat], vv.reshape(-1)[flat]], axis=1).astype(float)
-    return uv, best.values.numpy().astype(float)
+        on_object = np.asarray(target_mask, dtype=bool)[vv, uu]
+        if not on_object.any():
+            raise PerceptionError("target mask has no pixel inside the search box")
+        uu, vv = uu[on_object], vv[on_object]
+    scores = target.similarity(source_features, np.stack([uu, vv], axis=1))  # (K, N)
+    best = scores.max(dim=1)
+    index = best.indices.numpy()
+    uv = np.stack([uu[index], vv[index]], axis=1).astype(float)
+    similarity = best.values.numpy().astype(float)
+    if refine_radius_px > 0:
+        candidates = np.zeros(target.image_shape, dtype=bool)
+        candidates[vv, uu] = True
+        uv, similarity = refine_matches(source_features, target, uv, candidates, refine_radius_px)
+    return uv, similarity
+
+
+def refine_matches(source_features: np.ndarray, target: EncodedImage, coarse_uv: np.ndarray,
+                   candidates: np.ndarray, radius_px: int) -> tuple[np.ndarray, np.ndarray]:
+    """Best candidate pixel (candidates: (H, W) bool) within radius_px of each coarse match (K, 2),
+    by full hypercolumn cosine."""
+    steps = np.arange(-radius_px, radius_px + 1)
+    offsets = np.stack(np.meshgrid(steps, steps), axis=-1).reshape(-1, 2)
+    offsets = offsets[np.hypot(offsets[:, 0], offsets[:, 1]) <= radius_px]
+    height, width = candidates.shape
+    windows = []
+    for uv in coarse_uv.astype(int):
+        window = uv + offsets
+        inside = (window[:, 0] >= 0) & (window[:, 0] < width) & (window[:, 1] >= 0) & (window[:, 1] < height)
+        window = window[inside]
+        windows.append(window[candidates[window[:, 1], window[:, 0]]].astype(float))
+    queries = source_features / np.linalg.norm(source_features, axis=1, keepdims=True)
+    features = target.sample(np.concatenate(windows))
+    features /= np.linalg.norm(features, axis=1, keepdims=True)
+    refined, similarity, start = [], [], 0
+    for query, window in zip(queries, windows, strict=True):
+        scores = features[start:start + len(window)] @ query
+        start += len(window)
+        refined.append(window[int(np.argmax(scores))])
+        similarity.append(float(scores.max()))
+    return np.array(refined), np.array(similarity)
 
 
 def total_least_squares_line(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -151,9 +164,11 @@ def affordance_from_waypoints(waypoints_uv: np.ndarray, similarity: np.ndarray, 
                         inlier_count=count, inlier_ratio=count / len(waypoints_uv))
 
 
-def transfer_affordance(source_features: np.ndarray, target: DenseFeatures, target_mask: np.ndarray | None,
+def transfer_affordance(source_features: np.ndarray, target: EncodedImage, target_mask: np.ndarray,
                         rng: np.random.Generator, config: TransferConfig = TransferConfig()) -> Affordance2D:
-    """Transfer a record's waypoints (their features, (K, C), in order; row 0 is the contact)."""
+    """Transfer a record's waypoints (their features (K, C), in order; row 0 is the contact) onto an
+    encoded target with object mask target_mask (H, W) bool."""
     candidates_mask = target_mask if config.restrict_to_mask else None
-    uv, similarity = match_waypoints(source_features, target, candidates_mask)
+    uv, similarity = match_waypoints(source_features, target, transfer_box(target_mask, config),
+                                     candidates_mask, config.refine_radius_px)
     return affordance_from_waypoints(uv, similarity, rng, config)

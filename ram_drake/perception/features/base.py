@@ -163,6 +163,29 @@ class EncodedImage:
         parts = [functional.normalize(level.sample(uv), dim=1) for level in self.levels]
         return torch.cat(parts, dim=1).numpy()
 
+    def similarity(self, queries: np.ndarray, uv: np.ndarray) -> torch.Tensor:
+        """Cosine similarity (K, N) of query hypercolumns (K, C) with this image's at pixels uv (N, 2).
+
+        Scored at each level's own resolution, then bilinearly upsampled to the pixels: the mean over
+        levels of per-level cosines, which is the hypercolumn cosine since its levels are unit vectors
+        (REFERENCE section 4: as accurate as sampling every pixel, at a fraction of the cost).
+        """
+        queries = torch.as_tensor(np.asarray(queries, dtype=np.float32))
+        if queries.ndim != 2 or queries.shape[1] != self.channels:
+            raise PerceptionError(
+                f"query features are {tuple(queries.shape)} but this image has {self.channels} channels: "
+                "both must come from the same backend and settings"
+            )
+        total = torch.zeros(len(queries), len(uv))
+        start = 0
+        for level in self.levels:
+            channels = level.values.shape[0]
+            q = functional.normalize(queries[:, start:start + channels], dim=1)
+            start += channels
+            maps = torch.einsum("kc,chw->khw", q, functional.normalize(level.values, dim=0))
+            total += FeatureLevel(level.name, maps, level.stride, level.stride_uv).sample(uv).T
+        return total / len(self.levels)
+
     def dense(self, mask: np.ndarray | None, grid: int | tuple[int, int] = 32,
               margin: float = 0.0) -> DenseFeatures:
         """Features on a grid (rows, cols) of cells over the mask's box (grown by margin)."""
