@@ -50,12 +50,17 @@ def test_default_backend_runs_offline_with_the_documented_shapes(default, image)
     assert probabilities.shape == (1000,) and np.isclose(probabilities.sum(), 1.0, atol=1e-5)
 
 
-def test_default_backend_settings_key_names_its_settings(default):
-    assert default.settings_key.startswith("default-")
-    assert default.settings_key == default_backend().settings_key
-    other = type(default).__new__(type(default))
-    other.settings = {**default.settings, "max_side": 320}
-    assert other.settings_key != default.settings_key
+def test_bfloat16_autocast_keeps_the_features(default, image):
+    from ram_drake.perception.features.default import DefaultBackend
+
+    fast = DefaultBackend(bfloat16=True, text_encoder=default.text)
+    # Cache namespaces: the backend name and a hash of its settings, so bf16 and fp32 caches never mix.
+    assert default.settings_key.startswith("default-") and fast.settings_key.startswith("default-")
+    assert fast.settings_key != default.settings_key
+    exact = default.encode(image).dense(MASK, 16).features.reshape(-1, 1752)
+    approx = fast.encode(image).dense(MASK, 16).features.reshape(-1, 1752)
+    cosine = np.sum(exact * approx, axis=1) / np.linalg.norm(exact, axis=1) / np.linalg.norm(approx, axis=1)
+    assert approx.dtype == np.float32 and cosine.mean() > 0.99
 
 
 def test_conse_score_ranks_the_predicted_class_name_first(default):
@@ -66,6 +71,8 @@ def test_conse_score_ranks_the_predicted_class_name_first(default):
     scores = {text: default.score_semantic(probabilities, text) for text in ("microwave", "banana", "dog")}
     assert scores["microwave"] > 0.8 and scores["microwave"] > scores["banana"] + 0.3
     assert scores["microwave"] > scores["dog"] + 0.3
+    batch = default.score_semantic_many(np.stack([probabilities, np.roll(probabilities, 7)]), "microwave")
+    assert batch[0] == pytest.approx(scores["microwave"], abs=1e-6) and batch[1] < batch[0]
 
 
 def test_unknown_backend_name_is_a_typed_error():

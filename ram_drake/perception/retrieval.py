@@ -171,8 +171,7 @@ def retrieve(backend: FeatureBackend, memory: MemoryFeatures, instruction: str,
 
     embeddings = memory.global_embeddings[positions]
     image_similarity = embeddings @ np.asarray(target_embedding, dtype=np.float32)
-    text_score = np.array([backend.score_semantic(memory.semantic_vectors[i], parsed.object_name)
-                           for i in positions])
+    text_score = backend.score_semantic_many(memory.semantic_vectors[positions], parsed.object_name)
     scores = image_similarity * text_score
     result.semantic_scores = {records[i].record_id: float(s) for i, s in zip(positions, scores, strict=True)}
     if config.use_semantic_filter:

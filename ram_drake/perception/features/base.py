@@ -248,6 +248,10 @@ class FeatureBackend(ABC):
     def score_semantic(self, semantic: np.ndarray, text: str) -> float:
         """Image-text similarity s(I, N) from an image's semantic_vector and a text."""
 
+    def score_semantic_many(self, semantic: np.ndarray, text: str) -> np.ndarray:
+        """(N,) scores of N images' semantic vectors (N, S) against one text (backends may batch it)."""
+        return np.array([self.score_semantic(row, text) for row in semantic], dtype=np.float32)
+
     def score_encoded(self, encoded: EncodedImage, mask: np.ndarray | None, text: str) -> float:
         return self.score_semantic(self.semantic_vector(encoded, mask), text)
 

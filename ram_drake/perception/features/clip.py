@@ -111,3 +111,6 @@ class ClipBackend(FeatureBackend):
 
     def score_semantic(self, semantic: np.ndarray, text: str) -> float:
         return float(np.asarray(semantic) @ self.text_embedding(text))
+
+    def score_semantic_many(self, semantic: np.ndarray, text: str) -> np.ndarray:
+        return np.asarray(semantic, dtype=np.float32) @ self.text_embedding(text)

@@ -62,12 +62,15 @@ class DefaultBackend(FeatureBackend):
     # (against CLIP's 0.1) drops only clearly unrelated images.
     semantic_threshold = 0.15
 
-    def __init__(self, max_side: int | None = None, conse_top_t: int = 10, weights_path: str | None = None,
-                 text_encoder: MiniLMTextEncoder | None = None):
-        """max_side: resize the input so its longer side is at most this many pixels (None: native)."""
-        super().__init__({"max_side": max_side, "conse_top_t": conse_top_t,
+    def __init__(self, max_side: int | None = None, conse_top_t: int = 10, bfloat16: bool = False,
+                 weights_path: str | None = None, text_encoder: MiniLMTextEncoder | None = None):
+        """max_side: resize the input so its longer side is at most this many pixels (None: native).
+        bfloat16: run the backbone under bf16 autocast (measured 1.5x faster on a CPU with amx_bf16,
+        features within cosine 0.99 of fp32; slower on CPUs without bf16 support)."""
+        super().__init__({"max_side": max_side, "conse_top_t": conse_top_t, "bfloat16": bfloat16,
                           "levels": sorted(LEVEL_STRIDES), "weights": "efficientnet-lite0-57934424"})
         self.max_side = max_side
+        self.bfloat16 = bfloat16
         self.conse_top_t = conse_top_t
         self.network: EfficientNetLite0 = load_efficientnet_lite0(weights_path or default_weights_path())
         self.network = self.network.to(memory_format=torch.channels_last)
@@ -86,11 +89,12 @@ class DefaultBackend(FeatureBackend):
             x = functional.interpolate(x, size=size, mode="bilinear", antialias=True, align_corners=False)
         x = EfficientNetLite0.normalize(x).contiguous(memory_format=torch.channels_last)
         block_indices = tuple(int(name[5:]) for name in LEVEL_STRIDES if name.startswith("block"))
-        maps = self.network.forward_levels(x, block_indices)
+        with torch.autocast("cpu", dtype=torch.bfloat16, enabled=self.bfloat16):
+            maps = self.network.forward_levels(x, block_indices)
         input_h, input_w = x.shape[2], x.shape[3]
         levels = []
         for name, stride in LEVEL_STRIDES.items():
-            values = maps[name][0].contiguous()
+            values = maps[name][0].float().contiguous()
             # Effective stride in original pixels: the resized input's stride, per axis.
             stride_uv = (stride * width / input_w, stride * height / input_h)
             levels.append(FeatureLevel(name, values, float(stride) / scale, stride_uv))
@@ -123,8 +127,11 @@ class DefaultBackend(FeatureBackend):
 
     def score_semantic(self, semantic: np.ndarray, text: str) -> float:
         """ConSE: cosine of the text with the probability-weighted top-T class-name embeddings."""
-        top = torch.tensor(semantic).topk(self.conse_top_t)
-        weights = top.values / top.values.sum()
-        concept = (weights[:, None] * self.class_embeddings[top.indices]).sum(dim=0)
-        concept = functional.normalize(concept, dim=0)
-        return float(concept @ torch.tensor(self.text_embedding(text)))
+        return float(self.score_semantic_many(np.asarray(semantic)[None], text)[0])
+
+    def score_semantic_many(self, semantic: np.ndarray, text: str) -> np.ndarray:
+        top = torch.tensor(np.asarray(semantic, dtype=np.float32)).topk(self.conse_top_t, dim=1)
+        weights = top.values / top.values.sum(dim=1, keepdim=True)  # (N, T)
+        concept = (weights[..., None] * self.class_embeddings[top.indices]).sum(dim=1)  # (N, 384)
+        concept = functional.normalize(concept, dim=1)
+        return (concept @ torch.tensor(self.text_embedding(text))).numpy()

@@ -47,6 +47,9 @@ class DenseWithSemanticCompanion(FeatureBackend):
     def score_semantic(self, semantic: np.ndarray, text: str) -> float:
         return self.semantic.score_semantic(semantic, text)
 
+    def score_semantic_many(self, semantic: np.ndarray, text: str) -> np.ndarray:
+        return self.semantic.score_semantic_many(semantic, text)
+
 
 def resized_input_size(height: int, width: int, long_side: int, multiple: int) -> tuple[int, int]:
     """(h, w) with the longer side about long_side, both multiples of `multiple`, aspect kept."""
