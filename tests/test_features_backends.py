@@ -39,8 +39,10 @@ def test_default_backend_runs_offline_with_the_documented_shapes(default, image)
     # Each level is unit-norm at every sample: the hypercolumn's norm is sqrt(4).
     np.testing.assert_allclose(np.linalg.norm(dense.features, axis=2), 2.0, rtol=1e-4)
     assert dense.cell_mask.all()  # a rectangle mask fills its own box
-    u_min, v_min, u_max, v_max = dense.box
-    assert (u_min, v_min, u_max, v_max) == (39.5, 29.5, 129.5, 89.5)
+    assert dense.box == (39.5, 29.5, 129.5, 89.5)  # pixel edges of MASK's box
+    centres = dense.cell_centers_uv()  # 90 x 60 px over 32 x 32 cells
+    np.testing.assert_allclose(centres[0, 0], [39.5 + 90 / 64, 29.5 + 60 / 64])
+    np.testing.assert_allclose(centres[-1, -1], [129.5 - 90 / 64, 89.5 - 60 / 64])
     embedding = default.embed_encoded(encoded, MASK)
     assert embedding.shape == (1280,) and np.isclose(np.linalg.norm(embedding), 1.0)
     text = default.text_embedding("open the drawer")

@@ -19,8 +19,6 @@ from ram_drake.perception.memory_features import IMD_GRID, MemoryFeatures, ensur
 from ram_drake.perception.retrieval import RetrievalConfig, RetrievalResult, retrieve
 from ram_drake.perception.transfer import Affordance2D, TransferConfig, transfer_affordance
 
-STAGES = ("encode", "retrieval", "transfer", "lifting")
-
 
 @dataclass
 class PerceptionResult:

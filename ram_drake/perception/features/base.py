@@ -83,28 +83,9 @@ class DenseFeatures:
     box: tuple[float, float, float, float]
     cell_mask: np.ndarray
 
-    @property
-    def grid_shape(self) -> tuple[int, int]:
-        return self.features.shape[0], self.features.shape[1]
-
-    @property
-    def cell_size(self) -> tuple[float, float]:
-        """(du, dv) pixels per cell."""
-        rows, cols = self.grid_shape
-        u_min, v_min, u_max, v_max = self.box
-        return (u_max - u_min) / cols, (v_max - v_min) / rows
-
     def cell_centers_uv(self) -> np.ndarray:
         """(Hg, Wg, 2) pixel (u, v) of every cell centre."""
-        return grid_points(self.box, self.grid_shape)
-
-    def cells_to_uv(self, rows_cols: np.ndarray) -> np.ndarray:
-        """Continuous (row, col) cell coordinates (N, 2) -> pixels (N, 2) (u, v)."""
-        rows_cols = np.asarray(rows_cols, dtype=float)
-        du, dv = self.cell_size
-        u = self.box[0] + (rows_cols[:, 1] + 0.5) * du
-        v = self.box[1] + (rows_cols[:, 0] + 0.5) * dv
-        return np.stack([u, v], axis=1)
+        return grid_points(self.box, self.features.shape[:2])
 
 
 def grid_points(box: tuple[float, float, float, float], grid_shape: tuple[int, int]) -> np.ndarray:
