@@ -1,0 +1,183 @@
+"""What the task suite knows about an object: its model file, DoF of interest and handle geometry.
+
+The same description serves the generated objects and user-supplied SDF/URDF assets (it is the
+`object:` section of a task spec YAML, see ram_drake.tasks.user_tasks).
+
+Object frame O: origin on the table top, x_O pointing from the object's front INTO the object (an
+object at yaw 0 faces the robot, which looks along +x), z_O up. Articulated objects are welded to
+the world at X_WO; pickable objects are free bodies whose base body starts at X_WO.
+"""
+
+from __future__ import annotations
+
+import dataclasses as dc
+from typing import Any
+
+import numpy as np
+from pydrake.math import RigidTransform, RollPitchYaw
+
+JOINT_TYPES = ("prismatic", "revolute")
+
+
+class ObjectSpecError(ValueError):
+    """An object description is incomplete or inconsistent; the message names the field."""
+
+
+@dc.dataclass(frozen=True)
+class JointSpec:
+    """The object's DoF of interest, with its axis and a point on it in the object frame O.
+
+    q = lower is closed, q = upper fully open. Units: m (prismatic) or rad (revolute); damping
+    N s/m or N m s/rad; friction is a Coulomb force (N) or torque (N m) that Drake's joints lack and
+    ram_drake.tasks.friction applies.
+    """
+
+    name: str
+    type: str
+    axis_O: tuple[float, float, float]
+    origin_O: tuple[float, float, float]
+    lower: float
+    upper: float
+    damping: float = 0.0
+    friction: float = 0.0
+
+    @property
+    def range(self) -> float:
+        return self.upper - self.lower
+
+
+@dc.dataclass(frozen=True)
+class PartSpec:
+    """A box around the handle (or graspable part): its size (m) and pose X_BP in body B's frame."""
+
+    body: str
+    size: tuple[float, float, float]
+    translation: tuple[float, float, float]
+    rpy: tuple[float, float, float] = (0.0, 0.0, 0.0)  # rad
+
+    def X_BP(self) -> RigidTransform:
+        return RigidTransform(RollPitchYaw(*self.rpy), np.array(self.translation))
+
+
+@dc.dataclass(frozen=True)
+class ObjectDescription:
+    """One object model: where its file is and what the task suite needs to know about it."""
+
+    category: str  # "drawer", "cabinet", ..., "mug"
+    file: str  # a URL Drake's parser resolves: file:///abs/path.sdf or package://...
+    base_body: str  # welded to the world (articulated) or free (pickable)
+    fixed: bool  # True: welded at X_WO; False: a free body resting on the table
+    joint: JointSpec | None  # the DoF of interest; None for pickable objects
+    handle: PartSpec  # the handle or graspable part
+    footprint_radius: float  # m, radius of a circle around the object's footprint about O
+    parameters: dict[str, Any] = dc.field(default_factory=dict)  # generator parameters, if generated
+
+    def to_dict(self) -> dict[str, Any]:
+        return _plain(dc.asdict(self))
+
+    @staticmethod
+    def from_dict(data: dict[str, Any], where: str = "object") -> ObjectDescription:
+        """Build from the YAML `object:` mapping; raises ObjectSpecError naming a bad field."""
+        if not isinstance(data, dict):
+            raise ObjectSpecError(f"{where}: expected a mapping, got {type(data).__name__}")
+        required = ("category", "file", "base_body", "handle")
+        missing = [key for key in required if key not in data]
+        if missing:
+            raise ObjectSpecError(f"{where}: missing field(s) {missing}; an object needs {list(required)}")
+        known = {f.name for f in dc.fields(ObjectDescription)}
+        unknown = sorted(set(data) - known)
+        if unknown:
+            raise ObjectSpecError(f"{where}: unknown field(s) {unknown}; known fields are {sorted(known)}")
+        joint = data.get("joint")
+        if joint is not None:
+            joint = _build(JointSpec, joint, f"{where}.joint")
+            if joint.type not in JOINT_TYPES:
+                raise ObjectSpecError(f"{where}.joint.type: {joint.type!r} is not one of {JOINT_TYPES}")
+            if not joint.upper > joint.lower:
+                raise ObjectSpecError(
+                    f"{where}.joint: upper ({joint.upper}) must exceed lower ({joint.lower})"
+                )
+        handle = _build(PartSpec, data["handle"], f"{where}.handle")
+        return ObjectDescription(
+            category=str(data["category"]),
+            file=str(data["file"]),
+            base_body=str(data["base_body"]),
+            fixed=bool(data.get("fixed", joint is not None)),
+            joint=joint,
+            handle=handle,
+            footprint_radius=float(data.get("footprint_radius", 0.1)),
+            parameters=dict(data.get("parameters", {})),
+        )
+
+
+@dc.dataclass(frozen=True)
+class ObjectSpec:
+    """An object placed in an episode: its description, model instance name and pose X_WO."""
+
+    model_instance: str
+    description: ObjectDescription
+    X_WO: RigidTransform
+
+    @property
+    def category(self) -> str:
+        return self.description.category
+
+    @property
+    def joint(self) -> JointSpec | None:
+        return self.description.joint
+
+    @property
+    def handle(self) -> PartSpec:
+        return self.description.handle
+
+    @property
+    def joint_axis_W(self) -> np.ndarray | None:
+        """Unit axis of the DoF of interest in world; positive motion opens."""
+        if self.joint is None:
+            return None
+        axis = self.X_WO.rotation().multiply(np.array(self.joint.axis_O, dtype=float))
+        return axis / np.linalg.norm(axis)
+
+    @property
+    def joint_origin_W(self) -> np.ndarray | None:
+        """A point on the joint axis in world (m): the hinge line of a door, a point on a drawer's slide."""
+        if self.joint is None:
+            return None
+        return self.X_WO.multiply(np.array(self.joint.origin_O, dtype=float))
+
+
+def _build(cls, data: Any, where: str):
+    if not isinstance(data, dict):
+        raise ObjectSpecError(f"{where}: expected a mapping, got {type(data).__name__}")
+    fields = {f.name: f for f in dc.fields(cls)}
+    unknown = sorted(set(data) - set(fields))
+    if unknown:
+        raise ObjectSpecError(f"{where}: unknown field(s) {unknown}; known fields are {sorted(fields)}")
+    missing = [n for n, f in fields.items() if n not in data and f.default is dc.MISSING]
+    if missing:
+        raise ObjectSpecError(f"{where}: missing field(s) {missing}")
+    values = {}
+    for name, value in data.items():
+        try:
+            if isinstance(value, (list, tuple)):
+                values[name] = tuple(float(v) for v in value)
+                if len(values[name]) != 3:
+                    raise ValueError("expected 3 numbers")
+            elif name in ("name", "type", "body"):
+                values[name] = str(value)
+            else:
+                values[name] = float(value)
+        except (TypeError, ValueError) as error:
+            raise ObjectSpecError(f"{where}.{name}: {value!r} is invalid ({error})") from None
+    return cls(**values)
+
+
+def _plain(value: Any) -> Any:
+    """Tuples -> lists, numpy scalars -> floats: a structure yaml.safe_dump and json accept."""
+    if isinstance(value, dict):
+        return {k: _plain(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_plain(v) for v in value]
+    if isinstance(value, np.generic):
+        return value.item()
+    return value

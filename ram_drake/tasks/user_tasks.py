@@ -1,0 +1,240 @@
+"""User-supplied tasks: an SDF/URDF model plus a YAML spec, so RAM can be tested on one's own assets.
+
+A spec (the built-in objects are described by the same `object:` section, written beside each
+generated model as <model>.yaml):
+
+    name: open the toolbox                 # the task name an instruction resolves to
+    paraphrases: [lift the toolbox lid]
+    kind: open                             # open | close | pickup
+    success_threshold: 30                  # in threshold_unit
+    threshold_unit: deg                    # m | deg | fraction (of the joint's range)
+    time_limit: 20                         # s
+    hold_time: 0                           # s the predicate must hold (pickup: 1)
+    initial_open_fraction: [0.0, 0.0]      # of the range (close: e.g. [0.5, 0.9])
+    num_distractors: [0, 0]                # built-in pickable objects placed around it
+    pose_range: {x: [0.55, 0.62], y: [-0.1, 0.1], yaw_deg: [-20, 20]}   # m, m, deg: frame O in world
+    object:
+      category: toolbox
+      file: toolbox.sdf                    # relative to the spec, or a package:// or file:// URL
+      base_body: base                      # welded at the pose if fixed, else a free body
+      fixed: true
+      joint: {name: lid_hinge, type: revolute, axis_O: [0, 1, 0], origin_O: [0.3, 0, 0.2],
+              lower: 0.0, upper: 1.6, damping: 0.1, friction: 0.05}   # m or rad; omit for pickup
+      handle: {body: lid, size: [0.02, 0.1, 0.014], translation: [-0.3, 0, 0.03], rpy: [0, 0, 0]}
+      footprint_radius: 0.3                # m
+
+`ram-drake tasks add SPEC.yaml` checks the spec against the model (bodies and joint exist, joint
+type and limits agree) and stores it in the user task directory ($RAM_DRAKE_TASKS, else
+~/.config/ram_drake/tasks). The model file stays where it is; the stored spec points at it.
+"""
+
+from __future__ import annotations
+
+import dataclasses as dc
+import os
+import re
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from ram_drake.tasks.objects.spec import ObjectDescription, ObjectSpecError
+from ram_drake.tasks.registry import KINDS, TASKS, THRESHOLD_UNITS, PoseRange, Task, TaskError, check_split
+
+TASKS_ENV = "RAM_DRAKE_TASKS"
+TASK_FIELDS = {
+    "name",
+    "paraphrases",
+    "kind",
+    "success_threshold",
+    "threshold_unit",
+    "time_limit",
+    "hold_time",
+    "initial_open_fraction",
+    "num_distractors",
+    "pose_range",
+    "object",
+}
+REQUIRED_FIELDS = ("name", "kind", "success_threshold", "threshold_unit", "pose_range", "object")
+
+
+class TaskSpecError(TaskError):
+    """A user task spec is malformed or disagrees with its model; the message names the field."""
+
+
+def default_task_dir() -> Path:
+    return Path(os.environ.get(TASKS_ENV, Path.home() / ".config" / "ram_drake" / "tasks"))
+
+
+@dc.dataclass(frozen=True)
+class UserObject:
+    """A task's one user-supplied object: evaluation only (it is never in the memory)."""
+
+    description: ObjectDescription
+
+    def instances(self, split: str) -> list[int]:
+        check_split(split)
+        return [0] if split == "evaluation" else []
+
+    def describe(self, instance_seed: int, cache_dir: str | Path | None) -> ObjectDescription:
+        return self.description
+
+
+def load_task_spec(path: str | Path) -> Task:
+    """Read a task spec YAML (format in the module docstring) into a Task; TaskSpecError if invalid."""
+    path = Path(path)
+    if not path.is_file():
+        raise TaskSpecError(f"task spec {path} does not exist")
+    try:
+        data = yaml.safe_load(path.read_text())
+    except yaml.YAMLError as error:
+        raise TaskSpecError(f"{path}: not valid YAML ({error})") from None
+    return task_from_dict(data, path.parent, str(path))
+
+
+def task_from_dict(data: Any, base_dir: Path, where: str) -> Task:
+    if not isinstance(data, dict):
+        raise TaskSpecError(f"{where}: expected a mapping of task fields {sorted(TASK_FIELDS)}")
+    missing = [key for key in REQUIRED_FIELDS if key not in data]
+    unknown = sorted(set(data) - TASK_FIELDS)
+    if missing or unknown:
+        raise TaskSpecError(
+            f"{where}: missing fields {missing}, unknown fields {unknown}; "
+            f"a task spec has {sorted(TASK_FIELDS)}"
+        )
+    kind, unit = data["kind"], data["threshold_unit"]
+    if kind not in KINDS:
+        raise TaskSpecError(f"{where}: kind {kind!r} is not one of {list(KINDS)}")
+    if unit not in THRESHOLD_UNITS:
+        raise TaskSpecError(f"{where}: threshold_unit {unit!r} is not one of {list(THRESHOLD_UNITS)}")
+    object_data = dict(data["object"]) if isinstance(data["object"], dict) else data["object"]
+    try:
+        if isinstance(object_data, dict) and "file" in object_data:
+            object_data["file"] = _resolve_file(str(object_data["file"]), base_dir)
+        description = ObjectDescription.from_dict(object_data, f"{where}: object")
+    except ObjectSpecError as error:
+        raise TaskSpecError(str(error)) from None
+    if (description.joint is None) != (kind == "pickup"):
+        raise TaskSpecError(
+            f"{where}: a {kind} task needs an object {'without' if kind == 'pickup' else 'with'} a joint"
+        )
+    try:
+        pose = data["pose_range"]
+        pose_range = PoseRange(**{k: _pair(pose[k], f"pose_range.{k}") for k in ("x", "y", "yaw_deg")})
+        return Task(
+            name=str(data["name"]).strip().lower(),
+            paraphrases=tuple(str(p) for p in data.get("paraphrases", [])),
+            category=description.category,
+            kind=kind,
+            success_threshold=float(data["success_threshold"]),
+            threshold_unit=unit,
+            time_limit=float(data.get("time_limit", 30.0)),
+            pose_range=pose_range,
+            source=UserObject(description),
+            initial_open_fraction=_pair(
+                data.get("initial_open_fraction", [0.0, 0.0]), "initial_open_fraction"
+            ),
+            num_distractors=tuple(
+                int(n) for n in _pair(data.get("num_distractors", [0, 0]), "num_distractors")
+            ),
+            hold_time=float(data.get("hold_time", 0.0)),
+        )
+    except (KeyError, TypeError, ValueError) as error:
+        raise TaskSpecError(f"{where}: {error}") from None
+
+
+def _pair(value: Any, name: str) -> tuple[float, float]:
+    if not isinstance(value, (list, tuple)) or len(value) != 2:
+        raise ValueError(f"{name} must be a [low, high] pair, got {value!r}")
+    low, high = float(value[0]), float(value[1])
+    if low > high:
+        raise ValueError(f"{name}: low {low} exceeds high {high}")
+    return low, high
+
+
+def _resolve_file(file: str, base_dir: Path) -> str:
+    if re.match(r"^[a-z]+://", file):
+        return file
+    path = (base_dir / file).resolve()
+    if not path.is_file():
+        raise ObjectSpecError(f"object.file {file!r}: {path} does not exist")
+    return path.as_uri()
+
+
+def check_against_model(task: Task) -> None:
+    """Parse the task's model and check the spec's bodies, joint type and limits against it."""
+    from pydrake.multibody.plant import MultibodyPlant
+
+    from ram_drake.station.models import make_parser
+
+    description = task.source.describe(0, None)
+    plant = MultibodyPlant(time_step=0.0)
+    try:
+        instances = make_parser(plant).AddModels(url=description.file)
+    except RuntimeError as error:
+        raise TaskSpecError(f"task {task.name!r}: cannot parse {description.file}: {error}") from None
+    instance = instances[0]
+    for role, body in (("base_body", description.base_body), ("handle.body", description.handle.body)):
+        if not plant.HasBodyNamed(body, instance):
+            names = [plant.get_body(b).name() for b in plant.GetBodyIndices(instance)]
+            raise TaskSpecError(
+                f"task {task.name!r}: object.{role} {body!r} is not a body of the model; "
+                f"its bodies are {names}"
+            )
+    spec = description.joint
+    if spec is None:
+        return
+    if not plant.HasJointNamed(spec.name, instance):
+        names = [plant.get_joint(j).name() for j in plant.GetJointIndices(instance)]
+        raise TaskSpecError(
+            f"task {task.name!r}: object.joint.name {spec.name!r} is not a joint of the "
+            f"model; its joints are {names}"
+        )
+    joint = plant.GetJointByName(spec.name, instance)
+    if joint.type_name() != spec.type:
+        raise TaskSpecError(
+            f"task {task.name!r}: joint {spec.name!r} is {joint.type_name()} in the model, "
+            f"{spec.type} in the spec"
+        )
+    lower, upper = joint.position_lower_limits()[0], joint.position_upper_limits()[0]
+    if spec.lower < lower - 1e-9 or spec.upper > upper + 1e-9:
+        raise TaskSpecError(
+            f"task {task.name!r}: spec range [{spec.lower}, {spec.upper}] exceeds the "
+            f"model's joint limits [{lower}, {upper}]"
+        )
+
+
+def add_user_task(spec_path: str | Path, task_dir: str | Path | None = None) -> Path:
+    """Validate a spec against its model and store it (with an absolute model URL) in task_dir."""
+    spec_path = Path(spec_path)
+    task = load_task_spec(spec_path)
+    if task.name in TASKS:
+        raise TaskSpecError(f"{spec_path}: {task.name!r} is a built-in task; give the user task another name")
+    check_against_model(task)
+    data = yaml.safe_load(spec_path.read_text())
+    data["name"] = task.name
+    data["object"]["file"] = task.source.description.file
+    directory = Path(task_dir) if task_dir is not None else default_task_dir()
+    directory.mkdir(parents=True, exist_ok=True)
+    out = directory / (re.sub(r"[^a-z0-9]+", "_", task.name).strip("_") + ".yaml")
+    out.write_text(yaml.safe_dump(data, sort_keys=False))
+    return out
+
+
+def load_user_tasks(task_dir: str | Path | None = None) -> dict[str, Task]:
+    """Every task spec (*.yaml) in task_dir (default: the user task directory, if it exists)."""
+    directory = Path(task_dir) if task_dir is not None else default_task_dir()
+    if not directory.is_dir():
+        if task_dir is not None:
+            raise TaskSpecError(f"task directory {directory} does not exist")
+        return {}
+    tasks = {}
+    for path in sorted(directory.glob("*.yaml")):
+        task = load_task_spec(path)
+        tasks[task.name] = task
+    return tasks
+
+
+def available_tasks(task_dir: str | Path | None = None) -> dict[str, Task]:
+    """The 13 built-in tasks and the user's tasks; built-in names win."""
+    return {**load_user_tasks(task_dir), **TASKS}

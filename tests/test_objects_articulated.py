@@ -1,0 +1,178 @@
+"""Articulated objects: they parse, stay put, move through their range under applied forces, and
+opening one by pulling its handle is what the task's success predicate calls success."""
+
+import numpy as np
+import pytest
+from pydrake.common.value import AbstractValue
+from pydrake.math import RigidTransform, RollPitchYaw
+from pydrake.multibody.math import SpatialForce
+from pydrake.multibody.parsing import ModelDirectives, ProcessModelDirectives
+from pydrake.multibody.plant import AddMultibodyPlant, ExternallyAppliedSpatialForce, MultibodyPlantConfig
+from pydrake.systems.analysis import Simulator
+from pydrake.systems.framework import DiagramBuilder
+from pydrake.systems.primitives import ConstantValueSource, ConstantVectorSource
+
+from ram_drake.station.models import make_parser
+from ram_drake.tasks.friction import JointCoulombFriction, add_joint_friction
+from ram_drake.tasks.objects.library import ARTICULATED, generate_object, sample_parameters
+from ram_drake.tasks.registry import get_task
+
+PLANT_CONFIG = dict(
+    time_step=0.005, discrete_contact_approximation="sap", sap_near_rigid_threshold=0.1, contact_model="point"
+)
+SEEDS = [0, 1, 1003]
+LIMIT_TOLERANCE = 0.01  # m or rad
+
+
+def object_plant(description, X_WO, generalized_force=None, with_friction=False):
+    """Table + one welded object; a constant generalized force on the object's DoF if given."""
+    builder = DiagramBuilder()
+    plant, _ = AddMultibodyPlant(MultibodyPlantConfig(**PLANT_CONFIG), builder)
+    parser = make_parser(plant)
+    parser.AddModels(url="package://ram_drake_models/table/table.sdf")
+    plant.WeldFrames(plant.world_frame(), plant.GetFrameByName("table_link"))
+    instance = parser.AddModels(url=description.file)[0]
+    plant.WeldFrames(plant.world_frame(), plant.GetFrameByName(description.base_body, instance), X_WO)
+    plant.Finalize()
+    joint = plant.GetJointByName(description.joint.name, instance)
+    if with_friction:
+        add_joint_friction(
+            builder, plant, [(plant.GetModelInstanceName(instance), joint.name(), description.joint.friction)]
+        )
+    elif generalized_force is not None:
+        tau = np.zeros(plant.num_velocities())
+        tau[joint.velocity_start()] = generalized_force
+        source = builder.AddSystem(ConstantVectorSource(tau))
+        builder.Connect(source.get_output_port(), plant.get_applied_generalized_force_input_port())
+    diagram = builder.Build()
+    simulator = Simulator(diagram)
+    return simulator, plant, plant.GetMyContextFromRoot(simulator.get_mutable_context()), joint
+
+
+def gravity_bound(description, X_WO) -> float:
+    """The largest gravity torque (or force) on the DoF over its range, N m or N."""
+    _, plant, context, joint = object_plant(description, X_WO)
+    bound = 0.0
+    for q in np.linspace(description.joint.lower, description.joint.upper, 7):
+        positions = plant.GetPositions(context)
+        positions[joint.position_start()] = q
+        plant.SetPositions(context, positions)
+        bound = max(bound, abs(plant.CalcGravityGeneralizedForces(context)[joint.velocity_start()]))
+    return bound
+
+
+@pytest.mark.parametrize("category", ARTICULATED)
+@pytest.mark.parametrize("seed", SEEDS)
+def test_articulated_object_rests_closed_for_one_second(category, seed, tmp_path):
+    description = generate_object(category, sample_parameters(category, seed), tmp_path)
+    assert description.fixed and description.joint is not None
+    X_WO = RigidTransform(RollPitchYaw(0, 0, 0.3), [0.6, 0.05, 0.0])
+    simulator, plant, context, joint = object_plant(description, X_WO)
+    simulator.AdvanceTo(1.0)
+    q = joint.GetOnePosition(context)
+    assert abs(q - description.joint.lower) < 0.01, f"{category} drifted to {q}"
+    assert np.all(np.isfinite(plant.GetPositions(context)))
+
+
+@pytest.mark.parametrize("category", ARTICULATED)
+@pytest.mark.parametrize("seed", SEEDS)
+def test_applied_force_opens_and_closes_the_joint_through_its_range(category, seed, tmp_path):
+    description = generate_object(category, sample_parameters(category, seed), tmp_path)
+    spec = description.joint
+    X_WO = RigidTransform(RollPitchYaw(0, 0, -0.2), [0.6, 0.0, 0.0])
+    push = (15.0 if spec.type == "prismatic" else 3.0) + 1.5 * gravity_bound(description, X_WO)
+    simulator, plant, context, joint = object_plant(description, X_WO, generalized_force=push)
+    simulator.AdvanceTo(2.0)
+    q_open = joint.GetOnePosition(context)
+    assert spec.lower + 0.95 * spec.range <= q_open <= spec.upper + LIMIT_TOLERANCE
+
+    simulator, plant, context, joint = object_plant(description, X_WO, generalized_force=-push)
+    positions = plant.GetPositions(context)
+    positions[joint.position_start()] = spec.upper
+    plant.SetPositions(context, positions)
+    simulator.AdvanceTo(2.0)
+    q_closed = joint.GetOnePosition(context)
+    assert spec.lower - LIMIT_TOLERANCE <= q_closed <= spec.lower + 0.05 * spec.range
+
+
+def test_generated_joint_matches_its_description(tmp_path):
+    description = generate_object("cabinet", sample_parameters("cabinet", 2), tmp_path)
+    _, plant, context, joint = object_plant(description, RigidTransform())
+    assert joint.type_name() == "revolute"
+    assert joint.position_lower_limits()[0] == pytest.approx(description.joint.lower)
+    assert joint.position_upper_limits()[0] == pytest.approx(description.joint.upper)
+    assert joint.default_damping() == pytest.approx(description.joint.damping)
+    assert np.abs(joint.revolute_axis()) == pytest.approx(np.abs(description.joint.axis_O))
+    handle_body = plant.GetBodyByName(description.handle.body)
+    assert handle_body is joint.child_body()
+
+
+def pull_handle(episode, tmp_path, force, duration):
+    """Simulate the episode's objects on the table while a constant world force pulls the handle's
+    grip centre; return the success monitor."""
+    builder = DiagramBuilder()
+    plant, _ = AddMultibodyPlant(MultibodyPlantConfig(**PLANT_CONFIG), builder)
+    parser = make_parser(plant)
+    parser.AddModels(url="package://ram_drake_models/table/table.sdf")
+    plant.WeldFrames(plant.world_frame(), plant.GetFrameByName("table_link"))
+    ProcessModelDirectives(ModelDirectives(directives=episode.directives), plant, parser)
+    plant.Finalize()
+    target = episode.target
+    body = plant.GetBodyByName(target.handle.body, plant.GetModelInstanceByName(target.model_instance))
+    pull = ExternallyAppliedSpatialForce()
+    pull.body_index = body.index()
+    pull.p_BoBq_B = np.array(target.handle.translation)
+    pull.F_Bq_W = SpatialForce(np.zeros(3), np.asarray(force, dtype=float))
+    source = builder.AddSystem(ConstantValueSource(AbstractValue.Make([pull])))
+    builder.Connect(source.get_output_port(), plant.get_applied_spatial_force_input_port())
+    simulator = Simulator(builder.Build())
+    context = plant.GetMyContextFromRoot(simulator.get_mutable_context())
+    episode.set_initial_state(plant, context)
+    monitor = episode.make_success_monitor()
+    for t in np.arange(0.0, duration + 1e-9, 0.05):
+        simulator.AdvanceTo(t)
+        monitor.update(t, plant, context)
+    return monitor
+
+
+@pytest.mark.parametrize("task_name", ["open the drawer", "open the cabinet", "open the refrigerator"])
+def test_pulling_the_handle_opens_to_success_and_a_weak_pull_does_not(task_name, tmp_path):
+    episode = get_task(task_name).make_episode(seed=2, cache_dir=tmp_path)
+    target = episode.target
+    X_WH = target.X_WO @ target.handle.X_BP()
+    if target.joint.type == "prismatic":
+        direction = target.joint_axis_W
+    else:  # the handle's motion when the door starts to open: axis x (handle - hinge)
+        direction = np.cross(target.joint_axis_W, X_WH.translation() - target.joint_origin_W)
+        direction /= np.linalg.norm(direction)
+    strong = pull_handle(episode, tmp_path, 20.0 * direction, 2.0)
+    assert strong.success and not strong.failed, strong.summary()
+    weak = pull_handle(episode, tmp_path, 0.05 * direction, 2.0)
+    assert not weak.success, weak.summary()
+
+
+def test_coulomb_friction_holds_below_its_force_and_slides_above(tmp_path):
+    description = generate_object("drawer", sample_parameters("drawer", 4), tmp_path)
+    friction = description.joint.friction
+    for scale, should_move in ((0.5, False), (3.0, True)):
+        simulator, plant, context, joint = object_plant(description, RigidTransform(), with_friction=True)
+        # a constant pull on the drawer's handle body, through the spatial force port
+        body = joint.child_body()
+        pull = ExternallyAppliedSpatialForce()
+        pull.body_index = body.index()
+        pull.F_Bq_W = SpatialForce(np.zeros(3), np.array([-scale * friction, 0.0, 0.0]))
+        plant.get_applied_spatial_force_input_port().FixValue(context, [pull])
+        simulator.AdvanceTo(1.0)
+        moved = joint.GetOnePosition(context)
+        assert (moved > 0.05) == should_move, f"pull {scale} x friction moved the drawer {moved:.4f} m"
+
+
+def test_friction_system_rejects_a_multi_dof_joint(tmp_path):
+    builder = DiagramBuilder()
+    plant, _ = AddMultibodyPlant(MultibodyPlantConfig(**PLANT_CONFIG), builder)
+    description = generate_object("mug", sample_parameters("mug", 0), tmp_path)
+    mug = make_parser(plant).AddModels(url=description.file)[0]
+    plant.Finalize()
+    floating = plant.GetJointByName("mug", mug)  # the free body's 6-DoF joint
+    with pytest.raises(ValueError, match="one-DoF"):
+        JointCoulombFriction(plant, [("mug", floating.name(), 1.0)])
