@@ -224,3 +224,32 @@ def test_friction_triples_and_missing_splits(cache_dir):
     assert (instance, joint) == ("microwave", "door_hinge") and friction > 0
     with pytest.raises(TaskError, match="unknown split"):
         get_task("open the microwave").make_episode(0, split="train", cache_dir=cache_dir)
+
+
+@pytest.mark.parametrize("name", list(TASKS))
+def test_camera0_sees_the_target_and_its_handle(name, cache_dir):
+    from ram_drake.geometry import project_points
+    from ram_drake.station.scenario import camera_intrinsics, camera_pose_in_world
+
+    episode = get_task(name).make_episode(0, cache_dir=cache_dir)
+    scenario = load_scenario(DEFAULT_FILE, "Default", "{cameras: {camera0: {width: 320, height: 240}}}")
+    scenario.directives = scenario.directives + episode.directives
+    station = MakeStation(scenario)
+    context = station.CreateDefaultContext()
+    plant = station.GetSubsystemByName("plant")
+    episode.set_initial_state(plant, plant.GetMyContextFromRoot(context))
+    label = station.GetOutputPort("camera0.label_image").Eval(context).data[:, :, 0]
+    instance = plant.GetModelInstanceByName(episode.target.model_instance)
+    target_labels = [int(b) for b in plant.GetBodyIndices(instance)]
+    smallest = 0.003 if episode.task.kind == "pickup" else 0.05  # fraction of the image's pixels
+    assert np.isin(label, target_labels).mean() > smallest, (
+        f"{name}: the target fills too little of the image"
+    )
+    handle_body = plant.GetBodyByName(episode.target.handle.body, instance)
+    assert (label == int(handle_body.index())).any()
+    config = scenario.cameras["camera0"]
+    p_WH = (episode.target.X_WO @ episode.target.handle.X_BP()).translation()
+    X_CW = np.linalg.inv(camera_pose_in_world(config))
+    p_CH = X_CW[:3, :3] @ p_WH + X_CW[:3, 3]
+    ((u, v),) = project_points(camera_intrinsics(config), p_CH[None, :])
+    assert 0 <= u < 320 and 0 <= v < 240, f"{name}: the handle projects to ({u:.0f}, {v:.0f})"

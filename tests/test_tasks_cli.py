@@ -1,0 +1,231 @@
+"""`ram-drake tasks list|show|add`, through the real CLI entry point, and user task specs."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+from pydrake.multibody.parsing import ModelDirectives, ProcessModelDirectives
+from pydrake.multibody.plant import AddMultibodyPlant, MultibodyPlantConfig
+from pydrake.systems.analysis import Simulator
+from pydrake.systems.framework import DiagramBuilder
+
+from ram_drake.cli import main
+from ram_drake.station.models import make_parser
+from ram_drake.tasks.objects.sdf_model import Box, Joint, Link, Part, model_sdf
+from ram_drake.tasks.registry import TaskError, resolve_task
+from ram_drake.tasks.user_tasks import TaskSpecError, add_user_task, available_tasks, load_task_spec
+
+REPO = Path(__file__).resolve().parents[1]
+GREY = (0.5, 0.5, 0.5, 1.0)
+
+
+def write_toolbox(directory: Path) -> Path:
+    """A user asset: a box with a lid hinged at its back (x = 0.3 m, z = 0.2 m), a bar on the lid."""
+    body = Link("base", [Part("box", Box((0.3, 0.4, 0.2)), (0.15, 0.0, 0.1), 300.0, GREY)])
+    lid = Link(
+        "lid",
+        [
+            Part("slab", Box((0.3, 0.4, 0.01)), (-0.15, 0.0, 0.005), 500.0, GREY),
+            Part("bar", Box((0.014, 0.12, 0.014)), (-0.27, 0.0, 0.04), 2700.0, GREY),
+        ],
+        xyz=(0.3, 0.0, 0.2),
+    )
+    hinge = Joint("lid_hinge", "revolute", "base", "lid", (0.0, 1.0, 0.0), 0.0, 1.6, 0.1)
+    path = directory / "toolbox.sdf"
+    path.write_text(model_sdf("toolbox", [body, lid], [hinge], "a user's toolbox"))
+    return path
+
+
+def toolbox_spec(directory: Path, **changes) -> Path:
+    write_toolbox(directory)
+    spec = {
+        "name": "open the toolbox",
+        "paraphrases": ["lift the toolbox lid"],
+        "kind": "open",
+        "success_threshold": 30,
+        "threshold_unit": "deg",
+        "time_limit": 20,
+        "pose_range": {"x": [0.55, 0.6], "y": [-0.05, 0.05], "yaw_deg": [-10, 10]},
+        "object": {
+            "category": "toolbox",
+            "file": "toolbox.sdf",
+            "base_body": "base",
+            "fixed": True,
+            "joint": {
+                "name": "lid_hinge",
+                "type": "revolute",
+                "axis_O": [0, 1, 0],
+                "origin_O": [0.3, 0, 0.2],
+                "lower": 0.0,
+                "upper": 1.6,
+                "damping": 0.1,
+                "friction": 0.05,
+            },
+            "handle": {"body": "lid", "size": [0.014, 0.12, 0.014], "translation": [-0.27, 0, 0.04]},
+            "footprint_radius": 0.36,
+        },
+    }
+    for key, value in changes.items():
+        if key.startswith("object."):
+            spec["object"][key.split(".", 1)[1]] = value
+        else:
+            spec[key] = value
+    path = directory / "toolbox.yaml"
+    path.write_text(yaml.safe_dump(spec))
+    return path
+
+
+def test_tasks_list_json_lists_the_13_tasks(capsys, tmp_path, monkeypatch):
+    monkeypatch.setenv("RAM_DRAKE_TASKS", str(tmp_path / "no-user-tasks"))
+    assert main(["tasks", "list", "--json"]) == 0
+    rows = json.loads(capsys.readouterr().out)
+    assert len(rows) == 13
+    first = rows[0]
+    assert first["name"] == "open the drawer" and first["category"] == "drawer"
+    assert first["paraphrases"] and first["memory_instances"] == 10 and first["evaluation_instances"] == 10
+    assert (first["success_threshold"], first["threshold_unit"]) == (0.15, "m")
+    assert not any(row["user"] for row in rows)
+
+
+def test_tasks_list_runs_as_a_subprocess(tmp_path):
+    result = subprocess.run(
+        [sys.executable, "-m", "ram_drake.cli", "tasks", "list", "--task-dir", str(tmp_path)],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        cwd=REPO,
+    )
+    assert result.returncode == 0, result.stderr
+    assert "pickup the bottle" in result.stdout and "held 1 s" in result.stdout
+
+
+def test_tasks_show_resolves_an_instruction(capsys, tmp_path):
+    args = [
+        "tasks",
+        "show",
+        "please open the drawer to find utensils",
+        "--seed",
+        "2",
+        "--cache-dir",
+        str(tmp_path),
+    ]
+    assert main(args) == 0
+    episode = json.loads(capsys.readouterr().out)
+    assert episode["task"] == "open the drawer" and episode["seed"] == 2
+    [drawer] = episode["objects"]
+    assert drawer["joint"]["type"] == "prismatic" and Path(drawer["file"].removeprefix("file://")).is_file()
+
+
+def test_tasks_show_of_an_unknown_instruction_exits_2(capsys):
+    assert main(["tasks", "show", "water the plants"]) == 2
+    assert "names none of the objects" in capsys.readouterr().err
+
+
+def test_tasks_add_stores_a_user_task_that_lists_resolves_and_simulates(capsys, tmp_path):
+    assets = tmp_path / "assets"
+    assets.mkdir()
+    spec = toolbox_spec(assets)
+    task_dir = tmp_path / "tasks"
+    assert main(["tasks", "add", str(spec), "--task-dir", str(task_dir)]) == 0
+    assert "added user task" in capsys.readouterr().out
+    assert main(["tasks", "list", "--json", "--task-dir", str(task_dir)]) == 0
+    rows = json.loads(capsys.readouterr().out)
+    assert len(rows) == 14 and rows[0]["name"] == "open the toolbox" and rows[0]["user"]
+    assert rows[0]["memory_instances"] == 0 and rows[0]["evaluation_instances"] == 1
+
+    task = resolve_task("lift the toolbox lid please", available_tasks(task_dir))
+    assert task.name == "open the toolbox"
+    episode = task.make_episode(3)
+    builder = DiagramBuilder()
+    plant, _ = AddMultibodyPlant(
+        MultibodyPlantConfig(time_step=0.005, discrete_contact_approximation="sap"), builder
+    )
+    ProcessModelDirectives(ModelDirectives(directives=episode.directives), plant, make_parser(plant))
+    plant.Finalize()
+    simulator = Simulator(builder.Build())
+    context = plant.GetMyContextFromRoot(simulator.get_mutable_context())
+    episode.set_initial_state(plant, context)
+    monitor = episode.make_success_monitor()
+    monitor.update(0.0, plant, context)
+    simulator.AdvanceTo(0.5)
+    assert not monitor.update(0.5, plant, context)
+    assert monitor.dof_value == pytest.approx(0.0, abs=1e-3)  # gravity holds the lid shut
+    q = plant.GetPositions(context)
+    q[plant.GetJointByName("lid_hinge").position_start()] = np.radians(31)
+    plant.SetPositions(context, q)
+    assert monitor.update(0.6, plant, context)
+    with pytest.raises(TaskError, match="no memory instances"):
+        task.make_episode(0, split="memory")
+
+
+@pytest.mark.parametrize(
+    ("changes", "message"),
+    [
+        ({"object.base_body": "chassis"}, "base_body 'chassis' is not a body"),
+        (
+            {
+                "object.joint": {
+                    "name": "hinge",
+                    "type": "revolute",
+                    "axis_O": [0, 1, 0],
+                    "origin_O": [0, 0, 0],
+                    "lower": 0,
+                    "upper": 1,
+                }
+            },
+            "'hinge' is not a joint",
+        ),
+        (
+            {
+                "object.joint": {
+                    "name": "lid_hinge",
+                    "type": "prismatic",
+                    "axis_O": [0, 1, 0],
+                    "origin_O": [0, 0, 0],
+                    "lower": 0,
+                    "upper": 1,
+                }
+            },
+            "is revolute in the model",
+        ),
+        (
+            {
+                "object.joint": {
+                    "name": "lid_hinge",
+                    "type": "revolute",
+                    "axis_O": [0, 1, 0],
+                    "origin_O": [0, 0, 0],
+                    "lower": 0,
+                    "upper": 2.5,
+                }
+            },
+            "exceeds the model's joint limits",
+        ),
+        ({"kind": "wiggle"}, "kind 'wiggle'"),
+        ({"threshold_unit": "inch"}, "threshold_unit 'inch'"),
+        ({"kind": "pickup"}, "needs an object without a joint"),
+        ({"object.file": "missing.sdf"}, "does not exist"),
+        ({"name": "open the drawer"}, "built-in task"),
+        ({"pose_range": {"x": [0.6, 0.5], "y": [0, 0], "yaw_deg": [0, 0]}}, "exceeds high"),
+    ],
+)
+def test_bad_user_specs_name_what_is_wrong(changes, message, tmp_path):
+    spec = toolbox_spec(tmp_path, **changes)
+    with pytest.raises(TaskSpecError, match=message):
+        add_user_task(spec, tmp_path / "tasks")
+
+
+def test_a_spec_with_unknown_fields_is_rejected(tmp_path):
+    spec = toolbox_spec(tmp_path, colour="red")
+    with pytest.raises(TaskSpecError, match=r"unknown fields \['colour'\]"):
+        load_task_spec(spec)
+
+
+def test_a_bad_spec_through_the_cli_exits_2(capsys, tmp_path):
+    spec = toolbox_spec(tmp_path, kind="wiggle")
+    assert main(["tasks", "add", str(spec), "--task-dir", str(tmp_path / "tasks")]) == 2
+    assert "kind 'wiggle'" in capsys.readouterr().err
