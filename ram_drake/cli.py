@@ -17,6 +17,7 @@ COMMAND_MODULES = (
     "ram_drake.station.commands",
     "ram_drake.memory.commands",
     "ram_drake.perception.commands",
+    "ram_drake.tasks.commands",
 )
 
 
