@@ -120,6 +120,19 @@ def test_invalid_depth_at_the_contact_uses_the_nearest_valid_pixel(invalid):
     assert lifted.direction_C @ front > np.cos(np.deg2rad(5.0))
 
 
+def test_with_a_mask_the_contact_depth_comes_from_the_object():
+    depth, front, contact_uv = box_depth()
+    object_mask = (depth > 0.5) & (depth < 1.3)  # the box's faces; the table lies further
+    row = int(round(contact_uv[1]))
+    right_edge = np.nonzero(object_mask[row])[0].max()
+    off_object = np.array([right_edge + 8.0, row])  # just right of the box
+    assert not object_mask[row, right_edge + 8]
+    u, v = nearest_valid_depth_pixel(depth, off_object, 20, object_mask)
+    assert object_mask[v, u] and (u, v) == (right_edge, row)
+    with pytest.raises(DepthError, match="on the object mask"):
+        nearest_valid_depth_pixel(depth, off_object, 3, object_mask)
+
+
 def test_missing_depth_around_the_contact_is_a_typed_error():
     depth, _, contact_uv = box_depth()
     depth[:, :] = np.nan

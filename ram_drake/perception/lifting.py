@@ -54,23 +54,26 @@ class Affordance3D:
     crop_points: int
 
 
-def nearest_valid_depth_pixel(depth: np.ndarray, uv: np.ndarray, radius_px: int) -> tuple[int, int]:
-    """(u, v) of the valid depth pixel nearest to uv within radius_px, or DepthError."""
+def nearest_valid_depth_pixel(depth: np.ndarray, uv: np.ndarray, radius_px: int,
+                              mask: np.ndarray | None = None) -> tuple[int, int]:
+    """(u, v) of the valid depth pixel nearest to uv within radius_px (on mask, when given), or
+    DepthError."""
     height, width = depth.shape
     u0, v0 = int(round(float(uv[0]))), int(round(float(uv[1])))
     if not (0 <= u0 < width and 0 <= v0 < height):
         raise PerceptionError(
             f"contact ({uv[0]:.1f}, {uv[1]:.1f}) lies outside the {width}x{height} depth image"
         )
-    if valid_depth_mask(depth[v0, u0]):
+    usable = valid_depth_mask(depth) if mask is None else valid_depth_mask(depth) & np.asarray(mask, bool)
+    if usable[v0, u0]:
         return u0, v0
     u_lo, u_hi = max(u0 - radius_px, 0), min(u0 + radius_px, width - 1)
     v_lo, v_hi = max(v0 - radius_px, 0), min(v0 + radius_px, height - 1)
-    window = depth[v_lo:v_hi + 1, u_lo:u_hi + 1]
-    vv, uu = np.nonzero(valid_depth_mask(window))
+    vv, uu = np.nonzero(usable[v_lo:v_hi + 1, u_lo:u_hi + 1])
     if len(uu) == 0:
+        where = "" if mask is None else " on the object mask"
         raise DepthError(
-            f"no valid depth (finite, > 0) within {radius_px} px of the contact ({u0}, {v0}); "
+            f"no valid depth (finite, > 0){where} within {radius_px} px of the contact ({u0}, {v0}); "
             "check the depth image or raise LiftingConfig.depth_search_radius_px"
         )
     d2 = (uu + u_lo - u0) ** 2 + (vv + v_lo - v0) ** 2
@@ -169,15 +172,20 @@ def choose_direction(intrinsics: CameraIntrinsics, contact_C: np.ndarray, candid
 
 
 def lift_affordance(affordance: Affordance2D, depth: np.ndarray, intrinsics: CameraIntrinsics,
-                    seed: int = 0, config: LiftingConfig = LiftingConfig()) -> Affordance3D:
-    """Lift a 2D affordance to 3D with a depth image (H, W) in metres (0, NaN, inf = invalid)."""
+                    seed: int = 0, config: LiftingConfig = LiftingConfig(),
+                    mask: np.ndarray | None = None) -> Affordance3D:
+    """Lift a 2D affordance to 3D with a depth image (H, W) in metres (0, NaN, inf = invalid).
+
+    mask: (H, W) bool object mask; when given, c3D comes from a pixel on it (a contact projected onto
+    the fitted line can land just off the object, on the background's depth).
+    """
     depth = np.asarray(depth, dtype=np.float32)
     if depth.shape != (intrinsics.height, intrinsics.width):
         raise PerceptionError(
             f"depth is {depth.shape} but the intrinsics describe {intrinsics.height}x{intrinsics.width}"
         )
     rng = np.random.default_rng(seed)
-    u, v = nearest_valid_depth_pixel(depth, affordance.contact_uv, config.depth_search_radius_px)
+    u, v = nearest_valid_depth_pixel(depth, affordance.contact_uv, config.depth_search_radius_px, mask)
     contact_uv = np.array([u, v], dtype=float)
     (contact_C,) = back_project(intrinsics, contact_uv[None], np.array([depth[v, u]]))
     crop, radius = crop_cloud(depth, intrinsics, contact_C, config, rng)

@@ -76,6 +76,7 @@ class RamPerception:
         affordance_3d = None
         if depth is not None:
             start = time.perf_counter()
-            affordance_3d = lift_affordance(affordance_2d, depth, intrinsics, self.seed, self.lifting_config)
+            affordance_3d = lift_affordance(affordance_2d, depth, intrinsics, self.seed, self.lifting_config,
+                                            mask)
             stage_ms["lifting"] = 1e3 * (time.perf_counter() - start)
         return PerceptionResult(retrieval, affordance_2d, affordance_3d, stage_ms)
