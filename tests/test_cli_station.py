@@ -14,7 +14,10 @@ SCENARIOS = REPO / "diagrams" / "default.yaml"
 def ram_drake(*args: str, timeout: float = 300) -> subprocess.CompletedProcess:
     return subprocess.run(
         [sys.executable, "-m", "ram_drake.cli", *args],
-        capture_output=True, text=True, timeout=timeout, cwd=REPO,
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        cwd=REPO,
     )
 
 
@@ -26,8 +29,15 @@ def test_version():
 
 def test_defaults_scenario_without_meshcat(tmp_path):
     result = ram_drake(
-        "simulate", "--scenario", str(SCENARIOS), "--scenario-name", "Smoke", "--no-meshcat",
-        "--json", "--out", str(tmp_path),
+        "simulate",
+        "--scenario",
+        str(SCENARIOS),
+        "--scenario-name",
+        "Smoke",
+        "--no-meshcat",
+        "--json",
+        "--out",
+        str(tmp_path),
     )
     assert result.returncode == 0, result.stderr
     summary = json.loads(result.stdout)
@@ -39,8 +49,13 @@ def test_defaults_scenario_without_meshcat(tmp_path):
 
 def test_one_of_everything_with_a_meshcat_recording(tmp_path):
     result = ram_drake(
-        "simulate", "--scenario", str(SCENARIOS), "--scenario-name", "OneOfEverything",
-        "--out", str(tmp_path),
+        "simulate",
+        "--scenario",
+        str(SCENARIOS),
+        "--scenario-name",
+        "OneOfEverything",
+        "--out",
+        str(tmp_path),
     )
     assert result.returncode == 0, result.stderr
     recording = tmp_path / "recording.html"

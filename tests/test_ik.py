@@ -26,7 +26,9 @@ def test_reachable_poses_are_met_within_limits(plant):
         assert np.all(q >= panda.Q_MIN) and np.all(q <= panda.Q_MAX)
         X = tcp_pose(plant, q)
         assert np.linalg.norm(X[:3, 3] - X_target[:3, 3]) <= 1e-3 * np.sqrt(3) + 1e-9
-        angle = RotationMatrix(X[:3, :3]).InvertAndCompose(RotationMatrix(X_target[:3, :3])).ToAngleAxis().angle()
+        angle = (
+            RotationMatrix(X[:3, :3]).InvertAndCompose(RotationMatrix(X_target[:3, :3])).ToAngleAxis().angle()
+        )
         assert angle <= 0.02 + 1e-6
 
 

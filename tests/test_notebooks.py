@@ -30,7 +30,10 @@ def execute(path: Path, parameters: dict) -> nbformat.NotebookNode:
 
 def outputs_text(notebook: nbformat.NotebookNode) -> str:
     return "\n".join(
-        output.get("text", "") for cell in notebook.cells if cell.cell_type == "code" for output in cell.outputs
+        output.get("text", "")
+        for cell in notebook.cells
+        if cell.cell_type == "code"
+        for output in cell.outputs
     )
 
 
@@ -49,5 +52,11 @@ def test_notebook_runs_headless(name):
         assert "overshoot" in text and "largest excursion" in text
     else:
         assert "rejected:" in text and "closest to a planning limit" in text
-    images = [o for c in notebook.cells if c.cell_type == "code" for o in c.outputs if "image/png" in o.get("data", {})]
+    images = [
+        o
+        for c in notebook.cells
+        if c.cell_type == "code"
+        for o in c.outputs
+        if "image/png" in o.get("data", {})
+    ]
     assert images, "the notebook drew no plot"

@@ -12,6 +12,7 @@ from ram_drake.station.scenario import (
     load_scenario,
     save_scenario,
 )
+
 DEFAULT_FILE = Path(__file__).resolve().parents[1] / "diagrams" / "default.yaml"
 
 

@@ -17,9 +17,15 @@ CAMERA_TEXT = "{cameras: {camera0: {width: 320, height: 240}}}"
 
 REQUIRED_INPUTS = ["panda.torque_commanded", "hand.position_commanded", "hand.force_limit"]
 REQUIRED_OUTPUTS = [
-    "panda.position_measured", "panda.velocity_estimated", "panda.state_estimated",
-    "panda.torque_measured", "panda.torque_external", "hand.state_measured",
-    "camera0.rgb_image", "camera0.depth_image", "camera0.label_image",
+    "panda.position_measured",
+    "panda.velocity_estimated",
+    "panda.state_estimated",
+    "panda.torque_measured",
+    "panda.torque_external",
+    "hand.state_measured",
+    "camera0.rgb_image",
+    "camera0.depth_image",
+    "camera0.label_image",
 ]
 
 
@@ -80,7 +86,9 @@ def test_commanded_torque_moves_the_arm_and_saturates(station):
     context = fixed_context(station, torque)
     Simulator(station, context).AdvanceTo(0.05)
     assert station.GetOutputPort("panda.velocity_estimated").Eval(context)[0] > 0.1
-    assert np.all(np.abs(station.GetOutputPort("panda.torque_measured").Eval(context)) <= panda.TAU_MAX + 1e-9)
+    assert np.all(
+        np.abs(station.GetOutputPort("panda.torque_measured").Eval(context)) <= panda.TAU_MAX + 1e-9
+    )
 
 
 def test_hand_closes_to_the_commanded_width(station):
@@ -151,7 +159,9 @@ print(sockets() - before)
 def test_library_opens_no_socket_without_meshcat_or_lcm():
     result = subprocess.run(
         [sys.executable, "-c", NO_SOCKET_SCRIPT, str(DEFAULT_FILE)],
-        capture_output=True, text=True, timeout=120,
+        capture_output=True,
+        text=True,
+        timeout=120,
     )
     assert result.returncode == 0, result.stderr
     assert result.stdout.strip().splitlines()[-1] == "0"

@@ -189,7 +189,7 @@ def hand() -> str:
 
 def finger(index: int, side: int) -> str:
     """Finger `index` slides along side * y of the hand; its pad faces the other finger."""
-    name = f"panda_leftfinger" if index == 1 else "panda_rightfinger"
+    name = "panda_leftfinger" if index == 1 else "panda_rightfinger"
     yaw = 0.0 if side > 0 else np.pi
     pad_x, pad_y, pad_z = PAD_SIZE
     # In the finger frame (turned so +y points away from the hand centre): the finger body sits
@@ -258,18 +258,24 @@ HEADER = """<?xml version="1.0"?>
 def arm_sdf() -> str:
     links = "".join(arm_link(i) + (arm_joint(i) if i > 0 else "") for i in range(8))
     arm_filter = collision_filter("arm_self", [f"panda_link{i}" for i in range(8)])
-    return HEADER.format(what="arm (links 0-7, flange at link7 z = 0.107 m)") + f"""  <model name="panda">
+    return (
+        HEADER.format(what="arm (links 0-7, flange at link7 z = 0.107 m)")
+        + f"""  <model name="panda">
 {links}{arm_filter}  </model>
 </sdf>
 """
+    )
 
 
 def hand_sdf() -> str:
     hand_filter = collision_filter("hand_self", ["panda_hand", "panda_leftfinger", "panda_rightfinger"])
-    return HEADER.format(what="hand (weld panda_hand to the arm's flange)") + f"""  <model name="hand">
+    return (
+        HEADER.format(what="hand (weld panda_hand to the arm's flange)")
+        + f"""  <model name="hand">
 {hand()}{hand_filter}  </model>
 </sdf>
 """
+    )
 
 
 def hand_payload_sdf() -> str:
@@ -279,14 +285,20 @@ def hand_payload_sdf() -> str:
     masses = [hand_link.mass, panda.FINGER_MASS, panda.FINGER_MASS]
     coms = [np.array(hand_link.com), np.array([0, 0.02, finger_com_z]), np.array([0, -0.02, finger_com_z])]
     ixx, iyy, izz, ixy, ixz, iyz = hand_link.inertia
-    inertias = [np.array([[ixx, ixy, ixz], [ixy, iyy, iyz], [ixz, iyz, izz]]), np.zeros((3, 3)), np.zeros((3, 3))]
+    inertias = [
+        np.array([[ixx, ixy, ixz], [ixy, iyy, iyz], [ixz, iyz, izz]]),
+        np.zeros((3, 3)),
+        np.zeros((3, 3)),
+    ]
     mass = sum(masses)
     com = sum(m * c for m, c in zip(masses, coms, strict=True)) / mass
     inertia = np.zeros((3, 3))
     for m, c, inertia_c in zip(masses, coms, inertias, strict=True):
         r = c - com
         inertia += inertia_c + m * (r @ r * np.eye(3) - np.outer(r, r))  # parallel-axis theorem
-    return HEADER.format(what="hand as a rigid payload (controller model)") + f"""  <model name="hand">
+    return (
+        HEADER.format(what="hand as a rigid payload (controller model)")
+        + f"""  <model name="hand">
     <link name="panda_hand">
       <inertial>
         <pose>{fmt(com)} 0 0 0</pose>
@@ -300,6 +312,7 @@ def hand_payload_sdf() -> str:
   </model>
 </sdf>
 """
+    )
 
 
 def main() -> int:

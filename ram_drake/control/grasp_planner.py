@@ -62,6 +62,9 @@ def empty_grasp_plan() -> GraspPlan:
 @dataclass(frozen=True)
 class GraspPlannerConfig:
     pregrasp_distance: float = 0.10  # m, back along the approach axis from the grasp
+    # Candidates approaching within this angle of the preferred approach go first (closest to the
+    # contact among them); the rest follow, so an awkward grasp is tried only when no aligned one works.
+    max_approach_angle: float = np.deg2rad(35.0)  # rad
     max_candidates: int = 20  # IK is tried on at most this many of the best-ranked candidates
     sampler: GraspSamplerConfig = GraspSamplerConfig()
     ik: IKSettings = IKSettings()
@@ -80,18 +83,28 @@ def plan_grasp(
     """The best reachable grasp near affordance.p_WC on cloud_W (N, 3, world frame).
 
     viewpoint_W: the camera position (orients the estimated normals). preferred_approach_W: the
-    approach to favour (default: into the surface at the contact, against its normal).
+    approach to favour (default: default_approach, against a pull, along a push); candidates
+    within config.max_approach_angle of it are tried first, each group closest-to-contact first.
     """
     config = config or GraspPlannerConfig()
     if preferred_approach_W is None:
-        preferred_approach_W = -surface_normal(cloud_W, affordance.p_WC, viewpoint_W)
+        preferred_approach_W = default_approach(affordance, viewpoint_W)
     try:
         candidates = sample_grasps(
-            cloud_W, rng, viewpoint_W=viewpoint_W, p_WC=affordance.p_WC,
-            preferred_approach_W=preferred_approach_W, config=config.sampler,
+            cloud_W,
+            rng,
+            viewpoint_W=viewpoint_W,
+            p_WC=affordance.p_WC,
+            preferred_approach_W=preferred_approach_W,
+            config=config.sampler,
         )
     except GraspError as error:
         raise GraspPlanningError(f"no grasp candidate near the contact: {error}") from None
+    preferred = np.asarray(preferred_approach_W, dtype=float) / np.linalg.norm(preferred_approach_W)
+    aligned = [c for c in candidates if c.X_WG[:3, 2] @ preferred >= np.cos(config.max_approach_angle)]
+    candidates = aligned + [
+        c for c in candidates if c.X_WG[:3, 2] @ preferred < np.cos(config.max_approach_angle)
+    ]
     failures: list[str] = []
     for k, candidate in enumerate(candidates[: config.max_candidates]):
         for X_WG in _symmetric_variants(candidate.X_WG):
@@ -106,22 +119,20 @@ def plan_grasp(
             return GraspPlan(X_WG_pregrasp, X_WG, q_pregrasp, q_grasp, candidate.width, candidate, k + 1)
     tried = min(len(candidates), config.max_candidates)
     raise GraspPlanningError(
-        f"none of the {tried} best grasps (of {len(candidates)}) near {np.round(affordance.p_WC, 3).tolist()} "
+        f"none of the {tried} best grasps (of {len(candidates)}) near "
+        f"{np.round(affordance.p_WC, 3).tolist()} "
         f"is reachable; first failure: {failures[0] if failures else 'none'}"
     )
 
 
-def surface_normal(cloud_W: np.ndarray, p_WC: np.ndarray, viewpoint_W: np.ndarray, radius: float = 0.02) -> np.ndarray:
-    """Unit normal (facing the viewpoint) of the surface around p_WC: the least-variance direction."""
-    cloud_W = np.asarray(cloud_W, dtype=float)
-    near = cloud_W[np.linalg.norm(cloud_W - p_WC, axis=1) <= radius]
-    if len(near) < 3:
-        raise GraspPlanningError(
-            f"fewer than 3 cloud points within {radius} m of the contact {np.round(p_WC, 3).tolist()}"
-        )
-    _, _, Vt = np.linalg.svd(near - near.mean(axis=0), full_matrices=False)
-    normal = Vt[-1]
-    return normal if normal @ (np.asarray(viewpoint_W) - p_WC) > 0 else -normal
+def default_approach(affordance: WorldAffordance, viewpoint_W: np.ndarray) -> np.ndarray:
+    """Approach against a pull (a direction coming towards the camera), along a push (going away).
+
+    A drawer pulled open or a mug lifted towards an overhead camera is approached against the
+    motion; a drawer pushed shut, along it.
+    """
+    towards_camera = affordance.direction_W @ (np.asarray(viewpoint_W, dtype=float) - affordance.p_WC) >= 0
+    return -affordance.direction_W if towards_camera else affordance.direction_W
 
 
 def _symmetric_variants(X_WG: np.ndarray) -> list[np.ndarray]:

@@ -21,8 +21,12 @@ from ram_drake import panda
 # lengths from there (DH: 0.316, 0.0825, |(0.0825, 0.384)|, 0.088, then flange + TCP): a true upper
 # bound. Targets beyond it are rejected before the solver is asked.
 MAX_REACH = float(
-    panda.DH_D[2] + panda.DH_A[3] + np.hypot(panda.DH_A[4], panda.DH_D[4]) + panda.DH_A[6]
-    + panda.FLANGE_D + panda.TCP_OFFSET
+    panda.DH_D[2]
+    + panda.DH_A[3]
+    + np.hypot(panda.DH_A[4], panda.DH_D[4])
+    + panda.DH_A[6]
+    + panda.FLANGE_D
+    + panda.TCP_OFFSET
 )
 
 

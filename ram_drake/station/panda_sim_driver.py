@@ -25,9 +25,7 @@ def make_arm_controller_plant(X_WB: RigidTransform, X_7H: RigidTransform) -> Mul
     (arm,) = parser.AddModels(url=ARM_URL)
     (hand,) = parser.AddModels(url=HAND_PAYLOAD_URL)
     plant.WeldFrames(plant.world_frame(), plant.GetFrameByName("panda_link0", arm), X_WB)
-    plant.WeldFrames(
-        plant.GetFrameByName("panda_link7", arm), plant.GetFrameByName("panda_hand", hand), X_7H
-    )
+    plant.WeldFrames(plant.GetFrameByName("panda_link7", arm), plant.GetFrameByName("panda_hand", hand), X_7H)
     plant.Finalize()
     return plant
 
@@ -59,4 +57,3 @@ def make_panda_sim_driver(config: PandaSimDriver, controller_plant: MultibodyPla
     diagram = builder.Build()
     diagram.set_name("panda_sim_driver")
     return diagram
-

@@ -8,7 +8,6 @@ Every field is commented with its unit. A model instance named `panda` (the arm)
 `hand` (the Franka Hand) are expected in the directives; their drivers are `arm` and `hand` below.
 """
 
-
 import dataclasses as dc
 import typing
 from pathlib import Path
@@ -49,6 +48,15 @@ class HandSimDriver:
     default_force_limit: float = 20.0  # N per finger, used when nothing else drives hand.force_limit
 
 
+@dc.dataclass
+class JointFriction:
+    """Coulomb friction on one object joint (Drake's joints have viscous damping only)."""
+
+    model_instance: str
+    joint: str
+    friction: float  # N (prismatic) or N m (revolute)
+
+
 def _default_plant_config() -> MultibodyPlantConfig:
     # REFERENCE.md section 6: SAP at 2 ms with near-rigid threshold 0.1 holds grasps; point contact is
     # the fastest model that passed the drawer, door and mug tests.
@@ -81,6 +89,7 @@ class Scenario:
     arm: PandaSimDriver = dc.field(default_factory=PandaSimDriver)  # drives model instance "panda"
     hand: HandSimDriver = dc.field(default_factory=HandSimDriver)  # drives model instance "hand"
     cameras: dict[str, CameraConfig] = dc.field(default_factory=dict)  # rendered on demand only
+    joint_frictions: list[JointFriction] = dc.field(default_factory=list)  # on object joints
     lcm_buses: dict[str, DrakeLcmParams] = dc.field(default_factory=_default_lcm_buses)
     visualization: VisualizationConfig = dc.field(default_factory=_default_visualization)
 

@@ -27,6 +27,7 @@ from pydrake.visualization import ApplyVisualizationConfig
 from ram_drake import panda
 from ram_drake.station.cameras import add_camera
 from ram_drake.station.hand_sim_driver import HandSimDriverSystem
+from ram_drake.station.joint_friction import add_joint_friction
 from ram_drake.station.models import make_parser
 from ram_drake.station.panda_sim_driver import make_arm_controller_plant, make_panda_sim_driver
 from ram_drake.station.scenario import Scenario, ScenarioError
@@ -53,13 +54,19 @@ def MakeStation(scenario: Scenario, meshcat: Meshcat | None = None) -> Diagram:
         builder.ExportOutput(sensor.depth_image_32F_output_port(), f"{name}.depth_image")
         builder.ExportOutput(sensor.label_image_output_port(), f"{name}.label_image")
 
+    if scenario.joint_frictions:
+        add_joint_friction(builder, plant, scenario.joint_frictions)
     # Ground truth for evaluation and the simulation-only oracle; never wired to perception.
     builder.ExportOutput(plant.get_body_poses_output_port(), "plant.body_poses")
     lcm_buses = ApplyLcmBusConfig(scenario.lcm_buses, builder)
     if meshcat is not None:
         ApplyVisualizationConfig(
-            scenario.visualization, builder, lcm_buses=lcm_buses, plant=plant,
-            scene_graph=scene_graph, meshcat=meshcat,
+            scenario.visualization,
+            builder,
+            lcm_buses=lcm_buses,
+            plant=plant,
+            scene_graph=scene_graph,
+            meshcat=meshcat,
         )
     diagram = builder.Build()
     diagram.set_name("station")

@@ -62,7 +62,9 @@ class ControllerConfig:
 
     def cartesian_gains(self) -> CartesianImpedanceGains:
         return CartesianImpedanceGains.isotropic(
-            self.cartesian_translational, self.cartesian_rotational, self.cartesian_damping_ratio,
+            self.cartesian_translational,
+            self.cartesian_rotational,
+            self.cartesian_damping_ratio,
             self.nullspace_stiffness,
         )
 
@@ -79,7 +81,9 @@ def inertia_shaped_damping(
     task_inertia = np.linalg.pinv(J_WG @ np.linalg.solve(mass_matrix, J_WG.T))
     root = _symmetric_sqrt(task_inertia)
     inverse_root = np.linalg.pinv(root)
-    damping = 2.0 * damping_ratio * root @ _symmetric_sqrt(inverse_root @ gains.stiffness @ inverse_root) @ root
+    damping = (
+        2.0 * damping_ratio * root @ _symmetric_sqrt(inverse_root @ gains.stiffness @ inverse_root) @ root
+    )
     return replace(gains, damping=damping)
 
 
@@ -138,12 +142,19 @@ class ImpedanceController(LeafSystem):
             setpoint = ImpedanceSetpoint.hold(q)
         coriolis = self._plant.CalcBiasTerm(plant_context)
         gravity = (
-            self._plant.CalcGravityGeneralizedForces(plant_context) if self._config.compensate_gravity else None
+            self._plant.CalcGravityGeneralizedForces(plant_context)
+            if self._config.compensate_gravity
+            else None
         )
         if setpoint.mode == "joint":
             return joint_impedance_torque(
-                q, dq, setpoint.q_desired, setpoint.dq_desired,
-                setpoint.joint_gains or self._config.joint_gains(), coriolis, gravity,
+                q,
+                dq,
+                setpoint.q_desired,
+                setpoint.dq_desired,
+                setpoint.joint_gains or self._config.joint_gains(),
+                coriolis,
+                gravity,
             )
         if setpoint.mode != "cartesian" or setpoint.X_WG_desired is None:
             raise ValueError(f"setpoint mode {setpoint.mode!r} needs X_WG_desired for 'cartesian' or 'joint'")
@@ -156,14 +167,24 @@ class ImpedanceController(LeafSystem):
         mass_matrix = self._plant.CalcMassMatrix(plant_context)
         gains = inertia_shaped_damping(gains, J_WG, mass_matrix, self._config.cartesian_damping_ratio)
         return cartesian_impedance_torque(
-            X_WG, setpoint.X_WG_desired, J_WG, q, dq, setpoint.q_desired, gains, coriolis, gravity,
+            X_WG,
+            setpoint.X_WG_desired,
+            J_WG,
+            q,
+            dq,
+            setpoint.q_desired,
+            gains,
+            coriolis,
+            gravity,
             V_WGd=setpoint.V_WG_desired,
         )
 
     def _UpdateTorque(self, context: Context, discrete_state: DiscreteValues) -> None:
         tau_prev = context.get_discrete_state(self._torque).get_value()
         tau = limit_torque(
-            self.desired_torque(context), tau_prev, self._config.control_period,
+            self.desired_torque(context),
+            tau_prev,
+            self._config.control_period,
             dtau_max=self._config.dtau_max,
         )
         discrete_state.set_value(self._torque, tau)

@@ -1,4 +1,4 @@
-"""One manipulation episode as a diagram: station + affordance source + grasp planner + sequencer + controller.
+"""One manipulation episode as a diagram: station, affordance source, grasp planner, sequencer, controller.
 
     affordance source (oracle or RAM perception) -> GraspPlannerSystem -> Sequencer -> ImpedanceController
                                                                               |-> hand commands
@@ -55,29 +55,44 @@ def build_episode_diagram(
     builder = DiagramBuilder()
     station = builder.AddNamedSystem("station", MakeStation(scenario, meshcat=meshcat))
     controller_plant = MakeArmControllerPlant(scenario)
-    controller = builder.AddNamedSystem("controller", ImpedanceController(controller_plant, config.controller))
+    controller = builder.AddNamedSystem(
+        "controller", ImpedanceController(controller_plant, config.controller)
+    )
     sequencer = builder.AddNamedSystem("sequencer", Sequencer(controller_plant, config.sequencer))
     planner = builder.AddNamedSystem(
         "grasp_planner",
         GraspPlannerSystem(
-            controller_plant, camera_intrinsics(camera), camera_pose_in_world(camera),
-            config.grasp_planner, random_seed=config.random_seed,
+            controller_plant,
+            camera_intrinsics(camera),
+            camera_pose_in_world(camera),
+            config.grasp_planner,
+            random_seed=config.random_seed,
         ),
     )
     affordance = affordance_source(builder, station)
 
-    builder.Connect(station.GetOutputPort("panda.state_estimated"), controller.GetInputPort("panda.state_estimated"))
-    builder.Connect(controller.GetOutputPort("panda.torque_commanded"), station.GetInputPort("panda.torque_commanded"))
+    builder.Connect(
+        station.GetOutputPort("panda.state_estimated"), controller.GetInputPort("panda.state_estimated")
+    )
+    builder.Connect(
+        controller.GetOutputPort("panda.torque_commanded"), station.GetInputPort("panda.torque_commanded")
+    )
     builder.Connect(sequencer.GetOutputPort("setpoint"), controller.GetInputPort("setpoint"))
-    builder.Connect(station.GetOutputPort("panda.state_estimated"), sequencer.GetInputPort("panda.state_estimated"))
+    builder.Connect(
+        station.GetOutputPort("panda.state_estimated"), sequencer.GetInputPort("panda.state_estimated")
+    )
     for port in ("hand.state_measured", "hand.grasp_state"):
         builder.Connect(station.GetOutputPort(port), sequencer.GetInputPort(port))
     for port in ("hand.position_commanded", "hand.force_limit"):
         builder.Connect(sequencer.GetOutputPort(port), station.GetInputPort(port))
     builder.Connect(affordance, sequencer.GetInputPort("affordance"))
     builder.Connect(affordance, planner.GetInputPort("affordance"))
-    builder.Connect(station.GetOutputPort(f"{config.camera}.depth_image"), planner.GetInputPort("depth_image"))
-    builder.Connect(station.GetOutputPort("panda.position_measured"), planner.GetInputPort("panda.position_measured"))
+    builder.Connect(
+        station.GetOutputPort(f"{config.camera}.depth_image"), planner.GetInputPort("depth_image")
+    )
+    builder.Connect(
+        station.GetOutputPort("panda.position_measured"), planner.GetInputPort("panda.position_measured")
+    )
     builder.Connect(planner.GetOutputPort("grasp_plan"), sequencer.GetInputPort("grasp_plan"))
 
     torque_log = builder.AddNamedSystem(
@@ -99,45 +114,51 @@ class EpisodeResult:
     phases: list[tuple[float, str]]
     max_abs_torque: list[float]  # Nm per joint, over the whole episode
     max_torque_rate: list[float]  # Nm/s per joint
-    monitor: dict | None = None
+
+
+def make_simulator(diagram: Diagram, scenario: Scenario) -> Simulator:
+    """A Simulator for an episode diagram, configured by the scenario (not yet initialised)."""
+    simulator = Simulator(diagram)
+    ApplySimulatorConfig(scenario.simulator_config, simulator)
+    return simulator
 
 
 def run_episode(
-    diagram: Diagram,
+    simulator: Simulator,
     time_limit: float,
-    scenario: Scenario,
-    on_step: Callable[[float, Diagram, object], bool] | None = None,
+    on_step: Callable[[float], bool] | None = None,
     step: float = 0.1,
 ) -> EpisodeResult:
-    """Simulate until the sequencer finishes (plus `step`) or time_limit.
-
-    on_step(t, diagram, context) is called every `step` seconds (e.g. a success monitor); returning
-    True ends the episode early.
-    """
-    simulator = Simulator(diagram)
-    ApplySimulatorConfig(scenario.simulator_config, simulator)
+    """Simulate an episode diagram until time_limit, or until on_step(t) (called every `step` s)
+    returns True; without on_step, until the sequencer has finished (and `step` more)."""
+    diagram = simulator.get_system()
     context = simulator.get_mutable_context()
     sequencer = diagram.GetSubsystemByName("sequencer")
     sequencer_context = sequencer.GetMyContextFromRoot(context)
     simulator.Initialize()
     start = time.perf_counter()
     finished_at = None
-    t = 0.0
+    t = context.get_time()
     while t < time_limit:
         t = min(t + step, time_limit)
         simulator.AdvanceTo(t)
-        stop = on_step(t, diagram, context) if on_step is not None else False
-        status = sequencer.GetOutputPort("status").Eval(sequencer_context)
-        if status.finished and finished_at is None:
+        if on_step is not None:
+            if on_step(t):
+                break
+            continue
+        if sequencer.GetOutputPort("status").Eval(sequencer_context).finished:
+            if finished_at is not None:
+                break
             finished_at = t
-        if stop or (finished_at is not None and t - finished_at >= step):
-            break
     wall = time.perf_counter() - start
     status = sequencer.GetOutputPort("status").Eval(sequencer_context)
     log = diagram.GetSubsystemByName("torque_log").FindLog(context)
-    torques = log.data()
-    times = log.sample_times()
-    rates = np.abs(np.diff(torques, axis=1)) / np.maximum(np.diff(times), 1e-12) if torques.shape[1] > 1 else None
+    torques, times = log.data(), log.sample_times()
+    if torques.shape[1] > 1:
+        rates = np.abs(np.diff(torques, axis=1)) / np.maximum(np.diff(times), 1e-12)
+        max_rate = rates.max(axis=1).tolist()
+    else:
+        max_rate = [0.0] * panda.NUM_JOINTS
     return EpisodeResult(
         finished=status.finished,
         phase=status.phase.value,
@@ -146,6 +167,5 @@ def run_episode(
         wall_time=wall,
         phases=list(status.history),
         max_abs_torque=np.abs(torques).max(axis=1).tolist() if torques.size else [0.0] * panda.NUM_JOINTS,
-        max_torque_rate=rates.max(axis=1).tolist() if rates is not None else [0.0] * panda.NUM_JOINTS,
+        max_torque_rate=max_rate,
     )
-

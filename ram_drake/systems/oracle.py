@@ -56,7 +56,9 @@ class OracleAffordanceSystem(LeafSystem):
                 raise ValueError(f"an {target.kind} target needs its joint")
             joint = plant.GetJointByName(target.joint, instance)
             if not isinstance(joint, PrismaticJoint | RevoluteJoint):
-                raise ValueError(f"joint {target.joint!r} is {type(joint).__name__}: need prismatic or revolute")
+                raise ValueError(
+                    f"joint {target.joint!r} is {type(joint).__name__}: need prismatic or revolute"
+                )
             self._joint = joint
             self._parent_index = joint.frame_on_parent().body().index()
             self._X_PF = joint.frame_on_parent().GetFixedPoseInBodyFrame()
@@ -64,7 +66,8 @@ class OracleAffordanceSystem(LeafSystem):
             "plant.body_poses", AbstractValue.Make([RigidTransform()] * plant.num_bodies())
         )
         self.DeclareAbstractOutputPort(
-            "affordance", lambda: AbstractValue.Make(WorldAffordance(np.zeros(3), np.array([0.0, 0, 1]))),
+            "affordance",
+            lambda: AbstractValue.Make(WorldAffordance(np.zeros(3), np.array([0.0, 0, 1]))),
             self._CalcAffordance,
         )
 

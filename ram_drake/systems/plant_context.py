@@ -10,7 +10,9 @@ from pydrake.multibody.plant import MultibodyPlant
 from pydrake.systems.framework import CacheEntry, InputPort, LeafSystem, ValueProducer
 
 
-def declare_plant_context_cache(system: LeafSystem, plant: MultibodyPlant, state_port: InputPort) -> CacheEntry:
+def declare_plant_context_cache(
+    system: LeafSystem, plant: MultibodyPlant, state_port: InputPort
+) -> CacheEntry:
     """Declare on `system` a cache entry: plant's context with [q; v] from `state_port` (or q only)."""
 
     def calc(context, value: AbstractValue) -> None:

@@ -171,7 +171,9 @@ class Sequencer(LeafSystem):
         self.DeclareInitializationUnrestrictedUpdateEvent(self._Initialize)
         self.DeclarePeriodicUnrestrictedUpdateEvent(self._config.update_period, 0.0, self._Update)
         self.DeclareAbstractOutputPort(
-            "setpoint", lambda: AbstractValue.Make(ImpedanceSetpoint.hold(panda.Q_HOME)), self._CalcSetpoint,
+            "setpoint",
+            lambda: AbstractValue.Make(ImpedanceSetpoint.hold(panda.Q_HOME)),
+            self._CalcSetpoint,
             {self.all_state_ticket(), self.time_ticket()},
         )
         self.DeclareVectorOutputPort(
@@ -179,8 +181,10 @@ class Sequencer(LeafSystem):
         )
         self.DeclareVectorOutputPort("hand.force_limit", 1, self._CalcHandForce, {self.all_state_ticket()})
         self.DeclareAbstractOutputPort(
-            "status", lambda: AbstractValue.Make(_status(SequencerState(Phase.PLAN, 0.0, panda.Q_HOME))),
-            self._CalcStatus, {self.all_state_ticket()},
+            "status",
+            lambda: AbstractValue.Make(_status(SequencerState(Phase.PLAN, 0.0, panda.Q_HOME))),
+            self._CalcStatus,
+            {self.all_state_ticket()},
         )
         self._joint_limits = JointLimits.panda(
             velocity_scale=self._config.joint_velocity_scale,
@@ -200,7 +204,9 @@ class Sequencer(LeafSystem):
 
     def _Initialize(self, context: Context, state: State) -> None:
         q = self._arm_state.Eval(context)[: panda.NUM_JOINTS].copy()
-        self._store(state, SequencerState(Phase.PLAN, context.get_time(), q, history=((context.get_time(), "plan"),)))
+        self._store(
+            state, SequencerState(Phase.PLAN, context.get_time(), q, history=((context.get_time(), "plan"),))
+        )
 
     def _store(self, state: State, value: SequencerState) -> None:
         state.get_mutable_abstract_state(self._state_index).set_value(value)
@@ -236,15 +242,19 @@ class Sequencer(LeafSystem):
             motion = plan_joint_motion(JointState.at_rest(s.q_hold), plan.q_pregrasp, self._joint_limits)
         except Exception as error:  # noqa: BLE001 -- any perception/planning failure ends the episode
             return self._fail(s, t, f"{type(error).__name__}: {error}", None)
-        return self._enter(s, Phase.PREGRASP, t, affordance=affordance, plan=plan, joint_motion=Shared(motion))
+        return self._enter(
+            s, Phase.PREGRASP, t, affordance=affordance, plan=plan, joint_motion=Shared(motion)
+        )
 
     def _update_pregrasp(self, context: Context, s: SequencerState, t: float) -> SequencerState:
         if t - s.phase_start < s.joint_motion.value.duration + self._config.settle_time:
             return s
         plan = s.plan
         line = plan_cartesian_line(
-            plan.X_WG_pregrasp, plan.X_WG_grasp[:3, 3] - plan.X_WG_pregrasp[:3, 3],
-            float(np.linalg.norm(plan.X_WG_grasp[:3, 3] - plan.X_WG_pregrasp[:3, 3])), self._cartesian_limits,
+            plan.X_WG_pregrasp,
+            plan.X_WG_grasp[:3, 3] - plan.X_WG_pregrasp[:3, 3],
+            float(np.linalg.norm(plan.X_WG_grasp[:3, 3] - plan.X_WG_pregrasp[:3, 3])),
+            self._cartesian_limits,
         )
         return self._enter(s, Phase.APPROACH, t, line=Shared(line), joint_motion=None)
 
@@ -288,13 +298,22 @@ class Sequencer(LeafSystem):
         if travelled - progress_travelled >= c.stall_distance:
             progress_time, progress_travelled = t, travelled
         pull = replace(
-            pull, direction_W=direction, p_window_start=p_window, t_window_start=t_window, p_last=p,
-            travelled=travelled, progress_time=progress_time, progress_travelled=progress_travelled, yaw=yaw,
+            pull,
+            direction_W=direction,
+            p_window_start=p_window,
+            t_window_start=t_window,
+            p_last=p,
+            travelled=travelled,
+            progress_time=progress_time,
+            progress_travelled=progress_travelled,
+            yaw=yaw,
         )
         width, _ = self._hand_state.Eval(context)
         if width < c.min_grasp_width:
             return self._fail(
-                replace(s, pull=pull), t, f"lost the grasp after {travelled:.3f} m of post-contact motion",
+                replace(s, pull=pull),
+                t,
+                f"lost the grasp after {travelled:.3f} m of post-contact motion",
                 self._tcp_pose(context),
             )
         finished = travelled >= c.post_contact_distance

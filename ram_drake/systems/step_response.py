@@ -77,8 +77,12 @@ def simulate_response(
     if setpoint is not None:
         source = builder.AddSystem(ConstantValueSource(AbstractValue.Make(setpoint)))
         builder.Connect(source.get_output_port(), controller.GetInputPort("setpoint"))
-    builder.Connect(station.GetOutputPort("panda.state_estimated"), controller.GetInputPort("panda.state_estimated"))
-    builder.Connect(controller.GetOutputPort("panda.torque_commanded"), station.GetInputPort("panda.torque_commanded"))
+    builder.Connect(
+        station.GetOutputPort("panda.state_estimated"), controller.GetInputPort("panda.state_estimated")
+    )
+    builder.Connect(
+        controller.GetOutputPort("panda.torque_commanded"), station.GetInputPort("panda.torque_commanded")
+    )
     for port, value in (("hand.position_commanded", [panda.HAND_OPENING_MAX]), ("hand.force_limit", [20.0])):
         source = builder.AddSystem(ConstantVectorSource(value))
         builder.Connect(source.get_output_port(), station.GetInputPort(port))

@@ -1,0 +1,1 @@
+"""The paper's evaluation: task-suite episodes, the benchmark and its ablations."""
