@@ -8,16 +8,20 @@ from PIL import Image
 from test_perception_support import default_backend
 
 from ram_drake import cli
-from ram_drake.geometry import CameraIntrinsics
 from ram_drake.memory.store import MemoryStore
 from ram_drake.perception.errors import PerceptionError
 from ram_drake.perception.features.base import COUNTERS
 from ram_drake.perception.perf import STAGE_NAMES, run_perception_perf
 from ram_drake.perception.pipeline import RamPerception
-from ram_drake.perception.synthetic import build_synthetic_memory, draw_synthetic_object
+from ram_drake.perception.synthetic import (
+    build_synthetic_memory,
+    draw_synthetic_object,
+    front_normal,
+    synthetic_intrinsics,
+)
 
 WIDTH, HEIGHT = 160, 120
-INTRINSICS = CameraIntrinsics.from_fov(WIDTH, HEIGHT, np.deg2rad(60.0))
+INTRINSICS = synthetic_intrinsics(WIDTH, HEIGHT)
 
 
 @pytest.fixture(scope="session")
@@ -40,7 +44,7 @@ def perception(store_path, default):
 def test_a_query_loads_no_model_and_encodes_only_the_target(perception):
     target = draw_synthetic_object("drawer", 1234, WIDTH, HEIGHT)
     loads, extractions = COUNTERS.snapshot()
-    result = perception(target.image, target.depth(INTRINSICS), INTRINSICS, "please open the drawer",
+    result = perception(target.image, target.depth(), INTRINSICS, "please open the drawer",
                         target.mask)
     assert COUNTERS.snapshot() == (loads, extractions + 1)
     assert result.retrieval.best.task == "open the drawer"
@@ -52,6 +56,21 @@ def test_a_query_loads_no_model_and_encodes_only_the_target(perception):
     assert set(result.stage_ms) == {"encode", "retrieval", "transfer", "lifting"}
 
 
+def test_a_target_identical_to_a_record_gets_its_contact_and_pull_direction(perception, store_path):
+    store = MemoryStore.open(store_path)
+    record = store.records()[2]
+    item = draw_synthetic_object("microwave", 5 * 1_000_003 + 2, WIDTH, HEIGHT)  # record 2's drawing
+    assert np.array_equal(item.image, store.load_image(record))
+    result = perception(item.image, item.depth(), INTRINSICS, "open the microwave", item.mask)
+    assert result.retrieval.best.record_id == record.record_id
+    a2, a3 = result.affordance_2d, result.affordance_3d
+    assert np.linalg.norm(a2.contact_uv - record.contact) < 2.0
+    pull_uv = record.waypoints[-1] - record.contact  # ~19 px at this size: 1 px error is 3 deg
+    assert a2.direction_uv @ pull_uv / np.linalg.norm(pull_uv) > np.cos(np.deg2rad(10.0))
+    # The pull is along the front's normal, which lifting recovers from the depth.
+    assert a3.direction_C @ front_normal(item.yaw) > np.cos(np.deg2rad(10.0))
+
+
 def test_a_query_without_depth_stops_at_2d_and_bad_inputs_are_typed_errors(perception):
     target = draw_synthetic_object("cabinet", 77, WIDTH, HEIGHT)
     result = perception(target.image, None, None, "open the cabinet", target.mask)
@@ -59,7 +78,7 @@ def test_a_query_without_depth_stops_at_2d_and_bad_inputs_are_typed_errors(perce
     with pytest.raises(PerceptionError, match="empty"):
         perception(target.image, None, None, "open the cabinet", np.zeros((HEIGHT, WIDTH), bool))
     with pytest.raises(PerceptionError, match="intrinsics"):
-        perception(target.image, target.depth(INTRINSICS), None, "open the cabinet", target.mask)
+        perception(target.image, target.depth(), None, "open the cabinet", target.mask)
     with pytest.raises(PerceptionError, match="uint8"):
         perception(target.image.astype(float), None, None, "open the cabinet", target.mask)
 
@@ -85,7 +104,7 @@ def test_transfer_command_writes_result_json_and_figure(tmp_path, store_path, ca
     target = draw_synthetic_object("microwave", 4321, WIDTH, HEIGHT)
     Image.fromarray(target.image).save(tmp_path / "rgb.png")
     Image.fromarray(target.mask.astype(np.uint8) * 255).save(tmp_path / "mask.png")
-    depth_mm = np.round(target.depth(INTRINSICS) * 1000).astype(np.uint16)
+    depth_mm = np.round(target.depth() * 1000).astype(np.uint16)
     Image.fromarray(depth_mm).save(tmp_path / "depth.png")
     k = INTRINSICS
     status = cli.main(["transfer", "--rgb", str(tmp_path / "rgb.png"), "--depth", str(tmp_path / "depth.png"),
@@ -112,7 +131,7 @@ def test_transfer_command_errors_are_one_line(tmp_path, store_path, cached_backe
     target = draw_synthetic_object("drawer", 5, WIDTH, HEIGHT)
     Image.fromarray(target.image).save(tmp_path / "rgb.png")
     Image.fromarray(np.zeros((HEIGHT, WIDTH), np.uint8)).save(tmp_path / "empty.png")
-    np.save(tmp_path / "depth.npy", target.depth(INTRINSICS))
+    np.save(tmp_path / "depth.npy", target.depth())
     base = ["transfer", "--rgb", str(tmp_path / "rgb.png"), "--instruction", "open the drawer",
             "--memory", str(store_path), "--out", str(tmp_path / "out")]
     assert cli.main([*base, "--depth", str(tmp_path / "depth.npy"), "--intrinsics", "1,2,3"]) == 2

@@ -19,6 +19,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+import open3d as o3d
+from sklearn.cluster import KMeans
+from threadpoolctl import threadpool_limits
 
 from ram_drake.geometry import CameraIntrinsics, back_project, project_points, valid_depth_mask
 from ram_drake.perception.errors import DepthError, PerceptionError
@@ -99,8 +102,6 @@ def crop_cloud(depth: np.ndarray, intrinsics: CameraIntrinsics, p_C: np.ndarray,
     cloud = back_project(intrinsics, uv, window[vv, uu]) if len(uv) else np.zeros((0, 3))
     cloud = cloud[np.linalg.norm(cloud - p_C, axis=1) <= radius]
     if config.voxel_size_m > 0 and len(cloud):
-        import open3d as o3d
-
         voxels = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(cloud)).voxel_down_sample(
             config.voxel_size_m)
         cloud = np.asarray(voxels.points)
@@ -123,8 +124,6 @@ def crop_cloud(depth: np.ndarray, intrinsics: CameraIntrinsics, p_C: np.ndarray,
 
 def estimate_normals(cloud_C: np.ndarray, radius: float = 0.1, max_nn: int = 30) -> np.ndarray:
     """(N, 3) unit normals of a camera-frame cloud, each oriented toward the camera (the origin)."""
-    import open3d as o3d
-
     cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.asarray(cloud_C, dtype=float)))
     cloud.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=radius, max_nn=max_nn))
     normals = np.asarray(cloud.normals)
@@ -137,9 +136,6 @@ def cluster_normals(normals: np.ndarray, clusters: int, fit_stride: int,
                     seed: int) -> tuple[np.ndarray, np.ndarray]:
     """KMeans on unit normals, single-threaded: (unit centres (k, 3), member counts (k,)), largest
     cluster first (k <= clusters)."""
-    from sklearn.cluster import KMeans
-    from threadpoolctl import threadpool_limits
-
     fit_on = normals[::max(fit_stride, 1)]
     clusters = min(clusters, len(np.unique(np.round(fit_on, 6), axis=0)))
     with threadpool_limits(1):

@@ -8,9 +8,13 @@ import time
 
 import numpy as np
 
-from ram_drake.geometry import CameraIntrinsics
 from ram_drake.perception.features.base import COUNTERS
-from ram_drake.perception.synthetic import KINDS, build_synthetic_memory, draw_synthetic_object
+from ram_drake.perception.synthetic import (
+    KINDS,
+    build_synthetic_memory,
+    draw_synthetic_object,
+    synthetic_intrinsics,
+)
 
 STAGE_NAMES = ("encode", "task_retrieval", "semantic_filter", "geometric_retrieval", "transfer", "lifting")
 
@@ -40,7 +44,7 @@ def run_perception_perf(records: int = 660, backend_name: str = "default", queri
         perception = RamPerception(store, backend, seed=seed, progress=progress)
         cache_s = time.perf_counter() - start
 
-        intrinsics = CameraIntrinsics.from_fov(width, height, np.deg2rad(60.0))
+        intrinsics = synthetic_intrinsics(width, height)
         kinds = tuple(KINDS)
         stage_rows, totals, loads, extractions = [], [], [], []
         for index in range(queries):
@@ -48,7 +52,7 @@ def run_perception_perf(records: int = 660, backend_name: str = "default", queri
             target = draw_synthetic_object(kind, 10_000_019 + seed * 7919 + index, width, height)
             loads_before, extractions_before = COUNTERS.snapshot()
             start = time.perf_counter()
-            result = perception(target.image, target.depth(intrinsics), intrinsics, f"please {KINDS[kind]}",
+            result = perception(target.image, target.depth(), intrinsics, f"please {KINDS[kind]}",
                                 target.mask)
             totals.append(1e3 * (time.perf_counter() - start))
             loads_after, extractions_after = COUNTERS.snapshot()

@@ -43,6 +43,8 @@ class RamPerception:
         self.seed = seed
         ensure_memory_features(store, backend, progress=progress)
         self.memory = MemoryFeatures(store, backend)
+        for task in store.tasks():  # warm the text-embedding cache: queries only embed the instruction
+            backend.text_embedding(task)
 
     def __call__(self, rgb: np.ndarray, depth: np.ndarray | None, intrinsics: CameraIntrinsics | None,
                  instruction: str, mask: np.ndarray | None = None) -> PerceptionResult:

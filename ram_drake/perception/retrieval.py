@@ -6,6 +6,7 @@
 2. Semantic filtering: score = cos(v(I_S), v(I_T)) * s(I_S, N), N the object name. As in the authors'
    code: sort descending, keep item 0, then keep an item only if its image similarity to the previously
    kept item is below 0.8 (de-duplication) and its score is above the threshold; at most 30 go on.
+   Both bounds are calibrated per backend (FeatureBackend.semantic_threshold, .dedup_similarity).
 3. Geometric retrieval: Instance Matching Distance IMD(S, T) = mean over source mask samples p of
    min_q ||F_S(p) - F_T(q)||_2 over the target's mask cells (one-directional), optionally combined with
    the silhouette overlap of the two masks (REFERENCE section 4: it does as well or better than IMD).
@@ -70,7 +71,7 @@ class RetrievalConfig:
     task_similarity_floor: float = 0.5  # cross-task fallback: tasks at least this similar
     cross_task_margin: float = 0.05  # ... and within this of the most similar one
     semantic_threshold: float | None = None  # None: the backend's calibrated semantic_threshold
-    dedup_similarity: float = 0.8
+    dedup_similarity: float | None = None  # None: the backend's calibrated dedup_similarity
     max_candidates: int = 30
     silhouette_weight: float = 1.0  # 0: IMD alone; cost = IMD / max IMD + w (1 - silhouette IoU)
 
@@ -178,7 +179,8 @@ def retrieve(backend: FeatureBackend, memory: MemoryFeatures, instruction: str,
         threshold = config.semantic_threshold
         if threshold is None:
             threshold = backend.semantic_threshold
-        kept = semantic_filter(scores, embeddings, threshold, config.dedup_similarity, config.max_candidates)
+        dedup = backend.dedup_similarity if config.dedup_similarity is None else config.dedup_similarity
+        kept = semantic_filter(scores, embeddings, threshold, dedup, config.max_candidates)
     else:
         kept = list(range(len(positions)))
     result.semantic_candidates = [records[positions[k]].record_id for k in kept]

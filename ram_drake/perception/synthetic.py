@@ -3,8 +3,9 @@
 For `ram-drake perf perception` and tests: each object is a shaded box front at a random yaw (a
 trapezoid, the far edge shorter), colour, size and position on a noisy wall-and-floor background,
 with its handle (a horizontal bar on a drawer, a vertical bar on a cabinet door, a bar beside a dark
-window on a microwave). Waypoints start on the handle (the contact) and move the way the handle
-would be pulled: out of the front, which the yaw turns sideways in the image, and a little down.
+window on a microwave). Waypoints start on the handle (the contact) and follow a straight pull along
+the front's normal, projected with the synthetic camera (synthetic_intrinsics), which also gives
+each view a depth image.
 """
 
 from __future__ import annotations
@@ -14,9 +15,28 @@ from dataclasses import dataclass
 import numpy as np
 from PIL import Image, ImageDraw
 
-from ram_drake.geometry import CameraIntrinsics
+from ram_drake.geometry import CameraIntrinsics, back_project, project_points
 
 KINDS = {"drawer": "open the drawer", "cabinet": "open the cabinet", "microwave": "open the microwave"}
+FIELD_OF_VIEW_Y = np.deg2rad(60.0)  # the synthetic camera's vertical field of view
+FRONT_DISTANCE_M = 1.0  # the object's front crosses the optical axis this far away
+WALL_DISTANCE_M = 2.0
+
+
+def synthetic_intrinsics(width: int, height: int) -> CameraIntrinsics:
+    return CameraIntrinsics.from_fov(width, height, FIELD_OF_VIEW_Y)
+
+
+def front_normal(yaw: float) -> np.ndarray:
+    """Outward unit normal (toward the camera) of a front turned by yaw, camera frame."""
+    return np.array([np.sin(yaw), 0.0, -np.cos(yaw)])
+
+
+def front_depth(intrinsics: CameraIntrinsics, yaw: float, u: np.ndarray) -> np.ndarray:
+    """Depth z of the front plane (through (0, 0, FRONT_DISTANCE_M), normal front_normal(yaw)) at
+    pixel columns u: n . p = n . (0, 0, d) gives z = d cos / (cos - sin x/z)."""
+    x_over_z = (np.asarray(u, dtype=float) - intrinsics.cx) / intrinsics.fx
+    return FRONT_DISTANCE_M * np.cos(yaw) / (np.cos(yaw) - np.sin(yaw) * x_over_z)
 
 
 @dataclass(frozen=True)
@@ -28,14 +48,13 @@ class SyntheticObject:
     waypoints: np.ndarray  # (K, 2) pixels (u, v), waypoints[0] the contact on the handle
     yaw: float  # rad, the front's turn about the vertical axis
 
-    def depth(self, intrinsics: CameraIntrinsics, distance_m: float = 1.0, wall_m: float = 2.0) -> np.ndarray:
-        """A depth image (metres) for this view: the front a plane at distance_m, turned by yaw, before
-        a wall at wall_m (the drawing's perspective is only approximate: for lifting, not for metrics)."""
-        u = np.arange(intrinsics.width)[None, :].repeat(intrinsics.height, axis=0)
-        x_over_z = (u - intrinsics.cx) / intrinsics.fx
-        # Plane through (0, 0, d) with normal (sin yaw, 0, -cos yaw): z = d cos / (cos - sin x/z).
-        front = distance_m * np.cos(self.yaw) / (np.cos(self.yaw) - np.sin(self.yaw) * x_over_z)
-        return np.where(self.mask, front, wall_m).astype(np.float32)
+    def depth(self) -> np.ndarray:
+        """A depth image (metres) for this view with synthetic_intrinsics: the object (its mask) is the
+        front plane, before a wall (the drawing's perspective is approximate: for lifting, not metrics)."""
+        height, width = self.mask.shape
+        u = np.arange(width)[None, :].repeat(height, axis=0)
+        front = front_depth(synthetic_intrinsics(width, height), self.yaw, u)
+        return np.where(self.mask, front, WALL_DISTANCE_M).astype(np.float32)
 
 
 def draw_synthetic_object(kind: str, seed: int, width: int = 640, height: int = 480,
@@ -102,9 +121,14 @@ def draw_synthetic_object(kind: str, seed: int, width: int = 640, height: int = 
         contact = front_point(0.65, rng.uniform(-0.3, 0.3))
     draw.line([a, b], fill=handle_colour, width=thickness)
 
-    pull = np.array([-np.sin(yaw) * 0.9 + rng.normal(0, 0.05), 0.35])
-    pull /= np.linalg.norm(pull)
-    waypoints = np.asarray(contact) + np.arange(waypoint_count)[:, None] * (0.02 * scale) * pull
+    # The pull, in 3D: from the contact on the front plane (as SyntheticObject.depth places it) along the
+    # front's outward normal, 2 cm per waypoint, projected with the synthetic camera.
+    intrinsics = synthetic_intrinsics(width, height)
+    normal_C = front_normal(yaw)
+    z = front_depth(intrinsics, yaw, np.array([contact[0]]))[0]
+    (contact_C,) = back_project(intrinsics, np.array([contact]), np.array([z]))
+    path_C = contact_C + np.arange(waypoint_count)[:, None] * 0.02 * normal_C
+    waypoints = project_points(intrinsics, path_C)
 
     mask_image = Image.new("L", (width, height), 0)
     mask_draw = ImageDraw.Draw(mask_image)

@@ -190,8 +190,10 @@ class FeatureBackend(ABC):
     """What every backend offers. Subclasses set `name` and `settings` (JSON-serialisable)."""
 
     name: str = "abstract"
-    # The semantic filter's score threshold for this backend's image-text score (authors: 0.1, CLIP).
+    # The semantic filter's score threshold for this backend's image-text score (authors: 0.1, CLIP)
+    # and its de-duplication bound on image-image similarity (authors: 0.8, CLIP).
     semantic_threshold: float = 0.1
+    dedup_similarity: float = 0.8
 
     def __init__(self, settings: dict[str, Any]):
         self.settings = dict(settings)

@@ -61,6 +61,10 @@ class DefaultBackend(FeatureBackend):
     # filter's product is ~0.15-0.45 and ConSE separates objects only weakly on flat renders; 0.15
     # (against CLIP's 0.1) drops only clearly unrelated images.
     semantic_threshold = 0.15
+    # Distinct synthetic instances of one kind (other colour, size, yaw) have image-image cosines
+    # 0.75-0.92 (5th-95th percentile; other kinds 0.51-0.71): CLIP's 0.8 would drop most of them as
+    # duplicates, so only near-identical views (>= 0.95) are.
+    dedup_similarity = 0.95
 
     def __init__(self, max_side: int | None = None, conse_top_t: int = 10, bfloat16: bool = False,
                  weights_path: str | None = None, text_encoder: MiniLMTextEncoder | None = None):

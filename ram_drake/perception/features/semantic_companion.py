@@ -25,6 +25,7 @@ class DenseWithSemanticCompanion(FeatureBackend):
             semantic = DefaultBackend()
         self.semantic = semantic
         self.semantic_threshold = semantic.semantic_threshold
+        self.dedup_similarity = semantic.dedup_similarity
         super().__init__({**settings, "semantic": semantic.settings_key})
 
     @abstractmethod
