@@ -15,6 +15,7 @@ from pydrake.systems.primitives import ConstantValueSource, ConstantVectorSource
 from ram_drake.station.models import make_parser
 from ram_drake.tasks.friction import JointCoulombFriction, add_joint_friction
 from ram_drake.tasks.objects.library import ARTICULATED, generate_object, sample_parameters
+from ram_drake.tasks.objects.spec import ObjectSpec
 from ram_drake.tasks.registry import get_task
 
 PLANT_CONFIG = dict(
@@ -139,7 +140,7 @@ def pull_handle(episode, tmp_path, force, duration):
 def test_pulling_the_handle_opens_to_success_and_a_weak_pull_does_not(task_name, tmp_path):
     episode = get_task(task_name).make_episode(seed=2, cache_dir=tmp_path)
     target = episode.target
-    X_WH = target.X_WO @ target.handle.X_BP()
+    X_WH = target.handle_pose_in_world(0.0)
     if target.joint.type == "prismatic":
         direction = target.joint_axis_W
     else:  # the handle's motion when the door starts to open: axis x (handle - hinge)
@@ -176,3 +177,37 @@ def test_friction_system_rejects_a_multi_dof_joint(tmp_path):
     floating = plant.GetJointByName("mug", mug)  # the free body's 6-DoF joint
     with pytest.raises(ValueError, match="one-DoF"):
         JointCoulombFriction(plant, [("mug", floating.name(), 1.0)])
+
+
+@pytest.mark.parametrize("seed", [0, 1, 1002])
+def test_dishwasher_door_stays_where_it_is_left(seed, tmp_path):
+    # Its counterbalance spring carries most of the door's weight; hinge friction holds the rest.
+    description = generate_object("dishwasher", sample_parameters("dishwasher", seed), tmp_path)
+    for angle in (0.3, 0.8, 1.3):
+        simulator, plant, context, joint = object_plant(description, RigidTransform(), with_friction=True)
+        q = plant.GetPositions(context)
+        q[joint.position_start()] = angle
+        plant.SetPositions(context, q)
+        simulator.AdvanceTo(1.0)
+        assert joint.GetOnePosition(context) == pytest.approx(angle, abs=0.03)
+
+
+@pytest.mark.parametrize("category", ARTICULATED)
+def test_the_described_handle_pose_matches_the_simulated_one(category, tmp_path):
+    description = generate_object(category, sample_parameters(category, 5), tmp_path)
+    X_WO = RigidTransform(RollPitchYaw(0, 0, 0.25), [0.6, -0.05, 0.0])
+    spec = ObjectSpec(category, description, X_WO)
+    _, plant, context, joint = object_plant(description, X_WO)
+    body = plant.GetBodyByName(description.handle.body)
+    for q in (description.joint.lower, 0.5 * description.joint.upper, description.joint.upper):
+        positions = plant.GetPositions(context)
+        positions[joint.position_start()] = q
+        plant.SetPositions(context, positions)
+        X_WP = plant.EvalBodyPoseInWorld(context, body) @ description.handle.X_BP()
+        assert spec.handle_pose_in_world(q).IsNearlyEqualTo(X_WP, 1e-9)
+    axis_W = (
+        X_WO.rotation()
+        @ joint.frame_on_parent().CalcPoseInBodyFrame(context).rotation()
+        @ (joint.revolute_axis() if description.joint.type == "revolute" else joint.translation_axis())
+    )
+    assert spec.joint_axis_W == pytest.approx(axis_W)

@@ -65,7 +65,12 @@ def toolbox_spec(directory: Path, **changes) -> Path:
                 "damping": 0.1,
                 "friction": 0.05,
             },
-            "handle": {"body": "lid", "size": [0.014, 0.12, 0.014], "translation": [-0.27, 0, 0.04]},
+            "handle": {
+                "body": "lid",
+                "size": [0.014, 0.12, 0.014],
+                "translation": [-0.27, 0, 0.04],
+                "p_OB": [0.3, 0, 0.2],
+            },
             "footprint_radius": 0.36,
         },
     }

@@ -182,6 +182,7 @@ def test_breaking_a_robot_limit_fails_the_episode(cache_dir):
         "close the cabinet",
         "close the microwave",
         "open the refrigerator",
+        "open the dishwasher",
         "pickup the pot",
     ],
 )
@@ -198,6 +199,8 @@ def test_episode_objects_load_into_the_station_clear_of_the_robot(name, cache_di
         plant = station.GetSubsystemByName("plant")
         plant_context = plant.GetMyContextFromRoot(context)
         episode.set_initial_state(plant, plant_context)
+        if name == "open the dishwasher":  # its door folds down towards the robot: fully open
+            set_dof(plant, plant_context, episode, episode.target.joint.upper)
         monitor = episode.make_success_monitor()
         monitor.update(0.0, plant, plant_context)
         start = monitor.dof_value
@@ -214,8 +217,9 @@ def test_episode_objects_load_into_the_station_clear_of_the_robot(name, cache_di
         ]
         assert touching == [], f"{name} seed {seed}: the robot touches {touching}"
         monitor.update(0.5, plant, plant_context)
-        assert monitor.dof_value == pytest.approx(start, abs=0.01)  # nothing moves by itself
-        assert not monitor.success and not monitor.failed
+        if name != "open the dishwasher":  # (without hinge friction its spring lifts the door a little)
+            assert monitor.dof_value == pytest.approx(start, abs=0.01)  # nothing moves by itself
+        assert monitor.success == (name == "open the dishwasher") and not monitor.failed
 
 
 def test_friction_triples_and_missing_splits(cache_dir):
@@ -248,8 +252,26 @@ def test_camera0_sees_the_target_and_its_handle(name, cache_dir):
     handle_body = plant.GetBodyByName(episode.target.handle.body, instance)
     assert (label == int(handle_body.index())).any()
     config = scenario.cameras["camera0"]
-    p_WH = (episode.target.X_WO @ episode.target.handle.X_BP()).translation()
+    p_WH = episode.target.handle_pose_in_world(episode.initial_dof or 0.0).translation()
     X_CW = np.linalg.inv(camera_pose_in_world(config))
     p_CH = X_CW[:3, :3] @ p_WH + X_CW[:3, 3]
     ((u, v),) = project_points(camera_intrinsics(config), p_CH[None, :])
     assert 0 <= u < 320 and 0 <= v < 240, f"{name}: the handle projects to ({u:.0f}, {v:.0f})"
+
+
+SHOULDER_W = np.array([0.0, 0.0, 0.333])  # m, the Panda's second joint, on the table's origin
+REACH = 0.8  # m from the shoulder: inside the TCP's ~0.85 m reach with room for the wrist
+
+
+@pytest.mark.parametrize("name", list(TASKS))
+def test_handles_stay_within_the_pandas_reach_from_start_to_success(name, cache_dir):
+    task = get_task(name)
+    for seed in range(5):
+        episode = task.make_episode(seed, cache_dir=cache_dir)
+        start = episode.initial_dof or 0.0
+        goal = start if task.kind == "pickup" else episode.success_predicate().limit
+        for q in (start, goal):
+            distance = np.linalg.norm(episode.target.handle_pose_in_world(q).translation() - SHOULDER_W)
+            assert 0.25 < distance < REACH, (
+                f"{name} seed {seed}: handle {distance:.2f} m from the shoulder at {q:.2f}"
+            )

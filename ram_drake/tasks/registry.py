@@ -124,7 +124,12 @@ def check_split(split: str) -> None:
 
 # Object frames O at the object's front (articulated) or centre (pickable): see objects/spec.py.
 FURNITURE_POSES = PoseRange(x=(0.55, 0.65), y=(-0.1, 0.1), yaw_deg=(-20.0, 20.0))
-TALL_POSES = PoseRange(x=(0.5, 0.58), y=(-0.08, 0.08), yaw_deg=(-15.0, 15.0))
+# A refrigerator's long door swings far towards the robot: stand it back. A trashcan lid's handle
+# rises and moves away as it opens: bring the can closer.
+REFRIGERATOR_POSES = PoseRange(x=(0.62, 0.7), y=(-0.08, 0.08), yaw_deg=(-15.0, 15.0))
+TRASHCAN_POSES = PoseRange(x=(0.45, 0.55), y=(-0.1, 0.1), yaw_deg=(-20.0, 20.0))
+# A dishwasher door folds down towards the robot: stand it back so the open door clears the base.
+DISHWASHER_POSES = PoseRange(x=(0.62, 0.7), y=(-0.08, 0.08), yaw_deg=(-15.0, 15.0))
 TABLETOP_POSES = PoseRange(x=(0.45, 0.62), y=(-0.15, 0.15), yaw_deg=(-45.0, 45.0))
 CLOSE_FROM = (0.5, 0.9)
 PICKUP_DISTRACTORS = (2, 3)
@@ -186,7 +191,12 @@ _TASK_LIST = [
     _articulated("open", "microwave", ("open the microwave door", "pull the microwave open"), 45.0, "deg"),
     _articulated("close", "microwave", ("close the microwave door", "shut the microwave"), 0.05, "fraction"),
     _articulated(
-        "open", "dishwasher", ("pull down the dishwasher door", "open the dishwasher door"), 45.0, "deg"
+        "open",
+        "dishwasher",
+        ("pull down the dishwasher door", "open the dishwasher door"),
+        45.0,
+        "deg",
+        poses=DISHWASHER_POSES,
     ),
     _articulated(
         "open",
@@ -194,9 +204,11 @@ _TASK_LIST = [
         ("open the fridge", "open the refrigerator door"),
         45.0,
         "deg",
-        poses=TALL_POSES,
+        poses=REFRIGERATOR_POSES,
     ),
-    _articulated("open", "trashcan", ("lift the trash can lid", "open the bin"), 30.0, "deg"),
+    _articulated(
+        "open", "trashcan", ("lift the trash can lid", "open the bin"), 30.0, "deg", poses=TRASHCAN_POSES
+    ),
     _pickup("pot", ("pick up the pot", "lift the cooking pot")),
     _pickup("mug", ("pick up the mug", "grab the cup by its handle")),
     _pickup("bowl", ("pick up the bowl", "lift the bowl from the table")),

@@ -15,14 +15,17 @@ from __future__ import annotations
 
 from typing import Any
 
+import numpy as np
+
 from ram_drake.tasks.objects.handles import handle_parts
-from ram_drake.tasks.objects.sdf_model import Box, Joint, Link, Part
+from ram_drake.tasks.objects.sdf_model import Box, Joint, Link, Part, link_mass_properties
 from ram_drake.tasks.objects.spec import JointSpec, PartSpec
 
 PANEL = 0.015  # m, carcass panel thickness
 WOOD = 600.0  # kg/m^3
 BODY_MU = 0.5
 CLEARANCE = 0.004  # m between a drawer and the carcass, and between neighbouring fronts
+GRAVITY = 9.81  # m/s^2
 KICK_PLATE = 0.04  # m: a bottom-hinged door's hinge height, so an open door clears the table
 
 
@@ -100,6 +103,7 @@ def drawer_cabinet(p: dict[str, Any]) -> tuple[list[Link], list[Joint], JointSpe
             )
         handle, spec = handle_parts(
             name,
+            (0.0, 0.0, z0),
             p["handle"],
             (-0.018, 0.0, front_h / 2 - t / 2),
             (-1, 0, 0),
@@ -137,7 +141,8 @@ def hinged_box(p: dict[str, Any]) -> tuple[list[Link], list[Joint], JointSpec, P
     "back" for a lid); door_width_fraction (side-hinged doors may leave a control panel, as on a
     microwave); door_thickness (m), door_density (kg/m^3); handle ("bar" | "knob"), handle_length
     (m), handle_along (the handle's position along the door's free edge, 0..1), handle_inset (m from
-    the free edge); range (rad), damping (N m s/rad), friction (N m); body_rgba, door_rgba,
+    the free edge); range (rad), damping (N m s/rad), friction (N m); counterbalance (bottom
+    hinge only: the fraction of the door's weight torque its spring carries); body_rgba, door_rgba,
     handle_rgba.
     """
     W, D, H, hinge = p["width"], p["depth"], p["height"], p["hinge"]
@@ -186,9 +191,27 @@ def hinged_box(p: dict[str, Any]) -> tuple[list[Link], list[Joint], JointSpec, P
         grip_point = (-Dl + inset, (p["handle_along"] - 0.5) * W, td)
         normal = (0.0, 0.0, 1.0)
     handle, handle_spec = handle_parts(
-        "door", p["handle"], grip_point, normal, along, p["handle_length"], p["handle_rgba"]
+        "door", hinge_O, p["handle"], grip_point, normal, along, p["handle_length"], p["handle_rgba"]
     )
+    stiffness = 0.0
+    if hinge == "bottom":
+        # A dishwasher door's counterbalance spring carries most of its weight, so the door stays
+        # about where it is left (the rest is for the hinge friction): k = fraction * m g |p_JScm|.
+        mass, p_JScm, _ = link_mass_properties(door + handle)
+        stiffness = p["counterbalance"] * mass * GRAVITY * float(np.linalg.norm(p_JScm))
     links = [Link("body", body), Link("door", door + handle, xyz=hinge_O)]
-    joints = [Joint("door_hinge", "revolute", "body", "door", axis, 0.0, p["range"], p["damping"])]
+    joints = [
+        Joint(
+            "door_hinge",
+            "revolute",
+            "body",
+            "door",
+            axis,
+            0.0,
+            p["range"],
+            p["damping"],
+            spring_stiffness=stiffness,
+        )
+    ]
     spec = JointSpec("door_hinge", "revolute", axis, hinge_O, 0.0, p["range"], p["damping"], p["friction"])
     return links, joints, spec, handle_spec

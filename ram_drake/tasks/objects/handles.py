@@ -30,6 +30,7 @@ def _size(n: np.ndarray, a: np.ndarray, along_n: float, along_a: float, across: 
 
 def handle_parts(
     body: str,
+    p_OB: tuple[float, float, float],
     kind: str,
     p_LF: tuple[float, float, float],
     n_L: tuple[float, float, float],
@@ -39,8 +40,9 @@ def handle_parts(
 ) -> tuple[list[Part], PartSpec]:
     """Parts of a handle on `body` and the PartSpec of its grip (the bar or the knob).
 
-    p_LF: a point on the face (m, link frame); n_L: the face's outward normal; a_L: the bar's
-    direction (ignored for a knob); length: the bar's length (m).
+    p_OB: the body's frame in the object frame O when closed (m); p_LF: a point on the face (m,
+    link frame); n_L: the face's outward normal; a_L: the bar's direction (ignored for a knob);
+    length: the bar's length (m).
     """
     if kind not in HANDLE_TYPES:
         raise ValueError(f"handle type {kind!r} is not one of {HANDLE_TYPES}")
@@ -68,5 +70,5 @@ def handle_parts(
             for i, s in enumerate((-1.0, 1.0))
         ]
     parts.append(Part("handle_grip", grip, tuple(grip_center), HANDLE_DENSITY, rgba, mu=HANDLE_MU))
-    spec = PartSpec(body=body, size=grip.size, translation=tuple(float(c) for c in grip_center))
+    spec = PartSpec(body=body, size=grip.size, translation=tuple(float(c) for c in grip_center), p_OB=p_OB)
     return parts, spec

@@ -79,7 +79,7 @@ def _u(rng: np.random.Generator, low: float, high: float) -> float:
 
 
 def sample_parameters(category: str, instance_seed: int) -> dict[str, Any]:
-    """The generator parameters of one instance (plain numbers, strings and lists), per seed."""
+    """The generator parameters of one instance (numbers, strings, RGBA tuples), per seed."""
     _check_category(category)
     rng = _rng(category, instance_seed)
     u = lambda low, high: _u(rng, low, high)  # noqa: E731
@@ -165,8 +165,9 @@ def sample_parameters(category: str, instance_seed: int) -> dict[str, Any]:
             common,
             width=u(0.45, 0.55),
             depth=u(0.4, 0.45),
-            height=u(0.5, 0.6),
+            height=u(0.42, 0.5),
             hinge="bottom",
+            counterbalance=u(0.75, 0.85),
             door_width_fraction=1.0,
             door_thickness=0.04,
             door_density=300.0,

@@ -76,6 +76,7 @@ class Joint:
     upper: float
     damping: float
     effort: float = 1000.0  # N or N m; the joints are not actuated
+    spring_stiffness: float = 0.0  # N/m or N m/rad, pulling towards q = 0 (Drake adds a joint spring)
 
 
 def shape_volume(shape: Shape) -> float:
@@ -168,7 +169,14 @@ def _joint_xml(joint: Joint) -> str:
             f"        <xyz>{_fmt(joint.axis)}</xyz>",
             f"        <limit><lower>{joint.lower:.6g}</lower><upper>{joint.upper:.6g}</upper>"
             f"<effort>{joint.effort:.6g}</effort></limit>",
-            f"        <dynamics><damping>{joint.damping:.6g}</damping></dynamics>",
+            f"        <dynamics><damping>{joint.damping:.6g}</damping>"
+            + (
+                f"<spring_reference>0</spring_reference><spring_stiffness>{joint.spring_stiffness:.6g}"
+                "</spring_stiffness>"
+                if joint.spring_stiffness > 0
+                else ""
+            )
+            + "</dynamics>",
             "      </axis>",
             "    </joint>",
         ]

@@ -14,7 +14,8 @@ import dataclasses as dc
 from typing import Any
 
 import numpy as np
-from pydrake.math import RigidTransform, RollPitchYaw
+from pydrake.common.eigen_geometry import AngleAxis
+from pydrake.math import RigidTransform, RollPitchYaw, RotationMatrix
 
 JOINT_TYPES = ("prismatic", "revolute")
 
@@ -48,12 +49,18 @@ class JointSpec:
 
 @dc.dataclass(frozen=True)
 class PartSpec:
-    """A box around the handle (or graspable part): its size (m) and pose X_BP in body B's frame."""
+    """A box around the handle (or graspable part): its size (m) and pose X_BP in body B's frame.
+
+    p_OB is where body B's frame sits in the object frame O when the DoF is closed (q = 0); B's
+    axes are then parallel to O's. It lets ObjectSpec.handle_pose_in_world() place the handle
+    without a simulator.
+    """
 
     body: str
     size: tuple[float, float, float]
     translation: tuple[float, float, float]
     rpy: tuple[float, float, float] = (0.0, 0.0, 0.0)  # rad
+    p_OB: tuple[float, float, float] = (0.0, 0.0, 0.0)  # m
 
     def X_BP(self) -> RigidTransform:
         return RigidTransform(RollPitchYaw(*self.rpy), np.array(self.translation))
@@ -144,6 +151,19 @@ class ObjectSpec:
         if self.joint is None:
             return None
         return self.X_WO.multiply(np.array(self.joint.origin_O, dtype=float))
+
+    def handle_pose_in_world(self, q: float = 0.0) -> RigidTransform:
+        """X_WP: the handle box's pose in world with the DoF of interest at q (m or rad), from the
+        description alone (for a pickable object: where it rests at X_WO; q is ignored)."""
+        p_OB = np.array(self.handle.p_OB, dtype=float)
+        X_OB = RigidTransform(p_OB)
+        if self.joint is not None and self.joint.type == "prismatic":
+            X_OB = RigidTransform(p_OB + q * np.array(self.joint.axis_O, dtype=float))
+        elif self.joint is not None:
+            origin = np.array(self.joint.origin_O, dtype=float)
+            R = RotationMatrix(AngleAxis(q, np.array(self.joint.axis_O, dtype=float)))
+            X_OB = RigidTransform(R, origin + R.multiply(p_OB - origin))
+        return self.X_WO @ X_OB @ self.handle.X_BP()
 
 
 def _build(cls, data: Any, where: str):
