@@ -156,6 +156,16 @@ def test_memory_features_are_cached_once_per_backend_settings(memory_store):
     assert memory.global_embeddings.shape[0] == len(memory_store)
 
 
+def test_an_empty_memory_is_a_typed_error(tmp_path):
+    store = MemoryStore.open(tmp_path / "empty", create=True)
+    backend = PatchBackend()
+    assert ensure_memory_features(store, backend, progress=None) == 0
+    encoded = backend.encode(draw_synthetic_object("drawer", 0, WIDTH, HEIGHT).image)
+    memory = MemoryFeatures(store, backend)
+    with pytest.raises(PerceptionError, match="holds no records"):
+        retrieve(backend, memory, "open the drawer", backend.embed_encoded(encoded, None), encoded.dense(None, 32))
+
+
 def test_querying_without_caches_is_a_typed_error(memory_store):
     with pytest.raises(PerceptionError, match="ensure_memory_features"):
         MemoryFeatures(memory_store, PatchBackend(patch=7))

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import re
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -39,7 +40,7 @@ class ParsedInstruction:
     object_name: str  # e.g. "drawer"
 
 
-def parse_instruction(instruction: str, known_objects: list[str] = ()) -> ParsedInstruction:
+def parse_instruction(instruction: str, known_objects: Sequence[str] = ()) -> ParsedInstruction:
     """The task phrase and object name of a free-form instruction.
 
     known_objects: object names of the memory; the longest one that appears in the task phrase wins,
