@@ -163,7 +163,8 @@ def test_an_empty_memory_is_a_typed_error(tmp_path):
     encoded = backend.encode(draw_synthetic_object("drawer", 0, WIDTH, HEIGHT).image)
     memory = MemoryFeatures(store, backend)
     with pytest.raises(PerceptionError, match="holds no records"):
-        retrieve(backend, memory, "open the drawer", backend.embed_encoded(encoded, None), encoded.dense(None, 32))
+        retrieve(backend, memory, "open the drawer", backend.embed_encoded(encoded, None),
+                 encoded.dense(None, IMD_GRID))
 
 
 def test_querying_without_caches_is_a_typed_error(memory_store):
