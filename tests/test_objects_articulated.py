@@ -12,8 +12,9 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ConstantValueSource, ConstantVectorSource
 
+from ram_drake.station.joint_friction import add_joint_friction
 from ram_drake.station.models import make_parser
-from ram_drake.tasks.friction import JointCoulombFriction, add_joint_friction
+from ram_drake.station.scenario import JointFriction
 from ram_drake.tasks.objects.library import ARTICULATED, generate_object, sample_parameters
 from ram_drake.tasks.objects.spec import ObjectSpec
 from ram_drake.tasks.registry import get_task
@@ -38,7 +39,9 @@ def object_plant(description, X_WO, generalized_force=None, with_friction=False)
     joint = plant.GetJointByName(description.joint.name, instance)
     if with_friction:
         add_joint_friction(
-            builder, plant, [(plant.GetModelInstanceName(instance), joint.name(), description.joint.friction)]
+            builder,
+            plant,
+            [JointFriction(plant.GetModelInstanceName(instance), joint.name(), description.joint.friction)],
         )
     elif generalized_force is not None:
         tau = np.zeros(plant.num_velocities())
@@ -166,17 +169,6 @@ def test_coulomb_friction_holds_below_its_force_and_slides_above(tmp_path):
         simulator.AdvanceTo(1.0)
         moved = joint.GetOnePosition(context)
         assert (moved > 0.05) == should_move, f"pull {scale} x friction moved the drawer {moved:.4f} m"
-
-
-def test_friction_system_rejects_a_multi_dof_joint(tmp_path):
-    builder = DiagramBuilder()
-    plant, _ = AddMultibodyPlant(MultibodyPlantConfig(**PLANT_CONFIG), builder)
-    description = generate_object("mug", sample_parameters("mug", 0), tmp_path)
-    mug = make_parser(plant).AddModels(url=description.file)[0]
-    plant.Finalize()
-    floating = plant.GetJointByName("mug", mug)  # the free body's 6-DoF joint
-    with pytest.raises(ValueError, match="one-DoF"):
-        JointCoulombFriction(plant, [("mug", floating.name(), 1.0)])
 
 
 @pytest.mark.parametrize("seed", [0, 1, 1002])

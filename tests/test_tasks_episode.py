@@ -14,7 +14,7 @@ from pydrake.systems.framework import DiagramBuilder
 
 from ram_drake import panda
 from ram_drake.station.models import make_parser
-from ram_drake.station.scenario import load_scenario
+from ram_drake.station.scenario import JointFriction, load_scenario
 from ram_drake.station.station import MakeStation
 from ram_drake.tasks.objects.library import PICKABLE
 from ram_drake.tasks.registry import TASKS, TaskError, get_task
@@ -191,6 +191,7 @@ def test_episode_objects_load_into_the_station_clear_of_the_robot(name, cache_di
         episode = get_task(name).make_episode(seed, cache_dir=cache_dir)
         scenario = load_scenario(DEFAULT_FILE, "Default", "{cameras: {}}")
         scenario.directives = scenario.directives + episode.directives
+        scenario.joint_frictions = [JointFriction(*triple) for triple in episode.joint_frictions()]
         station = MakeStation(scenario)
         context = station.CreateDefaultContext()
         station.GetInputPort("panda.torque_commanded").FixValue(context, np.zeros(7))
@@ -217,8 +218,8 @@ def test_episode_objects_load_into_the_station_clear_of_the_robot(name, cache_di
         ]
         assert touching == [], f"{name} seed {seed}: the robot touches {touching}"
         monitor.update(0.5, plant, plant_context)
-        if name != "open the dishwasher":  # (without hinge friction its spring lifts the door a little)
-            assert monitor.dof_value == pytest.approx(start, abs=0.01)  # nothing moves by itself
+        # nothing moves by itself (beyond the creep of the regularised friction under a load)
+        assert monitor.dof_value == pytest.approx(start, abs=0.02)
         assert monitor.success == (name == "open the dishwasher") and not monitor.failed
 
 

@@ -137,7 +137,8 @@ class Episode:
         return SuccessMonitor(self.success_predicate(), self.target.model_instance, joint.name, unit)
 
     def joint_frictions(self) -> list[tuple[str, str, float]]:
-        """(model instance, joint name, Coulomb friction N or N m) for ram_drake.tasks.friction."""
+        """(model instance, joint name, Coulomb friction N or N m) for scenario.joint_frictions
+        (ram_drake.station.scenario.JointFriction(*triple))."""
         return [
             (obj.model_instance, obj.joint.name, obj.joint.friction)
             for obj in self.objects

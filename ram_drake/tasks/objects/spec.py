@@ -30,7 +30,7 @@ class JointSpec:
 
     q = lower is closed, q = upper fully open. Units: m (prismatic) or rad (revolute); damping
     N s/m or N m s/rad; friction is a Coulomb force (N) or torque (N m) that Drake's joints lack and
-    ram_drake.tasks.friction applies.
+    the station applies (scenario.joint_frictions).
     """
 
     name: str
