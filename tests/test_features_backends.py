@@ -32,8 +32,12 @@ def test_default_backend_runs_offline_with_the_documented_shapes(default, image)
     assert COUNTERS.feature_extractions == extractions + 1
     shapes = {level.name: tuple(level.values.shape) for level in encoded.levels}
     # TensorFlow "SAME" padding: ceil(size / stride) at strides 8, 16, 32, 32.
-    assert shapes == {"block4": (40, 15, 20), "block10": (112, 8, 10), "block15": (320, 4, 5),
-                      "head": (1280, 4, 5)}
+    assert shapes == {
+        "block4": (40, 15, 20),
+        "block10": (112, 8, 10),
+        "block15": (320, 4, 5),
+        "head": (1280, 4, 5),
+    }
     dense = encoded.dense(MASK, 32)
     assert dense.features.shape == (32, 32, 1752) and np.isfinite(dense.features).all()
     # Each level is unit-norm at every sample: the hypercolumn's norm is sqrt(4).
@@ -84,9 +88,11 @@ def test_unknown_backend_name_is_a_typed_error():
 
 # --- tiny random models through the real loading code --------------------------------------------
 
-TINY_CLIP = {"embed_dim": 16, "vision_cfg": {"image_size": 32, "layers": 2, "width": 32, "patch_size": 8,
-                                             "head_width": 16},
-             "text_cfg": {"context_length": 16, "vocab_size": 49408, "width": 32, "heads": 2, "layers": 1}}
+TINY_CLIP = {
+    "embed_dim": 16,
+    "vision_cfg": {"image_size": 32, "layers": 2, "width": 32, "patch_size": 8, "head_width": 16},
+    "text_cfg": {"context_length": 16, "vocab_size": 49408, "width": 32, "heads": 2, "layers": 1},
+}
 
 
 @pytest.fixture(scope="module")
@@ -137,8 +143,14 @@ def tiny_dinov2(tmp_path_factory):
 
     folder = tmp_path_factory.mktemp("dinov2")
     torch.manual_seed(0)
-    config = Dinov2Config(hidden_size=32, num_hidden_layers=2, num_attention_heads=2, intermediate_size=64,
-                          patch_size=14, image_size=56)
+    config = Dinov2Config(
+        hidden_size=32,
+        num_hidden_layers=2,
+        num_attention_heads=2,
+        intermediate_size=64,
+        patch_size=14,
+        image_size=56,
+    )
     Dinov2Model(config).save_pretrained(folder)
     return folder
 
@@ -166,16 +178,38 @@ def tiny_stable_diffusion(tmp_path_factory):
 
     root = tmp_path_factory.mktemp("sd")
     torch.manual_seed(0)
-    UNet2DConditionModel(block_out_channels=(32, 64), layers_per_block=1, sample_size=8, in_channels=4,
-                         out_channels=4, down_block_types=("DownBlock2D", "CrossAttnDownBlock2D"),
-                         up_block_types=("CrossAttnUpBlock2D", "UpBlock2D"), cross_attention_dim=32,
-                         attention_head_dim=8).save_pretrained(root / "unet")
-    AutoencoderKL(block_out_channels=[32, 64], in_channels=3, out_channels=3, latent_channels=4,
-                  down_block_types=["DownEncoderBlock2D"] * 2,
-                  up_block_types=["UpDecoderBlock2D"] * 2).save_pretrained(root / "vae")
-    CLIPTextModel(CLIPTextConfig(vocab_size=64, hidden_size=32, intermediate_size=37, num_hidden_layers=1,
-                                 num_attention_heads=4, max_position_embeddings=77, bos_token_id=0,
-                                 eos_token_id=1, pad_token_id=1)).save_pretrained(root / "text_encoder")
+    UNet2DConditionModel(
+        block_out_channels=(32, 64),
+        layers_per_block=1,
+        sample_size=8,
+        in_channels=4,
+        out_channels=4,
+        down_block_types=("DownBlock2D", "CrossAttnDownBlock2D"),
+        up_block_types=("CrossAttnUpBlock2D", "UpBlock2D"),
+        cross_attention_dim=32,
+        attention_head_dim=8,
+    ).save_pretrained(root / "unet")
+    AutoencoderKL(
+        block_out_channels=[32, 64],
+        in_channels=3,
+        out_channels=3,
+        latent_channels=4,
+        down_block_types=["DownEncoderBlock2D"] * 2,
+        up_block_types=["UpDecoderBlock2D"] * 2,
+    ).save_pretrained(root / "vae")
+    CLIPTextModel(
+        CLIPTextConfig(
+            vocab_size=64,
+            hidden_size=32,
+            intermediate_size=37,
+            num_hidden_layers=1,
+            num_attention_heads=4,
+            max_position_embeddings=77,
+            bos_token_id=0,
+            eos_token_id=1,
+            pad_token_id=1,
+        )
+    ).save_pretrained(root / "text_encoder")
     vocab = {"<|startoftext|>": 0, "<|endoftext|>": 1}
     for index, letter in enumerate("abcdefghijklmnopqrstuvwxyz"):
         vocab[letter], vocab[f"{letter}</w>"] = 2 + index, 28 + index
@@ -190,8 +224,9 @@ def test_dift_backend_loads_a_diffusers_directory_and_encodes(tiny_stable_diffus
     from ram_drake.perception.features.dift import DiftBackend
 
     loads = COUNTERS.model_loads
-    backend = DiftBackend(model_dir=str(tiny_stable_diffusion), image_size=64, ensemble_size=2,
-                          semantic=PatchBackend())
+    backend = DiftBackend(
+        model_dir=str(tiny_stable_diffusion), image_size=64, ensemble_size=2, semantic=PatchBackend()
+    )
     assert COUNTERS.model_loads == loads + 1
     assert backend.settings["t"] == 261 and backend.settings["up_ft_index"] == 1
     first, second = backend.encode(image), backend.encode(image)
@@ -207,8 +242,14 @@ def test_dift_backend_loads_a_diffusers_directory_and_encodes(tiny_stable_diffus
 def test_sd_dinov2_concatenates_unit_dift_and_dinov2_features(tiny_stable_diffusion, tiny_dinov2, image):
     from ram_drake.perception.features.sd_dinov2 import SdDinov2Backend
 
-    backend = SdDinov2Backend(sd_model_dir=str(tiny_stable_diffusion), dinov2_model_dir=str(tiny_dinov2),
-                              dinov2_image_size=112, semantic=PatchBackend(), image_size=64, ensemble_size=1)
+    backend = SdDinov2Backend(
+        sd_model_dir=str(tiny_stable_diffusion),
+        dinov2_model_dir=str(tiny_dinov2),
+        dinov2_image_size=112,
+        semantic=PatchBackend(),
+        image_size=64,
+        ensemble_size=1,
+    )
     dense = backend.dense_features(image, MASK, 8)
     assert dense.features.shape == (8, 8, 64)
     np.testing.assert_allclose(np.linalg.norm(dense.features[..., :32], axis=2), 1.0, rtol=1e-4)

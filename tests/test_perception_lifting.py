@@ -27,8 +27,9 @@ def unit(v) -> np.ndarray:
 def rays(intrinsics: CameraIntrinsics) -> np.ndarray:
     """(H, W, 3) ray directions with z = 1."""
     u, v = np.meshgrid(np.arange(intrinsics.width), np.arange(intrinsics.height))
-    return np.stack([(u - intrinsics.cx) / intrinsics.fx, (v - intrinsics.cy) / intrinsics.fy,
-                     np.ones(u.shape)], axis=-1)
+    return np.stack(
+        [(u - intrinsics.cx) / intrinsics.fx, (v - intrinsics.cy) / intrinsics.fy, np.ones(u.shape)], axis=-1
+    )
 
 
 def plane_depth(normal_C, point_C, intrinsics=INTRINSICS) -> np.ndarray:
@@ -69,9 +70,15 @@ FRONT_CENTRE = np.array([0.0, -0.15, 1.0]) + 0.2 * np.array([0.5, 0.0, -np.sqrt(
 
 def affordance_at(contact_uv, direction_uv) -> Affordance2D:
     contact_uv = np.asarray(contact_uv, dtype=float)
-    return Affordance2D(contact_uv=contact_uv, direction_uv=unit(direction_uv),
-                        waypoints_uv=np.stack([contact_uv, contact_uv + unit(direction_uv)]),
-                        similarity=np.ones(2), inliers=np.ones(2, bool), inlier_count=2, inlier_ratio=1.0)
+    return Affordance2D(
+        contact_uv=contact_uv,
+        direction_uv=unit(direction_uv),
+        waypoints_uv=np.stack([contact_uv, contact_uv + unit(direction_uv)]),
+        similarity=np.ones(2),
+        inliers=np.ones(2, bool),
+        inlier_count=2,
+        inlier_ratio=1.0,
+    )
 
 
 def image_direction(p_C, direction_C, length=0.05) -> np.ndarray:
@@ -94,8 +101,10 @@ def test_lifting_a_box_face_returns_its_normal_when_tau2d_points_along_it():
     direction_uv = image_direction(FRONT_CENTRE, front)
     lifted = lift_affordance(affordance_at(contact_uv, direction_uv), depth, INTRINSICS)
     assert np.degrees(np.arccos(lifted.direction_C @ front)) < 5.0
-    assert len(lifted.candidates_C) == 10 and lifted.angles.min() == lifted.angles[
-        np.argmax(lifted.candidates_C @ lifted.direction_C)]
+    assert (
+        len(lifted.candidates_C) == 10
+        and lifted.angles.min() == lifted.angles[np.argmax(lifted.candidates_C @ lifted.direction_C)]
+    )
     # c3D is the back-projected contact, on the front face.
     assert abs((lifted.contact_C - FRONT_CENTRE) @ front) < 0.005
 
@@ -112,7 +121,7 @@ def test_lifting_picks_the_pull_direction_opposite_the_camera_facing_normal():
 def test_invalid_depth_at_the_contact_uses_the_nearest_valid_pixel(invalid):
     depth, front, contact_uv = box_depth()
     u, v = np.round(contact_uv).astype(int)
-    depth[v - 3:v + 4, u - 3:u + 4] = invalid
+    depth[v - 3 : v + 4, u - 3 : u + 4] = invalid
     direction_uv = image_direction(FRONT_CENTRE, front)
     lifted = lift_affordance(affordance_at(contact_uv, direction_uv), depth, INTRINSICS)
     assert 3 <= np.abs(lifted.contact_uv - [u, v]).max() <= 4

@@ -44,8 +44,7 @@ def perception(store_path, default):
 def test_a_query_loads_no_model_and_encodes_only_the_target(perception):
     target = draw_synthetic_object("drawer", 1234, WIDTH, HEIGHT)
     loads, extractions = COUNTERS.snapshot()
-    result = perception(target.image, target.depth(), INTRINSICS, "please open the drawer",
-                        target.mask)
+    result = perception(target.image, target.depth(), INTRINSICS, "please open the drawer", target.mask)
     assert COUNTERS.snapshot() == (loads, extractions + 1)
     assert result.retrieval.best.task == "open the drawer"
     a2, a3 = result.affordance_2d, result.affordance_3d
@@ -84,8 +83,9 @@ def test_a_query_without_depth_stops_at_2d_and_bad_inputs_are_typed_errors(perce
 
 
 def test_perf_reports_zero_model_loads_and_one_extraction_per_query(default):
-    report = run_perception_perf(records=4, queries=2, width=WIDTH, height=HEIGHT, backend=default,
-                                 progress=lambda done, total: None)
+    report = run_perception_perf(
+        records=4, queries=2, width=WIDTH, height=HEIGHT, backend=default, progress=lambda done, total: None
+    )
     assert report["records"] == 4 and report["backend"] == "default"
     assert report["model_loads_per_query"] == 0.0
     assert report["feature_extractions_per_query"] == 1.0
@@ -107,10 +107,25 @@ def test_transfer_command_writes_result_json_and_figure(tmp_path, store_path, ca
     depth_mm = np.round(target.depth() * 1000).astype(np.uint16)
     Image.fromarray(depth_mm).save(tmp_path / "depth.png")
     k = INTRINSICS
-    status = cli.main(["transfer", "--rgb", str(tmp_path / "rgb.png"), "--depth", str(tmp_path / "depth.png"),
-                       "--intrinsics", f"{k.fx},{k.fy},{k.cx},{k.cy}", "--instruction", "open the microwave",
-                       "--memory", str(store_path), "--mask", str(tmp_path / "mask.png"),
-                       "--out", str(tmp_path / "out")])
+    status = cli.main(
+        [
+            "transfer",
+            "--rgb",
+            str(tmp_path / "rgb.png"),
+            "--depth",
+            str(tmp_path / "depth.png"),
+            "--intrinsics",
+            f"{k.fx},{k.fy},{k.cx},{k.cy}",
+            "--instruction",
+            "open the microwave",
+            "--memory",
+            str(store_path),
+            "--mask",
+            str(tmp_path / "mask.png"),
+            "--out",
+            str(tmp_path / "out"),
+        ]
+    )
     assert status == 0
     result = json.loads((tmp_path / "out" / "result.json").read_text())
     assert result["retrieved_task"] == "open the microwave" and len(result["contact_3d"]) == 3
@@ -118,9 +133,21 @@ def test_transfer_command_writes_result_json_and_figure(tmp_path, store_path, ca
     with Image.open(tmp_path / "out" / "transfer.png") as figure:
         assert figure.size == (2 * WIDTH, HEIGHT)
     assert result["scores"]["geometric"] and not result["cross_task"]
-    status = cli.main(["transfer", "--rgb", str(tmp_path / "rgb.png"), "--instruction", "open the microwave",
-                       "--memory", str(store_path), "--no-geometric-retrieval", "--no-task-retrieval",
-                       "--out", str(tmp_path / "ablation")])
+    status = cli.main(
+        [
+            "transfer",
+            "--rgb",
+            str(tmp_path / "rgb.png"),
+            "--instruction",
+            "open the microwave",
+            "--memory",
+            str(store_path),
+            "--no-geometric-retrieval",
+            "--no-task-retrieval",
+            "--out",
+            str(tmp_path / "ablation"),
+        ]
+    )
     assert status == 0
     ablation = json.loads((tmp_path / "ablation" / "result.json").read_text())
     assert ablation["scores"]["geometric"] == [] and ablation["contact_3d"] is None
@@ -132,8 +159,17 @@ def test_transfer_command_errors_are_one_line(tmp_path, store_path, cached_backe
     Image.fromarray(target.image).save(tmp_path / "rgb.png")
     Image.fromarray(np.zeros((HEIGHT, WIDTH), np.uint8)).save(tmp_path / "empty.png")
     np.save(tmp_path / "depth.npy", target.depth())
-    base = ["transfer", "--rgb", str(tmp_path / "rgb.png"), "--instruction", "open the drawer",
-            "--memory", str(store_path), "--out", str(tmp_path / "out")]
+    base = [
+        "transfer",
+        "--rgb",
+        str(tmp_path / "rgb.png"),
+        "--instruction",
+        "open the drawer",
+        "--memory",
+        str(store_path),
+        "--out",
+        str(tmp_path / "out"),
+    ]
     assert cli.main([*base, "--depth", str(tmp_path / "depth.npy"), "--intrinsics", "1,2,3"]) == 2
     assert "fx,fy,cx,cy" in capsys.readouterr().err
     assert cli.main([*base, "--mask", str(tmp_path / "empty.png")]) == 2
@@ -143,8 +179,21 @@ def test_transfer_command_errors_are_one_line(tmp_path, store_path, cached_backe
 
 
 def test_perf_command_prints_one_json_object(cached_backend, capsys):
-    status = cli.main(["perf", "perception", "--records", "3", "--queries", "1", "--width", str(WIDTH),
-                       "--height", str(HEIGHT), "--json"])
+    status = cli.main(
+        [
+            "perf",
+            "perception",
+            "--records",
+            "3",
+            "--queries",
+            "1",
+            "--width",
+            str(WIDTH),
+            "--height",
+            str(HEIGHT),
+            "--json",
+        ]
+    )
     assert status == 0
     report = json.loads(capsys.readouterr().out)
     assert report["model_loads_per_query"] == 0 and report["feature_extractions_per_query"] == 1

@@ -33,12 +33,15 @@ def memory_store(tmp_path_factory):
     return store
 
 
-@pytest.mark.parametrize(("instruction", "task", "name"), [
-    ("please open the drawer to find utensils", "open the drawer", "drawer"),
-    ("Open the microwave.", "open the microwave", "microwave"),
-    ("could you pick up the mug from the table", "pick up the mug from the table", "mug"),
-    ("Robot, close the cabinet door, then go home", "close the cabinet door", "cabinet door"),
-])
+@pytest.mark.parametrize(
+    ("instruction", "task", "name"),
+    [
+        ("please open the drawer to find utensils", "open the drawer", "drawer"),
+        ("Open the microwave.", "open the microwave", "microwave"),
+        ("could you pick up the mug from the table", "pick up the mug from the table", "mug"),
+        ("Robot, close the cabinet door, then go home", "close the cabinet door", "cabinet door"),
+    ],
+)
 def test_parse_instruction(instruction, task, name):
     parsed = parse_instruction(instruction)
     assert (parsed.task, parsed.object_name) == (task, name)
@@ -92,8 +95,14 @@ def query(backend, store, index, instruction, config):
     record = store.records()[index]
     encoded = backend.encode(store.load_image(record))
     mask = store.load_mask(record)
-    return retrieve(backend, memory, instruction, backend.embed_encoded(encoded, mask),
-                    encoded.dense(mask, IMD_GRID), config), record
+    return retrieve(
+        backend,
+        memory,
+        instruction,
+        backend.embed_encoded(encoded, mask),
+        encoded.dense(mask, IMD_GRID),
+        config,
+    ), record
 
 
 @pytest.mark.parametrize("index", [0, 4, 8])
@@ -124,8 +133,9 @@ def test_stages_narrow_the_candidates_and_can_be_switched_off(memory_store, defa
     assert result.best.record_id == record.record_id  # the target is in memory: IMD 0, IoU 1
     assert set(result.semantic_scores) == set(cabinets)
 
-    everything = RetrievalConfig(use_task_retrieval=False, use_semantic_filter=False,
-                                 use_geometric_retrieval=False)
+    everything = RetrievalConfig(
+        use_task_retrieval=False, use_semantic_filter=False, use_geometric_retrieval=False
+    )
     result, _ = query(default, memory_store, 1, "open the cabinet", everything)
     assert result.task_candidates == [r.record_id for r in memory_store.records()]
     assert result.semantic_candidates == result.task_candidates and result.geometric == []
@@ -146,8 +156,14 @@ def test_memory_features_are_cached_once_per_backend_settings(memory_store):
     assert encoded == 9
     assert progress == list(range(1, 10))
     item = draw_synthetic_object("drawer", 99, WIDTH, HEIGHT)
-    memory_store.append(task=item.task, object_name="drawer", source="custom", waypoints=item.waypoints,
-                        image=item.image, mask=item.mask)
+    memory_store.append(
+        task=item.task,
+        object_name="drawer",
+        source="custom",
+        waypoints=item.waypoints,
+        image=item.image,
+        mask=item.mask,
+    )
     assert ensure_memory_features(memory_store, backend, progress=None) == 1
     memory = MemoryFeatures(memory_store, backend)
     cached = memory.dense(memory_store.records()[-1].record_id)
@@ -163,8 +179,13 @@ def test_an_empty_memory_is_a_typed_error(tmp_path):
     encoded = backend.encode(draw_synthetic_object("drawer", 0, WIDTH, HEIGHT).image)
     memory = MemoryFeatures(store, backend)
     with pytest.raises(PerceptionError, match="holds no records"):
-        retrieve(backend, memory, "open the drawer", backend.embed_encoded(encoded, None),
-                 encoded.dense(None, IMD_GRID))
+        retrieve(
+            backend,
+            memory,
+            "open the drawer",
+            backend.embed_encoded(encoded, None),
+            encoded.dense(None, IMD_GRID),
+        )
 
 
 def test_querying_without_caches_is_a_typed_error(memory_store):

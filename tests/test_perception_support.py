@@ -45,7 +45,7 @@ class PatchBackend(FeatureBackend):
         vector = np.zeros(256, np.float32)
         padded = f"  {text.lower()}  "
         for i in range(len(padded) - 2):
-            vector[int(hashlib.md5(padded[i:i + 3].encode()).hexdigest(), 16) % 256] += 1.0
+            vector[int(hashlib.md5(padded[i : i + 3].encode()).hexdigest(), 16) % 256] += 1.0
         return vector / np.linalg.norm(vector)
 
     def semantic_vector(self, encoded: EncodedImage, mask: np.ndarray | None) -> np.ndarray:

@@ -26,8 +26,8 @@ def default():
 def shifted_pair(dx: int, dy: int, seed: int = 1) -> tuple[np.ndarray, np.ndarray]:
     """A source crop and the same scene moved by (dx, dy) pixels (content at p goes to p + d)."""
     big = textured_image(HEIGHT + 2 * BORDER, WIDTH + 2 * BORDER, seed)
-    source = big[BORDER:BORDER + HEIGHT, BORDER:BORDER + WIDTH]
-    target = big[BORDER - dy:BORDER - dy + HEIGHT, BORDER - dx:BORDER - dx + WIDTH]
+    source = big[BORDER : BORDER + HEIGHT, BORDER : BORDER + WIDTH]
+    target = big[BORDER - dy : BORDER - dy + HEIGHT, BORDER - dx : BORDER - dx + WIDTH]
     return source, target
 
 

@@ -25,19 +25,26 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     ablations = transfer.add_argument_group("retrieval stages (the paper's ablations)")
     ablations.add_argument("--no-task-retrieval", action="store_true", help="search every task's records")
     ablations.add_argument("--no-semantic-filter", action="store_true")
-    ablations.add_argument("--no-geometric-retrieval", action="store_true",
-                           help="take the best semantic candidate")
-    ablations.add_argument("--cross-task", action="store_true",
-                           help="never use the instruction's own task, only similar ones")
-    ablations.add_argument("--silhouette-weight", type=float, default=1.0,
-                           help="weight of the silhouette overlap beside IMD (0: IMD alone)")
+    ablations.add_argument(
+        "--no-geometric-retrieval", action="store_true", help="take the best semantic candidate"
+    )
+    ablations.add_argument(
+        "--cross-task", action="store_true", help="never use the instruction's own task, only similar ones"
+    )
+    ablations.add_argument(
+        "--silhouette-weight",
+        type=float,
+        default=1.0,
+        help="weight of the silhouette overlap beside IMD (0: IMD alone)",
+    )
     transfer.add_argument("--out", required=True, help="output directory")
     transfer.set_defaults(handler=run_transfer)
 
     # `perf` is shared: another area may have created it (and its AREA subparsers) already.
     perf = subparsers.choices.get("perf") or subparsers.add_parser("perf", help="performance measurements")
-    perf_areas = next((action for action in perf._actions if isinstance(action, argparse._SubParsersAction)),
-                      None) or perf.add_subparsers(dest="perf_area", metavar="AREA", required=True)
+    perf_areas = next(
+        (action for action in perf._actions if isinstance(action, argparse._SubParsersAction)), None
+    ) or perf.add_subparsers(dest="perf_area", metavar="AREA", required=True)
     perception = perf_areas.add_parser(
         "perception",
         help="per-stage perception timings on a synthetic memory",
@@ -49,8 +56,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     perception.add_argument("--queries", type=int, default=5)
     perception.add_argument("--width", type=int, default=640)
     perception.add_argument("--height", type=int, default=480)
-    perception.add_argument("--json", action="store_true", help="print the JSON object only (the default "
-                            "output format; kept for scripts that pass it)")
+    perception.add_argument(
+        "--json",
+        action="store_true",
+        help="print the JSON object only (the default output format; kept for scripts that pass it)",
+    )
     perception.set_defaults(handler=run_perf_perception)
 
 
@@ -127,15 +137,24 @@ def run_transfer(args: argparse.Namespace) -> None:
         mask = read_mask(args.mask, (height, width))
     else:
         mask = None
-        print("ram-drake transfer: no --mask given: the whole image is treated as the object",
-              file=sys.stderr)
+        print(
+            "ram-drake transfer: no --mask given: the whole image is treated as the object", file=sys.stderr
+        )
     store = MemoryStore.open(args.memory)
-    retrieval_config = RetrievalConfig(use_task_retrieval=not args.no_task_retrieval,
-                                       use_semantic_filter=not args.no_semantic_filter,
-                                       use_geometric_retrieval=not args.no_geometric_retrieval,
-                                       cross_task=args.cross_task, silhouette_weight=args.silhouette_weight)
-    perception = RamPerception(store, make_backend(args.backend), retrieval=retrieval_config, seed=args.seed,
-                               progress=stderr_progress)
+    retrieval_config = RetrievalConfig(
+        use_task_retrieval=not args.no_task_retrieval,
+        use_semantic_filter=not args.no_semantic_filter,
+        use_geometric_retrieval=not args.no_geometric_retrieval,
+        cross_task=args.cross_task,
+        silhouette_weight=args.silhouette_weight,
+    )
+    perception = RamPerception(
+        store,
+        make_backend(args.backend),
+        retrieval=retrieval_config,
+        seed=args.seed,
+        progress=stderr_progress,
+    )
     result = perception(rgb, depth, intrinsics, args.instruction, mask)
 
     out = Path(args.out)
@@ -157,8 +176,10 @@ def run_transfer(args: argparse.Namespace) -> None:
         "scores": {
             "matched_tasks": retrieval.matched_tasks,
             "semantic": {i: retrieval.semantic_scores[i] for i in retrieval.semantic_candidates},
-            "geometric": [{"record": i, "imd": imd, "silhouette_iou": iou, "cost": cost}
-                          for i, imd, iou, cost in retrieval.geometric],
+            "geometric": [
+                {"record": i, "imd": imd, "silhouette_iou": iou, "cost": cost}
+                for i, imd, iou, cost in retrieval.geometric
+            ],
             "transfer_inlier_ratio": a2.inlier_ratio,
             "transfer_similarity": a2.similarity.tolist(),
             "lifting_angles_rad": None if a3 is None else a3.angles.tolist(),
@@ -169,8 +190,10 @@ def run_transfer(args: argparse.Namespace) -> None:
     (out / "result.json").write_text(json.dumps(summary, indent=2) + "\n")
     figure = transfer_figure(retrieval.best, store.load_image(retrieval.best), rgb, a2)
     figure.save(out / "transfer.png")
-    print(f"retrieved {retrieval.best.record_id} ({retrieval.best.task}); wrote {out / 'result.json'} and "
-          f"{out / 'transfer.png'}")
+    print(
+        f"retrieved {retrieval.best.record_id} ({retrieval.best.task}); wrote {out / 'result.json'} and "
+        f"{out / 'transfer.png'}"
+    )
 
 
 def run_perf_perception(args: argparse.Namespace) -> None:

@@ -57,8 +57,9 @@ class Affordance3D:
     crop_points: int
 
 
-def nearest_valid_depth_pixel(depth: np.ndarray, uv: np.ndarray, radius_px: int,
-                              mask: np.ndarray | None = None) -> tuple[int, int]:
+def nearest_valid_depth_pixel(
+    depth: np.ndarray, uv: np.ndarray, radius_px: int, mask: np.ndarray | None = None
+) -> tuple[int, int]:
     """(u, v) of the valid depth pixel nearest to uv within radius_px (on mask, when given), or
     DepthError."""
     height, width = depth.shape
@@ -72,7 +73,7 @@ def nearest_valid_depth_pixel(depth: np.ndarray, uv: np.ndarray, radius_px: int,
         return u0, v0
     u_lo, u_hi = max(u0 - radius_px, 0), min(u0 + radius_px, width - 1)
     v_lo, v_hi = max(v0 - radius_px, 0), min(v0 + radius_px, height - 1)
-    vv, uu = np.nonzero(usable[v_lo:v_hi + 1, u_lo:u_hi + 1])
+    vv, uu = np.nonzero(usable[v_lo : v_hi + 1, u_lo : u_hi + 1])
     if len(uu) == 0:
         where = "" if mask is None else " on the object mask"
         raise DepthError(
@@ -87,23 +88,29 @@ def nearest_valid_depth_pixel(depth: np.ndarray, uv: np.ndarray, radius_px: int,
     return int(uu[best] + u_lo), int(vv[best] + v_lo)
 
 
-def crop_cloud(depth: np.ndarray, intrinsics: CameraIntrinsics, p_C: np.ndarray, config: LiftingConfig,
-               rng: np.random.Generator) -> tuple[np.ndarray, float]:
+def crop_cloud(
+    depth: np.ndarray,
+    intrinsics: CameraIntrinsics,
+    p_C: np.ndarray,
+    config: LiftingConfig,
+    rng: np.random.Generator,
+) -> tuple[np.ndarray, float]:
     """Points (N, 3) of the depth image within a ball around p_C, and the ball's final radius."""
     radius = config.crop_radius_m
     # Only pixels whose ray can pass within the radius: a window around the projection of p_C.
     half = int(np.ceil(max(intrinsics.fx, intrinsics.fy) * radius / max(p_C[2] - radius, 0.05))) + 1
-    (u0, v0), = project_points(intrinsics, p_C[None])
+    ((u0, v0),) = project_points(intrinsics, p_C[None])
     u_lo, u_hi = max(int(u0) - half, 0), min(int(u0) + half, intrinsics.width - 1)
     v_lo, v_hi = max(int(v0) - half, 0), min(int(v0) + half, intrinsics.height - 1)
-    window = depth[v_lo:v_hi + 1, u_lo:u_hi + 1]
+    window = depth[v_lo : v_hi + 1, u_lo : u_hi + 1]
     vv, uu = np.nonzero(valid_depth_mask(window))
     uv = np.stack([uu + u_lo, vv + v_lo], axis=1).astype(float)
     cloud = back_project(intrinsics, uv, window[vv, uu]) if len(uv) else np.zeros((0, 3))
     cloud = cloud[np.linalg.norm(cloud - p_C, axis=1) <= radius]
     if config.voxel_size_m > 0 and len(cloud):
         voxels = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(cloud)).voxel_down_sample(
-            config.voxel_size_m)
+            config.voxel_size_m
+        )
         cloud = np.asarray(voxels.points)
     distance = np.linalg.norm(cloud - p_C, axis=1)
     for _ in range(config.crop_tries):
@@ -132,11 +139,12 @@ def estimate_normals(cloud_C: np.ndarray, radius: float = 0.1, max_nn: int = 30)
     return normals
 
 
-def cluster_normals(normals: np.ndarray, clusters: int, fit_stride: int,
-                    seed: int) -> tuple[np.ndarray, np.ndarray]:
+def cluster_normals(
+    normals: np.ndarray, clusters: int, fit_stride: int, seed: int
+) -> tuple[np.ndarray, np.ndarray]:
     """KMeans on unit normals, single-threaded: (unit centres (k, 3), member counts (k,)), largest
     cluster first (k <= clusters)."""
-    fit_on = normals[::max(fit_stride, 1)]
+    fit_on = normals[:: max(fit_stride, 1)]
     clusters = min(clusters, len(np.unique(np.round(fit_on, 6), axis=0)))
     with threadpool_limits(1):
         kmeans = KMeans(n_clusters=clusters, n_init=10, random_state=seed).fit(fit_on)
@@ -148,8 +156,13 @@ def cluster_normals(normals: np.ndarray, clusters: int, fit_stride: int,
     return centres[order] / np.linalg.norm(centres[order], axis=1, keepdims=True), counts[order]
 
 
-def choose_direction(intrinsics: CameraIntrinsics, contact_C: np.ndarray, candidates_C: np.ndarray,
-                     direction_uv: np.ndarray, probe_length: float) -> np.ndarray:
+def choose_direction(
+    intrinsics: CameraIntrinsics,
+    contact_C: np.ndarray,
+    candidates_C: np.ndarray,
+    direction_uv: np.ndarray,
+    probe_length: float,
+) -> np.ndarray:
     """Angle (rad) between tau2D and the perspective image of each candidate direction at contact_C."""
     direction_uv = np.asarray(direction_uv, dtype=float) / np.linalg.norm(direction_uv)
     angles = np.full(len(candidates_C), np.pi)
@@ -167,9 +180,14 @@ def choose_direction(intrinsics: CameraIntrinsics, contact_C: np.ndarray, candid
     return angles
 
 
-def lift_affordance(affordance: Affordance2D, depth: np.ndarray, intrinsics: CameraIntrinsics,
-                    seed: int = 0, config: LiftingConfig = LiftingConfig(),
-                    mask: np.ndarray | None = None) -> Affordance3D:
+def lift_affordance(
+    affordance: Affordance2D,
+    depth: np.ndarray,
+    intrinsics: CameraIntrinsics,
+    seed: int = 0,
+    config: LiftingConfig = LiftingConfig(),
+    mask: np.ndarray | None = None,
+) -> Affordance3D:
     """Lift a 2D affordance to 3D with a depth image (H, W) in metres (0, NaN, inf = invalid).
 
     mask: (H, W) bool object mask; when given, c3D comes from a pixel on it (a contact projected onto
@@ -188,9 +206,16 @@ def lift_affordance(affordance: Affordance2D, depth: np.ndarray, intrinsics: Cam
     normals = estimate_normals(crop, config.normal_radius_m, config.normal_max_nn)
     centres, _ = cluster_normals(normals, config.clusters, config.kmeans_fit_stride, seed)
     candidates = np.concatenate([centres, -centres])
-    angles = choose_direction(intrinsics, contact_C, candidates, affordance.direction_uv,
-                              config.probe_length_m)
+    angles = choose_direction(
+        intrinsics, contact_C, candidates, affordance.direction_uv, config.probe_length_m
+    )
     best = int(np.argmin(angles))
-    return Affordance3D(contact_C=contact_C, direction_C=candidates[best], contact_uv=contact_uv,
-                        candidates_C=candidates, angles=angles, crop_radius_m=float(radius),
-                        crop_points=len(crop))
+    return Affordance3D(
+        contact_C=contact_C,
+        direction_C=candidates[best],
+        contact_uv=contact_uv,
+        candidates_C=candidates,
+        angles=angles,
+        crop_radius_m=float(radius),
+        crop_points=len(crop),
+    )

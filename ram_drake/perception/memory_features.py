@@ -34,8 +34,9 @@ def record_sample_seed(record_id: str) -> int:
     return int.from_bytes(hashlib.sha1(record_id.encode()).digest()[:4], "little")
 
 
-def compute_record_features(backend: FeatureBackend, record: AffordanceRecord, image: np.ndarray,
-                            mask: np.ndarray) -> dict[str, np.ndarray]:
+def compute_record_features(
+    backend: FeatureBackend, record: AffordanceRecord, image: np.ndarray, mask: np.ndarray
+) -> dict[str, np.ndarray]:
     """The cached arrays of one record (one encoder pass over its image)."""
     encoded = backend.encode(image)
     grid = encoded.dense(mask, IMD_GRID)
@@ -54,12 +55,17 @@ def compute_record_features(backend: FeatureBackend, record: AffordanceRecord, i
 
 
 def stderr_progress(done: int, total: int) -> None:
-    print(f"\rcaching memory features: {done}/{total}", end="\n" if done == total else "",
-          file=sys.stderr, flush=True)
+    print(
+        f"\rcaching memory features: {done}/{total}",
+        end="\n" if done == total else "",
+        file=sys.stderr,
+        flush=True,
+    )
 
 
-def ensure_memory_features(store, backend: FeatureBackend,
-                           progress: Callable[[int, int], None] | None = stderr_progress) -> int:
+def ensure_memory_features(
+    store, backend: FeatureBackend, progress: Callable[[int, int], None] | None = stderr_progress
+) -> int:
     """Compute and cache the features of every record that lacks them, and extend the indexes.
 
     store: a ram_drake.memory.store.MemoryStore. A record counts as cached when it is in the

@@ -19,9 +19,16 @@ from ram_drake.perception.synthetic import (
 STAGE_NAMES = ("encode", "task_retrieval", "semantic_filter", "geometric_retrieval", "transfer", "lifting")
 
 
-def run_perception_perf(records: int = 660, backend_name: str = "default", queries: int = 5,
-                        width: int = 640, height: int = 480, backend=None, seed: int = 0,
-                        progress=None) -> dict:
+def run_perception_perf(
+    records: int = 660,
+    backend_name: str = "default",
+    queries: int = 5,
+    width: int = 640,
+    height: int = 480,
+    backend=None,
+    seed: int = 0,
+    progress=None,
+) -> dict:
     """Build a synthetic memory of `records` images in a temporary directory, cache its features,
     run `queries` queries on new synthetic views and report median stage times (ms) and, per query,
     the model loads and feature extractions (a warm system does 0 and 1)."""
@@ -52,8 +59,9 @@ def run_perception_perf(records: int = 660, backend_name: str = "default", queri
             target = draw_synthetic_object(kind, 10_000_019 + seed * 7919 + index, width, height)
             loads_before, extractions_before = COUNTERS.snapshot()
             start = time.perf_counter()
-            result = perception(target.image, target.depth(), intrinsics, f"please {KINDS[kind]}",
-                                target.mask)
+            result = perception(
+                target.image, target.depth(), intrinsics, f"please {KINDS[kind]}", target.mask
+            )
             totals.append(1e3 * (time.perf_counter() - start))
             loads_after, extractions_after = COUNTERS.snapshot()
             loads.append(loads_after - loads_before)

@@ -31,9 +31,16 @@ class PerceptionResult:
 class RamPerception:
     """The RAM perception stack over one memory store and one feature backend."""
 
-    def __init__(self, store, backend: FeatureBackend, retrieval: RetrievalConfig | None = None,
-                 transfer: TransferConfig | None = None, lifting: LiftingConfig | None = None,
-                 seed: int = 0, progress=None):
+    def __init__(
+        self,
+        store,
+        backend: FeatureBackend,
+        retrieval: RetrievalConfig | None = None,
+        transfer: TransferConfig | None = None,
+        lifting: LiftingConfig | None = None,
+        seed: int = 0,
+        progress=None,
+    ):
         """store: a MemoryStore. Missing feature caches are computed here (progress(done, total))."""
         self.store = store
         self.backend = backend
@@ -46,8 +53,14 @@ class RamPerception:
         for task in store.tasks():  # warm the text-embedding cache: queries only embed the instruction
             backend.text_embedding(task)
 
-    def __call__(self, rgb: np.ndarray, depth: np.ndarray | None, intrinsics: CameraIntrinsics | None,
-                 instruction: str, mask: np.ndarray | None = None) -> PerceptionResult:
+    def __call__(
+        self,
+        rgb: np.ndarray,
+        depth: np.ndarray | None,
+        intrinsics: CameraIntrinsics | None,
+        instruction: str,
+        mask: np.ndarray | None = None,
+    ) -> PerceptionResult:
         """Retrieve, transfer and lift for one target view.
 
         rgb: (H, W, 3) uint8. depth: (H, W) float metres (0/NaN/inf invalid) or None to stop at 2D.
@@ -65,8 +78,9 @@ class RamPerception:
         stage_ms["encode"] = 1e3 * (time.perf_counter() - start)
 
         start = time.perf_counter()
-        retrieval = retrieve(self.backend, self.memory, instruction, target_embedding, target_grid,
-                             self.retrieval_config)
+        retrieval = retrieve(
+            self.backend, self.memory, instruction, target_embedding, target_grid, self.retrieval_config
+        )
         stage_ms["retrieval"] = 1e3 * (time.perf_counter() - start)
 
         start = time.perf_counter()
@@ -78,7 +92,8 @@ class RamPerception:
         affordance_3d = None
         if depth is not None:
             start = time.perf_counter()
-            affordance_3d = lift_affordance(affordance_2d, depth, intrinsics, self.seed, self.lifting_config,
-                                            mask)
+            affordance_3d = lift_affordance(
+                affordance_2d, depth, intrinsics, self.seed, self.lifting_config, mask
+            )
             stage_ms["lifting"] = 1e3 * (time.perf_counter() - start)
         return PerceptionResult(retrieval, affordance_2d, affordance_3d, stage_ms)

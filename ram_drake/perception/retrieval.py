@@ -50,7 +50,7 @@ def parse_instruction(instruction: str, known_objects: Sequence[str] = ()) -> Pa
     if not text.strip(" ,"):
         raise PerceptionError("the instruction is empty: say what to do, e.g. 'open the drawer'")
     while (match := _POLITE_PREFIX.match(text)) and match.end() > 0:
-        text = text[match.end():]
+        text = text[match.end() :]
     text = text.split(",")[0].strip()
     task = _CLAUSE_BREAK.sub("", f" {text} ").strip() or text
     for name in sorted(known_objects, key=len, reverse=True):
@@ -99,8 +99,9 @@ class RetrievalResult:
         return self.semantic_candidates or self.task_candidates
 
 
-def retrieve_tasks(backend: FeatureBackend, memory_tasks: list[str], task: str,
-                   config: RetrievalConfig) -> tuple[list[tuple[str, float]], bool]:
+def retrieve_tasks(
+    backend: FeatureBackend, memory_tasks: list[str], task: str, config: RetrievalConfig
+) -> tuple[list[tuple[str, float]], bool]:
     """Memory tasks to use for a task phrase: ([(task, similarity)], cross_task)."""
     if not memory_tasks:
         raise PerceptionError("the memory holds no records: add demonstrations before querying it")
@@ -121,8 +122,9 @@ def retrieve_tasks(backend: FeatureBackend, memory_tasks: list[str], task: str,
     return [(memory_tasks[i], float(similarity[i])) for i in chosen], True
 
 
-def semantic_filter(scores: np.ndarray, embeddings: np.ndarray, threshold: float, dedup_similarity: float,
-                    max_candidates: int) -> list[int]:
+def semantic_filter(
+    scores: np.ndarray, embeddings: np.ndarray, threshold: float, dedup_similarity: float, max_candidates: int
+) -> list[int]:
     """The authors' rule over candidates' scores (N,) and unit image embeddings (N, D): kept indices."""
     order = np.argsort(-scores, kind="stable")
     if len(order) == 0:
@@ -152,9 +154,14 @@ def silhouette_iou(a: np.ndarray, b: np.ndarray) -> float:
     return float(np.logical_and(a, b).sum() / union) if union else 0.0
 
 
-def retrieve(backend: FeatureBackend, memory: MemoryFeatures, instruction: str,
-             target_embedding: np.ndarray, target_grid: DenseFeatures,
-             config: RetrievalConfig = RetrievalConfig()) -> RetrievalResult:
+def retrieve(
+    backend: FeatureBackend,
+    memory: MemoryFeatures,
+    instruction: str,
+    target_embedding: np.ndarray,
+    target_grid: DenseFeatures,
+    config: RetrievalConfig = RetrievalConfig(),
+) -> RetrievalResult:
     """Run the enabled stages for one target (its unit global embedding and 32x32 dense grid)."""
     clock = time.perf_counter()
     records = memory.records

@@ -57,8 +57,9 @@ class SyntheticObject:
         return np.where(self.mask, front, WALL_DISTANCE_M).astype(np.float32)
 
 
-def draw_synthetic_object(kind: str, seed: int, width: int = 640, height: int = 480,
-                          waypoint_count: int = 10) -> SyntheticObject:
+def draw_synthetic_object(
+    kind: str, seed: int, width: int = 640, height: int = 480, waypoint_count: int = 10
+) -> SyntheticObject:
     """One object of `kind` with pose, size and colours drawn from `seed`."""
     if kind not in KINDS:
         raise ValueError(f"unknown synthetic object kind {kind!r}; choose one of {sorted(KINDS)}")
@@ -80,16 +81,24 @@ def draw_synthetic_object(kind: str, seed: int, width: int = 640, height: int = 
     shrink = 1.0 - 0.35 * abs(np.sin(yaw))  # the far edge looks shorter
     left_h = 0.5 * front_h * (shrink if yaw < 0 else 1.0)
     right_h = 0.5 * front_h * (shrink if yaw > 0 else 1.0)
-    corners = [(cu - half_w, cv - left_h), (cu + half_w, cv - right_h), (cu + half_w, cv + right_h),
-               (cu - half_w, cv + left_h)]
+    corners = [
+        (cu - half_w, cv - left_h),
+        (cu + half_w, cv - right_h),
+        (cu + half_w, cv + right_h),
+        (cu - half_w, cv + left_h),
+    ]
     body = rng.integers(40, 220, 3)
     draw.polygon(corners, fill=tuple(int(c) for c in body))
     side = -1.0 if yaw > 0 else 1.0  # the visible side face, a darker sliver
     depth_px = 0.25 * size * abs(np.sin(yaw)) + 2
     edge = corners[0] if side < 0 else corners[1]
     edge_low = corners[3] if side < 0 else corners[2]
-    side_face = [edge, (edge[0] + side * depth_px, edge[1] + 0.15 * depth_px),
-                 (edge_low[0] + side * depth_px, edge_low[1] - 0.15 * depth_px), edge_low]
+    side_face = [
+        edge,
+        (edge[0] + side * depth_px, edge[1] + 0.15 * depth_px),
+        (edge_low[0] + side * depth_px, edge_low[1] - 0.15 * depth_px),
+        edge_low,
+    ]
     draw.polygon(side_face, fill=tuple(int(c) for c in body * 0.6))
 
     def front_point(s: float, t: float) -> tuple[float, float]:
@@ -114,8 +123,12 @@ def draw_synthetic_object(kind: str, seed: int, width: int = 640, height: int = 
         contact = front_point(s, rng.uniform(-0.2, 0.2))
         draw.line([front_point(0, -1), front_point(0, 1)], fill=tuple(int(c) for c in body * 0.5), width=2)
     else:
-        window = [front_point(-0.85, -0.7), front_point(0.4, -0.7), front_point(0.4, 0.7),
-                  front_point(-0.85, 0.7)]
+        window = [
+            front_point(-0.85, -0.7),
+            front_point(0.4, -0.7),
+            front_point(0.4, 0.7),
+            front_point(-0.85, 0.7),
+        ]
         draw.polygon(window, fill=(20, 25, 30))
         a, b = front_point(0.65, -0.5), front_point(0.65, 0.5)
         contact = front_point(0.65, rng.uniform(-0.3, 0.3))
@@ -140,16 +153,27 @@ def draw_synthetic_object(kind: str, seed: int, width: int = 640, height: int = 
     return SyntheticObject(kind, KINDS[kind], pixels, np.asarray(mask_image) > 127, waypoints, float(yaw))
 
 
-def build_synthetic_memory(store, count: int, width: int = 640, height: int = 480, seed: int = 0,
-                           kinds: tuple[str, ...] = tuple(KINDS)) -> list[str]:
+def build_synthetic_memory(
+    store,
+    count: int,
+    width: int = 640,
+    height: int = 480,
+    seed: int = 0,
+    kinds: tuple[str, ...] = tuple(KINDS),
+) -> list[str]:
     """Append `count` synthetic records (kinds in turn) to a MemoryStore; returns their ids."""
     ids = []
     for index in range(count):
         kind = kinds[index % len(kinds)]
         item = draw_synthetic_object(kind, seed * 1_000_003 + index, width, height)
-        record = store.append(task=item.task, object_name=kind, source="custom", waypoints=item.waypoints,
-                              image=item.image, mask=item.mask,
-                              provenance={"generator": "ram_drake.perception.synthetic", "seed": seed,
-                                          "index": index})
+        record = store.append(
+            task=item.task,
+            object_name=kind,
+            source="custom",
+            waypoints=item.waypoints,
+            image=item.image,
+            mask=item.mask,
+            provenance={"generator": "ram_drake.perception.synthetic", "seed": seed, "index": index},
+        )
         ids.append(record.record_id)
     return ids

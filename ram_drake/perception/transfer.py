@@ -43,15 +43,20 @@ class TransferConfig:
     ransac_trials: int = 1000
 
 
-def transfer_box(mask: np.ndarray, config: TransferConfig = TransferConfig()
-                 ) -> tuple[float, float, float, float]:
+def transfer_box(
+    mask: np.ndarray, config: TransferConfig = TransferConfig()
+) -> tuple[float, float, float, float]:
     """The target pixels searched for matches: the mask's box grown by config.box_margin."""
     return mask_box(mask, config.box_margin)
 
 
-def match_waypoints(source_features: np.ndarray, target: EncodedImage, box: tuple[float, float, float, float],
-                    target_mask: np.ndarray | None = None, refine_radius_px: int = 8
-                    ) -> tuple[np.ndarray, np.ndarray]:
+def match_waypoints(
+    source_features: np.ndarray,
+    target: EncodedImage,
+    box: tuple[float, float, float, float],
+    target_mask: np.ndarray | None = None,
+    refine_radius_px: int = 8,
+) -> tuple[np.ndarray, np.ndarray]:
     """Nearest neighbour (cosine) of each source feature (K, C) among the target's pixels in box.
 
     box: (u_min, v_min, u_max, v_max) pixel edges; target_mask: (H, W) bool, when given only pixels
@@ -81,8 +86,13 @@ def match_waypoints(source_features: np.ndarray, target: EncodedImage, box: tupl
     return uv, similarity
 
 
-def refine_matches(source_features: np.ndarray, target: EncodedImage, coarse_uv: np.ndarray,
-                   candidates: np.ndarray, radius_px: int) -> tuple[np.ndarray, np.ndarray]:
+def refine_matches(
+    source_features: np.ndarray,
+    target: EncodedImage,
+    coarse_uv: np.ndarray,
+    candidates: np.ndarray,
+    radius_px: int,
+) -> tuple[np.ndarray, np.ndarray]:
     """Best candidate pixel (candidates: (H, W) bool) within radius_px of each coarse match (K, 2),
     by full hypercolumn cosine."""
     steps = np.arange(-radius_px, radius_px + 1)
@@ -100,7 +110,7 @@ def refine_matches(source_features: np.ndarray, target: EncodedImage, coarse_uv:
     features /= np.linalg.norm(features, axis=1, keepdims=True)
     refined, similarity, start = [], [], 0
     for query, window in zip(queries, windows, strict=True):
-        scores = features[start:start + len(window)] @ query
+        scores = features[start : start + len(window)] @ query
         start += len(window)
         refined.append(window[int(np.argmax(scores))])
         similarity.append(float(scores.max()))
@@ -114,8 +124,13 @@ def total_least_squares_line(points: np.ndarray) -> tuple[np.ndarray, np.ndarray
     return centroid, vt[0]
 
 
-def fit_line_ransac(points: np.ndarray, rng: np.random.Generator, threshold: float = 5.0,
-                    min_samples: int = 2, trials: int = 1000) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def fit_line_ransac(
+    points: np.ndarray,
+    rng: np.random.Generator,
+    threshold: float = 5.0,
+    min_samples: int = 2,
+    trials: int = 1000,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """RANSAC over total-least-squares lines, in any orientation (vertical lines included).
 
     The hypothesis with the most inliers (perpendicular distance < threshold px) wins; ties go to the
@@ -147,11 +162,16 @@ def fit_line_ransac(points: np.ndarray, rng: np.random.Generator, threshold: flo
     return centroid, direction, best_inliers
 
 
-def affordance_from_waypoints(waypoints_uv: np.ndarray, similarity: np.ndarray, rng: np.random.Generator,
-                              config: TransferConfig = TransferConfig()) -> Affordance2D:
+def affordance_from_waypoints(
+    waypoints_uv: np.ndarray,
+    similarity: np.ndarray,
+    rng: np.random.Generator,
+    config: TransferConfig = TransferConfig(),
+) -> Affordance2D:
     """Contact and direction from transferred waypoints (K, 2), ordered as in the source record."""
     centroid, direction, inliers = fit_line_ransac(
-        waypoints_uv, rng, config.ransac_threshold_px, config.ransac_min_samples, config.ransac_trials)
+        waypoints_uv, rng, config.ransac_threshold_px, config.ransac_min_samples, config.ransac_trials
+    )
     ordered = waypoints_uv[inliers]
     if float(np.sum(np.diff(ordered, axis=0) @ direction)) < 0:
         direction = -direction
@@ -159,16 +179,28 @@ def affordance_from_waypoints(waypoints_uv: np.ndarray, similarity: np.ndarray, 
     if inliers[0]:
         contact = centroid + float((contact - centroid) @ direction) * direction
     count = int(inliers.sum())
-    return Affordance2D(contact_uv=contact, direction_uv=direction / np.linalg.norm(direction),
-                        waypoints_uv=waypoints_uv, similarity=similarity, inliers=inliers,
-                        inlier_count=count, inlier_ratio=count / len(waypoints_uv))
+    return Affordance2D(
+        contact_uv=contact,
+        direction_uv=direction / np.linalg.norm(direction),
+        waypoints_uv=waypoints_uv,
+        similarity=similarity,
+        inliers=inliers,
+        inlier_count=count,
+        inlier_ratio=count / len(waypoints_uv),
+    )
 
 
-def transfer_affordance(source_features: np.ndarray, target: EncodedImage, target_mask: np.ndarray,
-                        rng: np.random.Generator, config: TransferConfig = TransferConfig()) -> Affordance2D:
+def transfer_affordance(
+    source_features: np.ndarray,
+    target: EncodedImage,
+    target_mask: np.ndarray,
+    rng: np.random.Generator,
+    config: TransferConfig = TransferConfig(),
+) -> Affordance2D:
     """Transfer a record's waypoints (their features (K, C), in order; row 0 is the contact) onto an
     encoded target with object mask target_mask (H, W) bool."""
     candidates_mask = target_mask if config.restrict_to_mask else None
-    uv, similarity = match_waypoints(source_features, target, transfer_box(target_mask, config),
-                                     candidates_mask, config.refine_radius_px)
+    uv, similarity = match_waypoints(
+        source_features, target, transfer_box(target_mask, config), candidates_mask, config.refine_radius_px
+    )
     return affordance_from_waypoints(uv, similarity, rng, config)

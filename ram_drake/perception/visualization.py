@@ -9,25 +9,41 @@ from ram_drake.memory.record import AffordanceRecord
 from ram_drake.perception.transfer import Affordance2D
 
 
-def draw_arrow(draw: ImageDraw.ImageDraw, start: np.ndarray, direction: np.ndarray, length: float,
-               colour: tuple[int, int, int], width: int) -> None:
+def draw_arrow(
+    draw: ImageDraw.ImageDraw,
+    start: np.ndarray,
+    direction: np.ndarray,
+    length: float,
+    colour: tuple[int, int, int],
+    width: int,
+) -> None:
     end = start + length * direction
     draw.line([tuple(start), tuple(end)], fill=colour, width=width)
     normal = np.array([-direction[1], direction[0]])
-    head = [tuple(end), tuple(end - 0.25 * length * direction + 0.12 * length * normal),
-            tuple(end - 0.25 * length * direction - 0.12 * length * normal)]
+    head = [
+        tuple(end),
+        tuple(end - 0.25 * length * direction + 0.12 * length * normal),
+        tuple(end - 0.25 * length * direction - 0.12 * length * normal),
+    ]
     draw.polygon(head, fill=colour)
 
 
-def draw_points(draw: ImageDraw.ImageDraw, points: np.ndarray, colour: tuple[int, int, int], radius: float,
-                offset_u: float = 0.0) -> None:
+def draw_points(
+    draw: ImageDraw.ImageDraw,
+    points: np.ndarray,
+    colour: tuple[int, int, int],
+    radius: float,
+    offset_u: float = 0.0,
+) -> None:
     for u, v in points:
-        draw.ellipse([u + offset_u - radius, v - radius, u + offset_u + radius, v + radius], outline=colour,
-                     width=2)
+        draw.ellipse(
+            [u + offset_u - radius, v - radius, u + offset_u + radius, v + radius], outline=colour, width=2
+        )
 
 
-def transfer_figure(record: AffordanceRecord, record_image: np.ndarray, target_image: np.ndarray,
-                    affordance: Affordance2D) -> Image.Image:
+def transfer_figure(
+    record: AffordanceRecord, record_image: np.ndarray, target_image: np.ndarray, affordance: Affordance2D
+) -> Image.Image:
     """Left: the record's image with its waypoints (contact in red). Right: the target with the
     transferred waypoints (inliers green, outliers grey), the contact c2D (red) and tau2D (arrow)."""
     height = max(record_image.shape[0], target_image.shape[0])

@@ -66,8 +66,12 @@ def mask_box(mask: np.ndarray, margin: float = 0.0) -> tuple[float, float, float
     v_min, v_max = v.min() - 0.5, v.max() + 0.5
     du, dv = margin * (u_max - u_min), margin * (v_max - v_min)
     height, width = mask.shape
-    return (max(u_min - du, -0.5), max(v_min - dv, -0.5), min(u_max + du, width - 0.5),
-            min(v_max + dv, height - 0.5))
+    return (
+        max(u_min - du, -0.5),
+        max(v_min - dv, -0.5),
+        min(u_max + du, width - 0.5),
+        min(v_max + dv, height - 0.5),
+    )
 
 
 @dataclass(frozen=True)
@@ -117,8 +121,9 @@ class FeatureLevel:
         gx = 2.0 * (x + 0.5) / w - 1.0  # align_corners=False convention
         gy = 2.0 * (y + 0.5) / h - 1.0
         grid = torch.stack([gx, gy], dim=-1)[None, None]  # (1, 1, N, 2)
-        out = functional.grid_sample(self.values[None], grid, mode="bilinear", padding_mode="border",
-                            align_corners=False)
+        out = functional.grid_sample(
+            self.values[None], grid, mode="bilinear", padding_mode="border", align_corners=False
+        )
         return out[0, :, 0, :].T  # (N, C)
 
 
@@ -129,8 +134,9 @@ class EncodedImage:
     level weighs the same whatever its channel count.
     """
 
-    def __init__(self, levels: list[FeatureLevel], image_shape: tuple[int, int],
-                 extras: dict[str, Any] | None = None):
+    def __init__(
+        self, levels: list[FeatureLevel], image_shape: tuple[int, int], extras: dict[str, Any] | None = None
+    ):
         self.levels = levels
         self.image_shape = image_shape  # (H, W)
         self.extras = extras or {}  # backend-specific results of the same pass (e.g. a semantic encoding)
@@ -161,14 +167,15 @@ class EncodedImage:
         start = 0
         for level in self.levels:
             channels = level.values.shape[0]
-            q = functional.normalize(queries[:, start:start + channels], dim=1)
+            q = functional.normalize(queries[:, start : start + channels], dim=1)
             start += channels
             maps = torch.einsum("kc,chw->khw", q, functional.normalize(level.values, dim=0))
             total += FeatureLevel(level.name, maps, level.stride, level.stride_uv).sample(uv).T
         return total / len(self.levels)
 
-    def dense(self, mask: np.ndarray | None, grid: int | tuple[int, int] = 32,
-              margin: float = 0.0) -> DenseFeatures:
+    def dense(
+        self, mask: np.ndarray | None, grid: int | tuple[int, int] = 32, margin: float = 0.0
+    ) -> DenseFeatures:
         """Features on a grid (rows, cols) of cells over the mask's box (grown by margin)."""
         mask = check_mask(mask, self.image_shape)
         grid_shape = (grid, grid) if isinstance(grid, int) else tuple(grid)

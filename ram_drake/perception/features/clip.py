@@ -49,8 +49,12 @@ class ClipBackend(FeatureBackend):
     name = "clip"
     semantic_threshold = 0.1
 
-    def __init__(self, model_name: str = "ViT-B-16", pretrained: str = "laion2b_s34b_b88k",
-                 weights_path: str | None = None):
+    def __init__(
+        self,
+        model_name: str = "ViT-B-16",
+        pretrained: str = "laion2b_s34b_b88k",
+        weights_path: str | None = None,
+    ):
         import open_clip
 
         if weights_path is None:
@@ -73,8 +77,13 @@ class ClipBackend(FeatureBackend):
         self.mean = torch.tensor(open_clip.OPENAI_DATASET_MEAN)[:, None, None]
         self.std = torch.tensor(open_clip.OPENAI_DATASET_STD)[:, None, None]
         self._text_cache: dict[str, np.ndarray] = {}
-        super().__init__({"model": model_name, "pretrained": pretrained if weights_path is None else
-                          Path(weights_path).name, "image_size": list(self.image_size)})
+        super().__init__(
+            {
+                "model": model_name,
+                "pretrained": pretrained if weights_path is None else Path(weights_path).name,
+                "image_size": list(self.image_size),
+            }
+        )
 
     def _input(self, image: np.ndarray) -> torch.Tensor:
         x = torch.tensor(image).permute(2, 0, 1)[None].float() / 255.0
@@ -83,8 +92,9 @@ class ClipBackend(FeatureBackend):
 
     def _encode(self, image: np.ndarray) -> EncodedImage:
         height, width = image.shape[:2]
-        out = self.model.visual.forward_intermediates(self._input(image), indices=1, intermediates_only=True,
-                                                      output_fmt="NCHW")
+        out = self.model.visual.forward_intermediates(
+            self._input(image), indices=1, intermediates_only=True, output_fmt="NCHW"
+        )
         values = out["image_intermediates"][-1][0].contiguous()  # (C, h, w)
         rows, cols = values.shape[1:]
         level = FeatureLevel("clip", values, width / cols, (width / cols, height / rows))
@@ -95,7 +105,7 @@ class ClipBackend(FeatureBackend):
         image = encoded.extras["image"]
         mask = check_mask(mask, image.shape)
         u_min, v_min, u_max, v_max = mask_box(mask)
-        crop = image[int(v_min + 0.5):int(v_max + 0.5), int(u_min + 0.5):int(u_max + 0.5)]
+        crop = image[int(v_min + 0.5) : int(v_max + 0.5), int(u_min + 0.5) : int(u_max + 0.5)]
         embedding = self.model.encode_image(self._input(np.ascontiguousarray(crop)))[0]
         return functional.normalize(embedding, dim=0).numpy()
 

@@ -66,13 +66,26 @@ class DefaultBackend(FeatureBackend):
     # duplicates, so only near-identical views (>= 0.95) are.
     dedup_similarity = 0.95
 
-    def __init__(self, max_side: int | None = None, conse_top_t: int = 10, bfloat16: bool = False,
-                 weights_path: str | None = None, text_encoder: MiniLMTextEncoder | None = None):
+    def __init__(
+        self,
+        max_side: int | None = None,
+        conse_top_t: int = 10,
+        bfloat16: bool = False,
+        weights_path: str | None = None,
+        text_encoder: MiniLMTextEncoder | None = None,
+    ):
         """max_side: resize the input so its longer side is at most this many pixels (None: native).
         bfloat16: run the backbone under bf16 autocast (measured 1.5x faster on a CPU with amx_bf16,
         features within cosine 0.99 of fp32; slower on CPUs without bf16 support)."""
-        super().__init__({"max_side": max_side, "conse_top_t": conse_top_t, "bfloat16": bfloat16,
-                          "levels": sorted(LEVEL_STRIDES), "weights": "efficientnet-lite0-57934424"})
+        super().__init__(
+            {
+                "max_side": max_side,
+                "conse_top_t": conse_top_t,
+                "bfloat16": bfloat16,
+                "levels": sorted(LEVEL_STRIDES),
+                "weights": "efficientnet-lite0-57934424",
+            }
+        )
         self.max_side = max_side
         self.bfloat16 = bfloat16
         self.conse_top_t = conse_top_t

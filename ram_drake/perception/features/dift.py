@@ -28,8 +28,13 @@ def load_stable_diffusion_parts(source: str) -> dict:
     from diffusers import AutoencoderKL, DDPMScheduler, UNet2DConditionModel
     from transformers import CLIPTextModel, CLIPTokenizer
 
-    loaders = {"unet": UNet2DConditionModel, "vae": AutoencoderKL, "text_encoder": CLIPTextModel,
-               "tokenizer": CLIPTokenizer, "scheduler": DDPMScheduler}
+    loaders = {
+        "unet": UNet2DConditionModel,
+        "vae": AutoencoderKL,
+        "text_encoder": CLIPTextModel,
+        "tokenizer": CLIPTokenizer,
+        "scheduler": DDPMScheduler,
+    }
     parts = {}
     for subfolder, loader in loaders.items():
         try:
@@ -52,9 +57,18 @@ class DiftBackend(DenseWithSemanticCompanion):
 
     name = "dift"
 
-    def __init__(self, model_dir: str | None = None, model_id: str = "stabilityai/stable-diffusion-2-1",
-                 image_size: int = 768, timestep: int = 261, up_ft_index: int = 1, ensemble_size: int = 8,
-                 prompt: str = "", seed: int = 0, semantic: FeatureBackend | None = None):
+    def __init__(
+        self,
+        model_dir: str | None = None,
+        model_id: str = "stabilityai/stable-diffusion-2-1",
+        image_size: int = 768,
+        timestep: int = 261,
+        up_ft_index: int = 1,
+        ensemble_size: int = 8,
+        prompt: str = "",
+        seed: int = 0,
+        semantic: FeatureBackend | None = None,
+    ):
         parts = load_stable_diffusion_parts(model_dir or model_id)
         self.unet, self.vae, self.scheduler = parts["unet"], parts["vae"], parts["scheduler"]
         if not 0 <= up_ft_index < len(self.unet.up_blocks):
@@ -62,20 +76,31 @@ class DiftBackend(DenseWithSemanticCompanion):
         tokenizer, text_encoder = parts["tokenizer"], parts["text_encoder"]
         with torch.inference_mode():
             length = min(tokenizer.model_max_length, text_encoder.config.max_position_embeddings)
-            tokens = tokenizer([prompt], padding="max_length", max_length=length, truncation=True,
-                               return_tensors="pt")
+            tokens = tokenizer(
+                [prompt], padding="max_length", max_length=length, truncation=True, return_tensors="pt"
+            )
             self.prompt_embedding = text_encoder(tokens.input_ids)[0]  # (1, L, D), computed once
         self.image_size, self.timestep, self.up_ft_index = image_size, timestep, up_ft_index
         self.ensemble_size, self.seed = ensemble_size, seed
-        super().__init__({"model": model_id if model_dir is None else "local", "image_size": image_size,
-                          "t": timestep, "up_ft_index": up_ft_index, "ensemble": ensemble_size,
-                          "prompt": prompt, "seed": seed}, semantic)
+        super().__init__(
+            {
+                "model": model_id if model_dir is None else "local",
+                "image_size": image_size,
+                "t": timestep,
+                "up_ft_index": up_ft_index,
+                "ensemble": ensemble_size,
+                "prompt": prompt,
+                "seed": seed,
+            },
+            semantic,
+        )
 
     def dense_levels(self, image: np.ndarray) -> list[FeatureLevel]:
         height, width = image.shape[:2]
         x = torch.tensor(image).permute(2, 0, 1)[None].float() / 127.5 - 1.0
-        x = functional.interpolate(x, size=(self.image_size, self.image_size), mode="bilinear",
-                                   antialias=True, align_corners=False)
+        x = functional.interpolate(
+            x, size=(self.image_size, self.image_size), mode="bilinear", antialias=True, align_corners=False
+        )
         latents = self.vae.encode(x).latent_dist.mode() * self.vae.config.scaling_factor
         latents = latents.expand(self.ensemble_size, -1, -1, -1)
         generator = torch.Generator().manual_seed(self.seed)  # the same noise for every image

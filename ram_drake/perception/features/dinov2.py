@@ -46,7 +46,7 @@ def dinov2_levels(model, image: np.ndarray, image_size: int, name: str = "dinov2
     x = (x - torch.tensor(IMAGENET_MEAN)[:, None, None]) / torch.tensor(IMAGENET_STD)[:, None, None]
     tokens = model(pixel_values=x).last_hidden_state[0, 1:]  # drop the CLS token
     rows, cols = size[0] // patch, size[1] // patch
-    tokens = tokens[-rows * cols:]  # register tokens, if any, come before the patches
+    tokens = tokens[-rows * cols :]  # register tokens, if any, come before the patches
     values = tokens.T.reshape(-1, rows, cols).contiguous()
     return [FeatureLevel(name, values, float(patch), (width / cols, height / rows))]
 
@@ -56,13 +56,24 @@ class Dinov2Backend(DenseWithSemanticCompanion):
 
     name = "dinov2"
 
-    def __init__(self, model_dir: str | None = None, model_id: str = "facebook/dinov2-base",
-                 image_size: int = 448, semantic: FeatureBackend | None = None):
+    def __init__(
+        self,
+        model_dir: str | None = None,
+        model_id: str = "facebook/dinov2-base",
+        image_size: int = 448,
+        semantic: FeatureBackend | None = None,
+    ):
         source = model_dir or model_id
         self.model = load_dinov2(source)
         self.image_size = image_size
-        super().__init__({"model": model_id if model_dir is None else "local", "image_size": image_size,
-                          "hidden_size": self.model.config.hidden_size}, semantic)
+        super().__init__(
+            {
+                "model": model_id if model_dir is None else "local",
+                "image_size": image_size,
+                "hidden_size": self.model.config.hidden_size,
+            },
+            semantic,
+        )
 
     def dense_levels(self, image: np.ndarray) -> list[FeatureLevel]:
         return dinov2_levels(self.model, image, self.image_size)

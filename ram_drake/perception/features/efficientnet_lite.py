@@ -34,8 +34,9 @@ class SamePaddingConv2d(nn.Conv2d):
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         pads = []
-        for size, kernel, stride in zip(x.shape[-1:-3:-1], self.kernel_size[::-1], self.stride[::-1],
-                                        strict=True):
+        for size, kernel, stride in zip(
+            x.shape[-1:-3:-1], self.kernel_size[::-1], self.stride[::-1], strict=True
+        ):
             out = math.ceil(size / stride)
             total = max((out - 1) * stride + kernel - size, 0)
             pads += [total // 2, total - total // 2]
@@ -54,8 +55,9 @@ class MBConvBlock(nn.Module):
         if self.expand:
             self._expand_conv = SamePaddingConv2d(in_channels, hidden, 1, bias=False)
             self._bn0 = nn.BatchNorm2d(hidden, eps=BATCH_NORM_EPS)
-        self._depthwise_conv = SamePaddingConv2d(hidden, hidden, kernel, stride=stride, groups=hidden,
-                                                 bias=False)
+        self._depthwise_conv = SamePaddingConv2d(
+            hidden, hidden, kernel, stride=stride, groups=hidden, bias=False
+        )
         self._bn1 = nn.BatchNorm2d(hidden, eps=BATCH_NORM_EPS)
         self._project_conv = SamePaddingConv2d(hidden, out_channels, 1, bias=False)
         self._bn2 = nn.BatchNorm2d(out_channels, eps=BATCH_NORM_EPS)
@@ -79,8 +81,9 @@ class EfficientNetLite0(nn.Module):
         in_channels = 32
         for expand_ratio, kernel, stride, out_channels, repeats in LITE0_STAGES:
             for repeat in range(repeats):
-                blocks.append(MBConvBlock(in_channels, out_channels, expand_ratio, kernel,
-                                          stride if repeat == 0 else 1))
+                blocks.append(
+                    MBConvBlock(in_channels, out_channels, expand_ratio, kernel, stride if repeat == 0 else 1)
+                )
                 in_channels = out_channels
         self._blocks = nn.ModuleList(blocks)
         self._conv_head = SamePaddingConv2d(in_channels, HEAD_CHANNELS, 1, bias=False)

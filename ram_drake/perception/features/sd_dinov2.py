@@ -16,9 +16,15 @@ from ram_drake.perception.features.semantic_companion import DenseWithSemanticCo
 class SdDinov2Backend(DenseWithSemanticCompanion):
     name = "sd_dinov2"
 
-    def __init__(self, sd_model_dir: str | None = None, dinov2_model_dir: str | None = None,
-                 dinov2_model_id: str = "facebook/dinov2-base", dinov2_image_size: int = 448,
-                 semantic: FeatureBackend | None = None, **dift_options):
+    def __init__(
+        self,
+        sd_model_dir: str | None = None,
+        dinov2_model_dir: str | None = None,
+        dinov2_model_id: str = "facebook/dinov2-base",
+        dinov2_image_size: int = 448,
+        semantic: FeatureBackend | None = None,
+        **dift_options,
+    ):
         """dift_options: DiftBackend's (image_size, timestep, up_ft_index, ensemble_size, ...)."""
         if semantic is None:
             from ram_drake.perception.features.default import DefaultBackend
@@ -27,9 +33,14 @@ class SdDinov2Backend(DenseWithSemanticCompanion):
         self.dift = DiftBackend(model_dir=sd_model_dir, semantic=semantic, **dift_options)
         self.dinov2 = load_dinov2(dinov2_model_dir or dinov2_model_id)
         self.dinov2_image_size = dinov2_image_size
-        super().__init__({"dift": self.dift.settings,
-                          "dinov2": dinov2_model_id if dinov2_model_dir is None else "local",
-                          "dinov2_image_size": dinov2_image_size}, semantic)
+        super().__init__(
+            {
+                "dift": self.dift.settings,
+                "dinov2": dinov2_model_id if dinov2_model_dir is None else "local",
+                "dinov2_image_size": dinov2_image_size,
+            },
+            semantic,
+        )
 
     def dense_levels(self, image: np.ndarray) -> list[FeatureLevel]:
         return self.dift.dense_levels(image) + dinov2_levels(self.dinov2, image, self.dinov2_image_size)

@@ -55,5 +55,7 @@ class DenseWithSemanticCompanion(FeatureBackend):
 def resized_input_size(height: int, width: int, long_side: int, multiple: int) -> tuple[int, int]:
     """(h, w) with the longer side about long_side, both multiples of `multiple`, aspect kept."""
     scale = long_side / max(height, width)
-    return (max(multiple, round(height * scale / multiple) * multiple),
-            max(multiple, round(width * scale / multiple) * multiple))
+    return (
+        max(multiple, round(height * scale / multiple) * multiple),
+        max(multiple, round(width * scale / multiple) * multiple),
+    )

@@ -33,8 +33,13 @@ class MiniLMTextEncoder:
 
     def embed(self, texts: list[str]) -> np.ndarray:
         """(N, 384) float32 unit vectors."""
-        vectors = self.model.encode(list(texts), batch_size=128, normalize_embeddings=True,
-                                    show_progress_bar=False, convert_to_numpy=True)
+        vectors = self.model.encode(
+            list(texts),
+            batch_size=128,
+            normalize_embeddings=True,
+            show_progress_bar=False,
+            convert_to_numpy=True,
+        )
         return vectors.astype(np.float32)
 
     def _embed_one(self, text: str) -> np.ndarray:
