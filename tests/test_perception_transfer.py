@@ -123,3 +123,51 @@ def test_degenerate_inputs_raise_typed_errors():
     mask[0, 0] = True
     with pytest.raises(PerceptionError, match="no pixel inside"):
         match_waypoints(np.zeros((3, 75)), encoded, (10.5, 10.5, 20.5, 20.5), mask)
+
+
+def living_room_frame(folder, index: int) -> tuple[np.ndarray, np.ndarray]:
+    from PIL import Image
+
+    with Image.open(folder / "color" / f"{index:05d}.jpg") as color:
+        rgb = np.asarray(color.convert("RGB"))
+    with Image.open(folder / "depth" / f"{index:05d}.png") as depth:
+        return rgb, np.asarray(depth).astype(np.float32) / 1000.0
+
+
+def test_default_backend_follows_real_camera_motion(real_rgbd_dir, default):
+    """Open3D living room, frame 0 -> frame 4: ground truth by warping with depth and the poses."""
+    from ram_drake.geometry import (
+        CameraIntrinsics,
+        back_project,
+        invert_pose,
+        project_points,
+        transform_points,
+    )
+
+    folder = real_rgbd_dir / "open3d-living-room"
+    lines = (folder / "trajectory.log").read_text().split("\n")
+    X_W = [
+        np.array([[float(x) for x in lines[5 * i + 1 + row].split()] for row in range(4)]) for i in range(5)
+    ]
+    intrinsics = CameraIntrinsics(640, 480, 525.0, 525.0, 319.5, 239.5)
+    rgb0, depth0 = living_room_frame(folder, 0)
+    rgb4, depth4 = living_room_frame(folder, 4)
+    uv0 = (
+        np.stack(np.meshgrid(np.arange(40, 600, 40), np.arange(40, 440, 40)), -1).reshape(-1, 2).astype(float)
+    )
+    z0 = depth0[uv0[:, 1].astype(int), uv0[:, 0].astype(int)]
+    uv0, z0 = uv0[z0 > 0], z0[z0 > 0]
+    p4 = transform_points(invert_pose(X_W[4]) @ X_W[0], back_project(intrinsics, uv0, z0))
+    uv4 = project_points(intrinsics, p4)
+    inside = intrinsics.contains(uv4)
+    rounded = np.clip(np.round(uv4).astype(int), 0, [639, 479])
+    visible = inside & (np.abs(depth4[rounded[:, 1], rounded[:, 0]] - p4[:, 2]) < 0.03)  # not occluded
+    uv0, uv4 = uv0[visible], uv4[visible]
+    assert len(uv0) > 100
+    full = np.ones((480, 640), dtype=bool)
+    matched, _ = match_waypoints(default.encode(rgb0).sample(uv0), default.encode(rgb4), transfer_box(full))
+    error = np.linalg.norm(matched - uv4, axis=1)
+    motion = np.linalg.norm(uv4 - uv0, axis=1)  # the error of assuming no motion
+    # Measured: median 3.3 px (the points move 12 px on average), 82% within 8 px.
+    assert np.median(error) < 5.0 and np.mean(error < 8.0) > 0.7
+    assert np.median(error) < 0.5 * np.median(motion)
