@@ -197,3 +197,10 @@ def test_perf_command_prints_one_json_object(cached_backend, capsys):
     assert status == 0
     report = json.loads(capsys.readouterr().out)
     assert report["model_loads_per_query"] == 0 and report["feature_extractions_per_query"] == 1
+
+
+def test_perf_command_without_json_prints_a_summary(cached_backend, capsys):
+    arguments = ["perf", "perception", "--records", "2", "--queries", "1", "--width", str(WIDTH)]
+    assert cli.main([*arguments, "--height", str(HEIGHT)]) == 0
+    out = capsys.readouterr().out
+    assert "geometric_retrieval" in out and "model loads per query 0" in out

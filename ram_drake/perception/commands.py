@@ -59,7 +59,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     perception.add_argument(
         "--json",
         action="store_true",
-        help="print the JSON object only (the default output format; kept for scripts that pass it)",
+        help="print one JSON object (default: a readable summary)",
     )
     perception.set_defaults(handler=run_perf_perception)
 
@@ -204,4 +204,17 @@ def run_perf_perception(args: argparse.Namespace) -> None:
     if args.records < 1 or args.queries < 1:
         raise ValueError("--records and --queries must be at least 1")
     report = run_perception_perf(args.records, args.backend, args.queries, args.width, args.height)
-    print(json.dumps(report))
+    if args.json:
+        print(json.dumps(report))
+        return
+    print(
+        f"{report['records']} records at {args.width}x{args.height}, backend "
+        f"{report['backend_settings_key']}, {report['queries']} queries (median ms):"
+    )
+    for stage, ms in report["stage_ms"].items():
+        print(f"  {stage:<20} {ms:8.1f}")
+    print(f"  {'total':<20} {report['total_ms']:8.1f}")
+    print(
+        f"model loads per query {report['model_loads_per_query']:g}, "
+        f"feature extractions per query {report['feature_extractions_per_query']:g}"
+    )
