@@ -40,7 +40,7 @@ def grip_hand_pose(description, X_WO: RigidTransform) -> RigidTransform:
     return RigidTransform(R_WH, X_WP.translation() - R_WH @ np.array([0.0, 0.0, panda.TCP_OFFSET]))
 
 
-def lift_with_flying_hand(category, seed, tmp_path, yaw=0.4, lift=0.2, force=40.0):
+def lift_with_flying_hand(category, seed, tmp_path, yaw=0.4, lift=0.2, force=20.0):
     """Close the hand on the object's grip, raise the hand `lift` m in 1 s, hold 1 s.
 
     Returns (rise of the object's centre of mass at the end (m), its lowest rise during the hold).
@@ -55,6 +55,8 @@ def lift_with_flying_hand(category, seed, tmp_path, yaw=0.4, lift=0.2, force=40.
     plant.SetDefaultFloatingBaseBodyPose(body, X_WO)
 
     hand = parser.AddModels(url="package://ram_drake_models/panda/panda_hand.sdf")[0]
+    for finger in panda.FINGER_JOINT_NAMES:  # start open, clear of the object
+        plant.GetJointByName(finger, hand).set_default_translation(panda.FINGER_TRAVEL)
     flying = plant.AddModelInstance("flying")
     carriage = plant.AddRigidBody("carriage", flying, SpatialInertia.SolidBoxWithMass(1.0, 0.05, 0.05, 0.05))
     X_WH = grip_hand_pose(description, X_WO)
@@ -124,3 +126,9 @@ def test_flying_panda_hand_lifts_each_pickable_object(category, seed, tmp_path):
     final_rise, lowest_rise = lift_with_flying_hand(category, seed, tmp_path)
     assert lowest_rise > 0.12, f"{category} {seed}: rose {lowest_rise:.3f} m at worst during the hold"
     assert final_rise == pytest.approx(0.2, abs=0.06)
+
+
+@pytest.mark.parametrize("category", PICKABLE)
+def test_an_open_hand_lifts_nothing(category, tmp_path):
+    final_rise, _ = lift_with_flying_hand(category, 0, tmp_path, force=0.0)  # the fingers never close
+    assert abs(final_rise) < 0.01

@@ -168,7 +168,8 @@ def pot(p: dict[str, Any]) -> tuple[Link, PartSpec]:
 
 def bottle(p: dict[str, Any]) -> tuple[Link, PartSpec]:
     """Parameters: radius, body_height, neck_radius, neck_height (m), density (kg/m^3 of the body:
-    a part-filled bottle), rgba, cap_rgba. Grip: the upper half of the body, above the centre of mass."""
+    a part-filled bottle), rgba, cap_rgba. Grip: the neck (a top-down grasp of the body would put the
+    neck and cap inside the palm), far above the centre of mass, so the bottle hangs steady."""
     R, h, density = p["radius"], p["body_height"], p["density"]
     shoulder = 0.025
     lift = 0.002  # the body clears the table; a ring of feet stands on it (a flat cylinder would rock
@@ -219,5 +220,6 @@ def bottle(p: dict[str, Any]) -> tuple[Link, PartSpec]:
             mu=MU,
         ),
     ]
-    grip = PartSpec("bottle", (2 * R, 2 * R, h / 2), (0.0, 0.0, 3 * h / 4))
+    r, neck = p["neck_radius"], p["neck_height"]
+    grip = PartSpec("bottle", (2 * r, 2 * r, neck), (0.0, 0.0, h + shoulder + neck / 2))
     return Link("bottle", parts), grip
