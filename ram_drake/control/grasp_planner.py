@@ -8,7 +8,7 @@ pre-grasp and grasp poses both have IK solutions within the joint limits wins.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from pydrake.multibody.plant import MultibodyPlant
@@ -28,6 +28,7 @@ class WorldAffordance:
 
     p_WC: np.ndarray  # (3,) m
     direction_W: np.ndarray  # (3,) unit
+    info: dict = field(default_factory=dict)  # where it came from (e.g. RAM's retrieved record)
 
     def __post_init__(self) -> None:
         p = np.asarray(self.p_WC, dtype=float).reshape(3)

@@ -26,9 +26,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     simulate.add_argument(
         "--affordance",
         default="oracle",
-        choices=("oracle",),
-        help="affordance source: oracle (simulation-only ground truth, an upper bound)",
+        choices=("oracle", "ram"),
+        help="affordance source: ram (RAM's perception, needs --memory) or oracle (simulation-only "
+        "ground truth, an upper bound)",
     )
+    simulate.add_argument("--memory", type=Path, help="affordance memory directory (for --affordance ram)")
+    simulate.add_argument("--backend", default="default", help="feature backend for --affordance ram")
     simulate.add_argument("--out", type=Path, default=Path("out/simulate"), help="output directory")
     simulate.add_argument(
         "--duration", type=float, help="simulated seconds (default: scenario or task limit)"
@@ -36,6 +39,31 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     simulate.add_argument("--no-meshcat", action="store_true", help="skip Meshcat (no server, no recording)")
     simulate.add_argument("--json", action="store_true", help="print the result as one JSON object")
     simulate.set_defaults(handler=run_simulate)
+
+    collect = subparsers.add_parser(
+        "collect",
+        help="automatic data collection: a scripted expert performs tasks, recordings become memory records",
+    )
+    collect.add_argument("memory", type=Path, help="memory store directory (created if absent)")
+    collect.add_argument(
+        "--task",
+        action="append",
+        required=True,
+        dest="tasks",
+        help="task name or instruction (repeat for several)",
+    )
+    collect.add_argument("--episodes", type=int, default=3, help="episodes per task")
+    collect.add_argument(
+        "--split",
+        default="memory",
+        choices=("memory", "evaluation"),
+        help="object instances to use (memory: never seen in evaluation)",
+    )
+    collect.add_argument("--first-seed", type=int, default=0)
+    collect.add_argument(
+        "--keep-episodes", type=Path, help="also save each recording as a robot-episode .npz here"
+    )
+    collect.set_defaults(handler=run_collect)
 
 
 def run_simulate(args: argparse.Namespace) -> None:
@@ -64,6 +92,7 @@ def run_simulate(args: argparse.Namespace) -> None:
             out_dir=args.out,
             record_meshcat=not args.no_meshcat,
             time_limit=args.duration,
+            perception=load_perception(args.memory, args.backend) if args.affordance == "ram" else None,
         )
         monitor = result["monitor"]
         summary = [
@@ -80,3 +109,40 @@ def run_simulate(args: argparse.Namespace) -> None:
     print("\n".join(summary))
     for name, path in result["outputs"].items():
         print(f"{name}: {path}")
+
+
+def load_perception(memory: Path | None, backend: str):
+    """RAM's perception over a memory store (feature caches filled on first use, with progress)."""
+    import sys
+
+    from ram_drake.cli import CommandError
+
+    if memory is None:
+        raise CommandError("--affordance ram needs --memory DIR (build one with `ram-drake collect`)")
+    from ram_drake.memory.store import MemoryStore
+    from ram_drake.perception.features import make_backend
+    from ram_drake.perception.pipeline import RamPerception
+
+    def progress(done: int, total: int) -> None:
+        print(f"\rmemory features: {done}/{total}", end="\n" if done == total else "", file=sys.stderr)
+
+    return RamPerception(MemoryStore.open(memory), make_backend(backend), progress=progress)
+
+
+def run_collect(args: argparse.Namespace) -> int:
+    from ram_drake.evaluation.collect import collect_demonstrations
+    from ram_drake.memory.store import MemoryStore
+
+    store = MemoryStore.open(args.memory, create=True)
+    outcomes = collect_demonstrations(
+        store,
+        args.tasks,
+        args.episodes,
+        split=args.split,
+        first_seed=args.first_seed,
+        episodes_dir=args.keep_episodes,
+        progress=print,
+    )
+    added = sum(outcome.record_id is not None for outcome in outcomes)
+    print(f"{added} of {len(outcomes)} episodes added to {args.memory} ({len(store)} records in all)")
+    return 0 if added else 1

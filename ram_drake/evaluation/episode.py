@@ -3,21 +3,34 @@
     result = run_task_episode("open the drawer", seed=0, affordance="oracle")
     result["success"]      # the task's own success predicate
 
-The post-contact motion's length and whether the hand lets go afterwards depend on the kind of task
+Affordance sources: "oracle" (simulation-only ground truth: the handle's centre and the joint's
+motion; an upper bound) or "ram" (RAM's perception on camera0's images with a memory). The
+post-contact motion's length and whether the hand lets go afterwards depend on the kind of task
 (open / close: pull or push, then release and retreat; pickup: lift and hold), never on the object.
 """
 
 from __future__ import annotations
 
 import json
-from dataclasses import replace
+from collections.abc import Callable
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 from pydrake.geometry import Meshcat, MeshcatParams
+from pydrake.multibody.plant import MultibodyPlant
+from pydrake.systems.analysis import Simulator
+from pydrake.systems.framework import Context, Diagram
 
-from ram_drake.station.scenario import JointFriction, Scenario, load_scenario, save_scenario
+from ram_drake.station.scenario import (
+    JointFriction,
+    Scenario,
+    camera_intrinsics,
+    camera_pose_in_world,
+    load_scenario,
+    save_scenario,
+)
 from ram_drake.systems.episode import EpisodeConfig, build_episode_diagram, make_simulator, run_episode
 from ram_drake.systems.oracle import OracleAffordanceSystem, OracleTarget
 from ram_drake.systems.sequencer import SequencerConfig
@@ -25,7 +38,7 @@ from ram_drake.tasks.episode import Episode
 from ram_drake.tasks.registry import Task, TaskError, get_task, resolve_task
 
 DEFAULT_SCENARIO_FILE = Path(__file__).resolve().parents[2] / "diagrams" / "default.yaml"
-AFFORDANCES = ("oracle",)
+AFFORDANCES = ("oracle", "ram")
 
 # Post-contact motion per kind of task: how far to move along the affordance, and whether to let go.
 POST_CONTACT = {
@@ -43,11 +56,6 @@ def find_task(name_or_instruction: str) -> Task:
         return resolve_task(name_or_instruction)
 
 
-def episode_scenario(episode: Episode, scenario: Scenario) -> Scenario:
-    """The scenario with the episode's objects added."""
-    return replace(scenario, directives=list(scenario.directives) + episode.directives)
-
-
 def oracle_target(episode: Episode) -> OracleTarget:
     """The oracle's view of the episode's target: the centre of its handle (or graspable part)."""
     target = episode.target
@@ -60,6 +68,124 @@ def oracle_target(episode: Episode) -> OracleTarget:
     )
 
 
+def instance_labels(plant: MultibodyPlant, model_instance: str) -> list[int]:
+    """Render labels of a model instance's bodies (MultibodyPlant labels geometry by body index)."""
+    instance = plant.GetModelInstanceByName(model_instance)
+    return [int(index) for index in plant.GetBodyIndices(instance)]
+
+
+@dataclass
+class TaskEpisodeRun:
+    """A prepared episode: everything an observer may look at while it runs."""
+
+    task: Task
+    episode: Episode
+    instruction: str
+    scenario: Scenario
+    diagram: Diagram
+    simulator: Simulator
+    meshcat: Meshcat | None
+
+    @property
+    def context(self) -> Context:
+        return self.simulator.get_mutable_context()
+
+    @property
+    def station(self) -> Diagram:
+        return self.diagram.GetSubsystemByName("station")
+
+    @property
+    def plant(self) -> MultibodyPlant:
+        return self.station.GetSubsystemByName("plant")
+
+    def station_output(self, name: str):
+        """Evaluate a station output port now."""
+        return self.station.GetOutputPort(name).Eval(self.station.GetMyContextFromRoot(self.context))
+
+    def sequencer_status(self):
+        sequencer = self.diagram.GetSubsystemByName("sequencer")
+        return sequencer.GetOutputPort("status").Eval(sequencer.GetMyContextFromRoot(self.context))
+
+
+Observer = Callable[[float, TaskEpisodeRun], None]
+
+
+def prepare_task_episode(
+    task: str,
+    seed: int = 0,
+    split: str = "evaluation",
+    affordance: str = "oracle",
+    scenario: Scenario | None = None,
+    perception=None,
+    record_meshcat: bool = False,
+) -> TaskEpisodeRun:
+    """Build the episode's diagram and simulator, objects in their initial state.
+
+    perception: a ram_drake.perception.pipeline.RamPerception (memory and backend loaded), needed for
+    affordance="ram"; reuse one across episodes so the memory's features load once.
+    """
+    if affordance not in AFFORDANCES:
+        raise ValueError(f"unknown affordance source {affordance!r}; use one of {list(AFFORDANCES)}")
+    if affordance == "ram" and perception is None:
+        raise ValueError("the ram affordance needs a RamPerception (a memory and a feature backend)")
+    task_ = find_task(task)
+    episode = task_.make_episode(seed, split)
+    scenario = scenario or load_scenario(DEFAULT_SCENARIO_FILE)
+    frictions = [JointFriction(*triple) for triple in episode.joint_frictions()]
+    scenario = replace(
+        scenario,
+        directives=list(scenario.directives) + episode.directives,
+        joint_frictions=list(scenario.joint_frictions) + frictions,
+    )
+    config = EpisodeConfig(random_seed=seed, sequencer=POST_CONTACT[task_.kind])
+    meshcat = Meshcat(MeshcatParams(host="localhost")) if record_meshcat else None
+    source = (
+        _oracle_source(episode)
+        if affordance == "oracle"
+        else _ram_source(episode, task, perception, scenario, config.camera)
+    )
+    diagram = build_episode_diagram(scenario, source, config, meshcat=meshcat)
+    simulator = make_simulator(diagram, scenario)
+    run = TaskEpisodeRun(task_, episode, task, scenario, diagram, simulator, meshcat)
+    episode.set_initial_state(run.plant, run.plant.GetMyMutableContextFromRoot(run.context))
+    return run
+
+
+def _oracle_source(episode: Episode):
+    target = oracle_target(episode)
+
+    def add(builder, station):
+        system = builder.AddNamedSystem(
+            "oracle", OracleAffordanceSystem(station.GetSubsystemByName("plant"), target)
+        )
+        builder.Connect(station.GetOutputPort("plant.body_poses"), system.get_input_port())
+        return system.GetOutputPort("affordance")
+
+    return add
+
+
+def _ram_source(episode: Episode, instruction: str, perception, scenario: Scenario, camera: str):
+    from ram_drake.systems.perception import LabelSegmenter, RamPerceptionSystem
+
+    config = scenario.cameras[camera]
+
+    def add(builder, station):
+        segmenter = LabelSegmenter(
+            instance_labels(station.GetSubsystemByName("plant"), episode.target.model_instance)
+        )
+        system = builder.AddNamedSystem(
+            "ram_perception",
+            RamPerceptionSystem(
+                perception, instruction, camera_intrinsics(config), camera_pose_in_world(config), segmenter
+            ),
+        )
+        for image in ("rgb_image", "depth_image", "label_image"):
+            builder.Connect(station.GetOutputPort(f"{camera}.{image}"), system.GetInputPort(image))
+        return system.GetOutputPort("affordance")
+
+    return add
+
+
 def run_task_episode(
     task: str,
     seed: int = 0,
@@ -69,77 +195,65 @@ def run_task_episode(
     out_dir: str | Path | None = None,
     record_meshcat: bool = False,
     time_limit: float | None = None,
+    perception=None,
+    observers: tuple[Observer, ...] = (),
 ) -> dict[str, Any]:
-    """Simulate one episode and return its result (also written to out_dir/result.json if given)."""
-    if affordance not in AFFORDANCES:
-        raise ValueError(f"unknown affordance source {affordance!r}; use one of {list(AFFORDANCES)}")
-    task_ = find_task(task)
-    episode = task_.make_episode(seed, split)
-    scenario = episode_scenario(episode, scenario or load_scenario(DEFAULT_SCENARIO_FILE))
-    frictions = [JointFriction(*triple) for triple in episode.joint_frictions()]
-    scenario = replace(scenario, joint_frictions=list(scenario.joint_frictions) + frictions)
-    config = EpisodeConfig(random_seed=seed, sequencer=POST_CONTACT[task_.kind])
-    meshcat = Meshcat(MeshcatParams(host="localhost")) if record_meshcat else None
-    target = oracle_target(episode)
+    """Simulate one episode and return its result (also written to out_dir/result.json if given).
 
-    def oracle(builder, station):
-        system = builder.AddNamedSystem(
-            "oracle", OracleAffordanceSystem(station.GetSubsystemByName("plant"), target)
-        )
-        builder.Connect(station.GetOutputPort("plant.body_poses"), system.get_input_port())
-        return system.GetOutputPort("affordance")
-
-    diagram = build_episode_diagram(scenario, oracle, config, meshcat=meshcat)
-    simulator = make_simulator(diagram, scenario)
-    station = diagram.GetSubsystemByName("station")
-    plant = station.GetSubsystemByName("plant")
-    context = simulator.get_mutable_context()
-    plant_context = plant.GetMyMutableContextFromRoot(context)
-    station_context = station.GetMyContextFromRoot(context)
-    episode.set_initial_state(plant, plant_context)
-    monitor = episode.make_success_monitor()
-    sequencer = diagram.GetSubsystemByName("sequencer")
-    torque = station.GetOutputPort("panda.torque_measured")
+    observers are called as observer(t, run) every 0.05 s of simulated time, t = 0 included.
+    """
+    run = prepare_task_episode(task, seed, split, affordance, scenario, perception, record_meshcat)
+    monitor = run.episode.make_success_monitor()
+    plant_context = run.plant.GetMyContextFromRoot(run.context)
 
     def watch(t: float) -> bool:
-        monitor.update(t, plant, plant_context, torque.Eval(station_context))
-        status = sequencer.GetOutputPort("status").Eval(sequencer.GetMyContextFromRoot(context))
-        settled = status.finished and t - status.history[-1][0] >= task_.hold_time + 0.5
+        monitor.update(t, run.plant, plant_context, run.station_output("panda.torque_measured"))
+        for observer in observers:
+            observer(t, run)
+        status = run.sequencer_status()
+        settled = status.finished and t - status.history[-1][0] >= run.task.hold_time + 0.5
         return monitor.failed or (status.finished and (monitor.success or settled))
 
-    if meshcat is not None:
-        meshcat.StartRecording()
+    if run.meshcat is not None:
+        run.meshcat.StartRecording()
     watch(0.0)
-    run = run_episode(simulator, time_limit or task_.time_limit, watch, step=0.05)
-    result = {
-        "task": task_.name,
+    result = run_episode(run.simulator, time_limit or run.task.time_limit, watch, step=0.05)
+    summary = {
+        "task": run.task.name,
         "instruction": task,
         "seed": seed,
         "split": split,
         "affordance": affordance,
         "success": bool(monitor.success),
         "monitor": monitor.summary(),
-        "episode": episode.to_dict(),
-        "sequencer": {"phase": run.phase, "reason": run.reason, "phases": run.phases},
-        "sim_time_s": run.sim_time,
-        "wall_time_s": run.wall_time,
-        "max_abs_torque_nm": run.max_abs_torque,
-        "max_torque_rate_nm_s": run.max_torque_rate,
+        "episode": run.episode.to_dict(),
+        "sequencer": {"phase": result.phase, "reason": result.reason, "phases": result.phases},
+        "sim_time_s": result.sim_time,
+        "wall_time_s": result.wall_time,
+        "max_abs_torque_nm": result.max_abs_torque,
+        "max_torque_rate_nm_s": result.max_torque_rate,
         "outputs": {},
     }
+    affordance_used = run.sequencer_status().affordance
+    if affordance_used is not None:
+        summary["affordance_world"] = {
+            "contact": affordance_used.p_WC,
+            "direction": affordance_used.direction_W,
+            **affordance_used.info,
+        }
     if out_dir is not None:
         out_dir = Path(out_dir)
         out_dir.mkdir(parents=True, exist_ok=True)
-        save_scenario(scenario, out_dir / "scenario.yaml")
-        result["outputs"]["scenario"] = str(out_dir / "scenario.yaml")
-        if meshcat is not None:
-            meshcat.StopRecording()
-            meshcat.PublishRecording()
-            (out_dir / "recording.html").write_text(meshcat.StaticHtml())
-            result["outputs"]["meshcat recording"] = str(out_dir / "recording.html")
-        result["outputs"]["result"] = str(out_dir / "result.json")
-        (out_dir / "result.json").write_text(json.dumps(result, indent=2, default=_plain))
-    return json.loads(json.dumps(result, default=_plain))
+        save_scenario(run.scenario, out_dir / "scenario.yaml")
+        summary["outputs"]["scenario"] = str(out_dir / "scenario.yaml")
+        if run.meshcat is not None:
+            run.meshcat.StopRecording()
+            run.meshcat.PublishRecording()
+            (out_dir / "recording.html").write_text(run.meshcat.StaticHtml())
+            summary["outputs"]["meshcat recording"] = str(out_dir / "recording.html")
+        summary["outputs"]["result"] = str(out_dir / "result.json")
+        (out_dir / "result.json").write_text(json.dumps(summary, indent=2, default=_plain))
+    return json.loads(json.dumps(summary, default=_plain))
 
 
 def _plain(value: Any) -> Any:

@@ -238,10 +238,13 @@ class Sequencer(LeafSystem):
     def _update_plan(self, context: Context, s: SequencerState, t: float) -> SequencerState:
         try:
             affordance = self._affordance.Eval(context)
+        except Exception as error:  # noqa: BLE001 -- any perception failure ends the episode
+            return self._fail(s, t, f"perception: {type(error).__name__}: {error}", None)
+        try:
             plan = self._grasp_plan.Eval(context)
             motion = plan_joint_motion(JointState.at_rest(s.q_hold), plan.q_pregrasp, self._joint_limits)
-        except Exception as error:  # noqa: BLE001 -- any perception/planning failure ends the episode
-            return self._fail(s, t, f"{type(error).__name__}: {error}", None)
+        except Exception as error:  # noqa: BLE001 -- any planning failure ends the episode
+            return self._fail(replace(s, affordance=affordance), t, f"{type(error).__name__}: {error}", None)
         return self._enter(
             s, Phase.PREGRASP, t, affordance=affordance, plan=plan, joint_motion=Shared(motion)
         )

@@ -1,0 +1,119 @@
+"""RAM perception as a Drake LeafSystem: camera images -> retrieval, transfer, lifting -> WorldAffordance.
+
+The heavy parts (feature backend, memory and its cached features) are loaded once, in the
+constructor, by ram_drake.perception.pipeline.RamPerception. The affordance is computed only when
+something evaluates the output (the sequencer, once per episode), so the camera renders only then.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+from pydrake.common.value import AbstractValue
+from pydrake.systems.framework import Context, LeafSystem, ValueProducer
+from pydrake.systems.sensors import ImageDepth32F, ImageLabel16I, ImageRgba8U
+
+from ram_drake.control.grasp_planner import WorldAffordance
+from ram_drake.geometry import CameraIntrinsics, transform_points
+from ram_drake.perception.pipeline import PerceptionResult, RamPerception
+
+# image (H, W, 3) uint8 and label image (H, W) int -> object mask (H, W) bool
+Segmenter = Callable[[np.ndarray, np.ndarray], np.ndarray]
+
+
+class LabelSegmenter:
+    """Simulation's stand-in for an open-vocabulary segmenter: the pixels of the given render labels.
+
+    In simulation the label image names each pixel's body, so the target object's mask is exact; on
+    real images a segmenter (e.g. Grounded-SAM prompted with the object name) takes its place.
+    """
+
+    def __init__(self, labels: list[int]):
+        if not labels:
+            raise ValueError("LabelSegmenter needs at least one render label")
+        self.labels = np.asarray(sorted(labels))
+
+    def __call__(self, rgb: np.ndarray, label: np.ndarray) -> np.ndarray:
+        return np.isin(label, self.labels)
+
+
+class RamPerceptionSystem(LeafSystem):
+    """RAM's affordance for `instruction`, seen through one camera, in the world frame.
+
+    .. pydrake_system::
+
+        name: RamPerceptionSystem
+        input_ports:
+        - rgb_image
+        - depth_image
+        - label_image
+        output_ports:
+        - affordance
+        - perception_result
+
+    intrinsics and X_WC come from the scenario. perception_result carries the retrieval ranking,
+    the 2D and 3D affordances and per-stage timings for inspection.
+    """
+
+    def __init__(
+        self,
+        perception: RamPerception,
+        instruction: str,
+        intrinsics: CameraIntrinsics,
+        X_WC: np.ndarray,
+        segmenter: Segmenter,
+    ):
+        super().__init__()
+        self._perception = perception
+        self._instruction = instruction
+        self._intrinsics = intrinsics
+        self._X_WC = np.asarray(X_WC, dtype=float)
+        self._segmenter = segmenter
+        width, height = intrinsics.width, intrinsics.height
+        self._rgb = self.DeclareAbstractInputPort("rgb_image", AbstractValue.Make(ImageRgba8U(width, height)))
+        self._depth = self.DeclareAbstractInputPort(
+            "depth_image", AbstractValue.Make(ImageDepth32F(width, height))
+        )
+        self._label = self.DeclareAbstractInputPort(
+            "label_image", AbstractValue.Make(ImageLabel16I(width, height))
+        )
+        self._result = self.DeclareCacheEntry(
+            "RAM perception of the current images",
+            ValueProducer(allocate=lambda: AbstractValue.Make(object()), calc=self._CalcResult),
+            {self._rgb.ticket(), self._depth.ticket(), self._label.ticket()},
+        )
+        self.DeclareAbstractOutputPort(
+            "perception_result",
+            lambda: AbstractValue.Make(object()),
+            lambda context, value: value.set_value(self._result.Eval(context)),
+            {self._result.ticket()},
+        )
+        self.DeclareAbstractOutputPort(
+            "affordance",
+            lambda: AbstractValue.Make(WorldAffordance(np.zeros(3), np.array([1.0, 0.0, 0.0]))),
+            self._CalcAffordance,
+            {self._result.ticket()},
+        )
+
+    def _CalcResult(self, context: Context, value: AbstractValue) -> None:
+        rgb = np.asarray(self._rgb.Eval(context).data)[:, :, :3].copy()
+        depth = np.asarray(self._depth.Eval(context).data, dtype=np.float32)[:, :, 0].copy()
+        label = np.asarray(self._label.Eval(context).data)[:, :, 0]
+        mask = self._segmenter(rgb, label)
+        value.set_value(self._perception(rgb, depth, self._intrinsics, self._instruction, mask))
+
+    def _CalcAffordance(self, context: Context, value: AbstractValue) -> None:
+        result: PerceptionResult = self._result.Eval(context)
+        lifted = result.affordance_3d
+        p_WC = transform_points(self._X_WC, lifted.contact_C)
+        direction_W = self._X_WC[:3, :3] @ lifted.direction_C
+        info = {
+            "retrieved_record": result.retrieval.best.record_id,
+            "contact_2d": result.affordance_2d.contact_uv.tolist(),
+            "direction_2d": result.affordance_2d.direction_uv.tolist(),
+            "contact_3d_camera": lifted.contact_C.tolist(),
+            "direction_3d_camera": lifted.direction_C.tolist(),
+            "stage_ms": dict(result.stage_ms),
+        }
+        value.set_value(WorldAffordance(p_WC, direction_W, info))
