@@ -123,13 +123,11 @@ def check_split(split: str) -> None:
 
 
 # Object frames O at the object's front (articulated) or centre (pickable): see objects/spec.py.
-FURNITURE_POSES = PoseRange(x=(0.55, 0.65), y=(-0.1, 0.1), yaw_deg=(-20.0, 20.0))
-# A refrigerator's long door swings far towards the robot: stand it back. A trashcan lid's handle
-# rises and moves away as it opens: bring the can closer.
-REFRIGERATOR_POSES = PoseRange(x=(0.62, 0.7), y=(-0.08, 0.08), yaw_deg=(-15.0, 15.0))
+# Fronts stand 0.62-0.7 m out: the Panda pulls a handle towards itself with its hand pointing
+# forward, which it cannot do much closer than ~0.4 m; backs stay on the table (x <= 1.15 m).
+FURNITURE_POSES = PoseRange(x=(0.62, 0.7), y=(-0.1, 0.1), yaw_deg=(-15.0, 15.0))
+# A trashcan lid's handle is grasped from above and rises away as it opens: bring the can closer.
 TRASHCAN_POSES = PoseRange(x=(0.45, 0.55), y=(-0.1, 0.1), yaw_deg=(-20.0, 20.0))
-# A dishwasher door folds down towards the robot: stand it back so the open door clears the base.
-DISHWASHER_POSES = PoseRange(x=(0.62, 0.7), y=(-0.08, 0.08), yaw_deg=(-15.0, 15.0))
 TABLETOP_POSES = PoseRange(x=(0.45, 0.62), y=(-0.15, 0.15), yaw_deg=(-45.0, 45.0))
 CLOSE_FROM = (0.5, 0.9)
 PICKUP_DISTRACTORS = (2, 3)
@@ -196,7 +194,7 @@ _TASK_LIST = [
         ("pull down the dishwasher door", "open the dishwasher door"),
         45.0,
         "deg",
-        poses=DISHWASHER_POSES,
+        poses=FURNITURE_POSES,
     ),
     _articulated(
         "open",
@@ -204,7 +202,7 @@ _TASK_LIST = [
         ("open the fridge", "open the refrigerator door"),
         45.0,
         "deg",
-        poses=REFRIGERATOR_POSES,
+        poses=FURNITURE_POSES,
     ),
     _articulated(
         "open", "trashcan", ("lift the trash can lid", "open the bin"), 30.0, "deg", poses=TRASHCAN_POSES

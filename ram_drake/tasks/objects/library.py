@@ -87,13 +87,13 @@ def sample_parameters(category: str, instance_seed: int) -> dict[str, Any]:
         num = int(rng.integers(1, 4))
         return dict(
             width=u(0.4, 0.55),
-            depth=u(0.35, 0.45),
+            depth=u(0.32, 0.38),
             height=u(0.13, 0.15) * num + 0.03,
             num_drawers=num,
             target_drawer=int(rng.integers(num)),
             handle=_pick(rng, ["bar", "bar", "knob"]),
             handle_length=u(0.1, 0.2),
-            travel_fraction=u(0.7, 0.8),
+            travel_fraction=u(0.6, 0.7),
             damping=u(3.0, 8.0),
             friction=u(1.0, 3.0),
             body_rgba=_pick(rng, WOODS + PAINTS),
@@ -107,7 +107,7 @@ def sample_parameters(category: str, instance_seed: int) -> dict[str, Any]:
         return dict(
             common,
             width=u(0.32, 0.42),
-            depth=u(0.3, 0.4),
+            depth=u(0.28, 0.36),
             height=u(0.3, 0.45),
             hinge=_pick(rng, ["left", "right"]),
             door_width_fraction=1.0,
@@ -126,7 +126,7 @@ def sample_parameters(category: str, instance_seed: int) -> dict[str, Any]:
         return dict(
             common,
             width=u(0.45, 0.55),
-            depth=u(0.35, 0.4),
+            depth=u(0.32, 0.38),
             height=u(0.26, 0.32),
             hinge=_pick(rng, ["left", "left", "right"]),
             door_width_fraction=u(0.72, 0.8),
@@ -145,7 +145,7 @@ def sample_parameters(category: str, instance_seed: int) -> dict[str, Any]:
         return dict(
             common,
             width=u(0.4, 0.5),
-            depth=u(0.4, 0.45),
+            depth=u(0.36, 0.4),
             height=u(0.75, 0.9),
             hinge=_pick(rng, ["left", "right"]),
             door_width_fraction=1.0,
@@ -164,7 +164,7 @@ def sample_parameters(category: str, instance_seed: int) -> dict[str, Any]:
         return dict(
             common,
             width=u(0.45, 0.55),
-            depth=u(0.4, 0.45),
+            depth=u(0.36, 0.4),
             height=u(0.42, 0.5),
             hinge="bottom",
             counterbalance=u(0.75, 0.85),
