@@ -216,6 +216,7 @@ def test_tasks_add_stores_a_user_task_that_lists_resolves_and_simulates(capsys, 
         ({"object.file": "missing.sdf"}, "does not exist"),
         ({"name": "open the drawer"}, "built-in task"),
         ({"pose_range": {"x": [0.6, 0.5], "y": [0, 0], "yaw_deg": [0, 0]}}, "exceeds high"),
+        ({"object.category": "table"}, "taken by the station"),
     ],
 )
 def test_bad_user_specs_name_what_is_wrong(changes, message, tmp_path):
@@ -234,3 +235,28 @@ def test_a_bad_spec_through_the_cli_exits_2(capsys, tmp_path):
     spec = toolbox_spec(tmp_path, kind="wiggle")
     assert main(["tasks", "add", str(spec), "--task-dir", str(tmp_path / "tasks")]) == 2
     assert "kind 'wiggle'" in capsys.readouterr().err
+
+
+def test_tasks_export_writes_every_requested_instance(capsys, tmp_path):
+    assert (
+        main(
+            [
+                "tasks",
+                "export",
+                str(tmp_path),
+                "--category",
+                "mug",
+                "--category",
+                "drawer",
+                "--split",
+                "evaluation",
+            ]
+        )
+        == 0
+    )
+    assert "wrote 20 objects" in capsys.readouterr().out
+    assert len(list((tmp_path / "evaluation").glob("mug_*.sdf"))) == 10
+    descriptions = list((tmp_path / "evaluation").glob("drawer_*.yaml"))
+    assert len(descriptions) == 10
+    assert yaml.safe_load(descriptions[0].read_text())["joint"]["type"] == "prismatic"
+    assert main(["tasks", "export", str(tmp_path), "--category", "toaster"]) == 2

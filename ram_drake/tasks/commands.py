@@ -2,11 +2,13 @@
 
     ram-drake tasks list [--json] [--task-dir DIR]
     ram-drake tasks show TASK_OR_INSTRUCTION [--seed N] [--split evaluation|memory] [--cache-dir DIR]
+    ram-drake tasks export DIR [--category C]... [--split memory|evaluation|all]
     ram-drake tasks add SPEC.yaml [--task-dir DIR]
 
 `show` resolves a free instruction ("please open the drawer to find utensils") to a task, draws
 one episode and prints it as JSON (object instance, pose, DoF, handle, success criterion), writing
-the generated model to the object cache. `add` stores a user task (format:
+the generated model to the object cache. `export` writes the library's instances (SDF plus the
+YAML object description) for inspection in other tools. `add` stores a user task (format:
 ram_drake.tasks.user_tasks) in $RAM_DRAKE_TASKS or ~/.config/ram_drake/tasks.
 """
 
@@ -38,6 +40,14 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     show.add_argument("--task-dir", type=Path, help="user task directory")
     show.set_defaults(handler=show_task)
 
+    export = commands.add_parser(
+        "export", help="write the object instances' SDF and YAML files to a directory"
+    )
+    export.add_argument("out", type=Path, metavar="DIR")
+    export.add_argument("--category", action="append", help="only these categories (repeatable; default all)")
+    export.add_argument("--split", choices=["evaluation", "memory", "all"], default="all")
+    export.set_defaults(handler=export_objects)
+
     add = commands.add_parser("add", help="validate a user task spec (YAML + SDF/URDF) and store it")
     add.add_argument("spec", type=Path, metavar="SPEC.yaml")
     add.add_argument("--task-dir", type=Path, help="user task directory")
@@ -68,6 +78,30 @@ def show_task(args: argparse.Namespace) -> None:
     task = resolve_task(args.task, available_tasks(args.task_dir))
     episode = task.make_episode(args.seed, args.split, cache_dir=args.cache_dir)
     print(json.dumps(episode.to_dict(), indent=2))
+
+
+def export_objects(args: argparse.Namespace) -> None:
+    from ram_drake.tasks.objects.library import (
+        CATEGORIES,
+        ObjectLibraryError,
+        generate_object,
+        sample_parameters,
+    )
+    from ram_drake.tasks.registry import GeneratedObjects
+
+    categories = args.category or list(CATEGORIES)
+    unknown = sorted(set(categories) - set(CATEGORIES))
+    if unknown:
+        raise ObjectLibraryError(f"unknown categories {unknown}; the library has {list(CATEGORIES)}")
+    splits = ["memory", "evaluation"] if args.split == "all" else [args.split]
+    count = 0
+    for category in categories:
+        for split in splits:
+            for seed in GeneratedObjects(category).instances(split):
+                description = generate_object(category, sample_parameters(category, seed), args.out / split)
+                print(f"{split:10} {category:12} seed {seed:4d}  {description.file.removeprefix('file://')}")
+                count += 1
+    print(f"wrote {count} objects (SDF + YAML description each) under {args.out}")
 
 
 def add_task(args: argparse.Namespace) -> None:

@@ -56,6 +56,7 @@ TASK_FIELDS = {
     "pose_range",
     "object",
 }
+RESERVED_INSTANCES = {"panda", "hand", "table"}  # model instance names the station already uses
 REQUIRED_FIELDS = ("name", "kind", "success_threshold", "threshold_unit", "pose_range", "object")
 
 
@@ -115,6 +116,11 @@ def task_from_dict(data: Any, base_dir: Path, where: str) -> Task:
         description = ObjectDescription.from_dict(object_data, f"{where}: object")
     except ObjectSpecError as error:
         raise TaskSpecError(str(error)) from None
+    if description.category in RESERVED_INSTANCES:
+        raise TaskSpecError(
+            f"{where}: object.category {description.category!r} is taken by the station's "
+            f"{sorted(RESERVED_INSTANCES)} models; name the object otherwise"
+        )
     if (description.joint is None) != (kind == "pickup"):
         raise TaskSpecError(
             f"{where}: a {kind} task needs an object {'without' if kind == 'pickup' else 'with'} a joint"
