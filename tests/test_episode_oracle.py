@@ -1,0 +1,88 @@
+"""The control stack end to end with the oracle affordance (issue: the control stack's acceptance).
+
+Each episode is 5-10 s of simulated time; they are marked slow but run in CI.
+"""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from ram_drake import panda
+from ram_drake.evaluation.episode import run_task_episode
+
+pytestmark = pytest.mark.slow
+REPO = Path(__file__).resolve().parents[1]
+
+
+def assert_torques_within_limits(result: dict) -> None:
+    assert np.all(np.array(result["max_abs_torque_nm"]) <= panda.TAU_MAX + 1e-9)
+    assert max(result["max_torque_rate_nm_s"]) <= panda.DTAU_MAX * (1 + 1e-9)
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_oracle_opens_the_drawer(seed):
+    result = run_task_episode("open the drawer", seed=seed)
+    assert result["success"], result["sequencer"]
+    assert result["monitor"]["dof_value"] >= 0.15
+    assert result["sequencer"]["phase"] == "done"
+    assert [phase for _, phase in result["sequencer"]["phases"]][:6] == [
+        "plan",
+        "pregrasp",
+        "approach",
+        "close",
+        "post_contact",
+        "release",
+    ]
+    assert_torques_within_limits(result)
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_oracle_picks_up_the_mug(seed):
+    result = run_task_episode("pickup the mug", seed=seed)
+    assert result["success"], result["sequencer"]
+    assert result["monitor"]["best_dof_value"] >= 0.10
+    assert not result["monitor"]["failed"]
+    assert_torques_within_limits(result)
+
+
+def test_simulate_command_prints_one_json_object_with_the_predicate(tmp_path):
+    command = [
+        sys.executable,
+        "-m",
+        "ram_drake.cli",
+        "simulate",
+        "--affordance",
+        "oracle",
+        "--task",
+        "open the drawer",
+        "--seed",
+        "0",
+        "--json",
+        "--no-meshcat",
+        "--out",
+        str(tmp_path),
+    ]
+    completed = subprocess.run(command, capture_output=True, text=True, timeout=600, cwd=REPO)
+    assert completed.returncode == 0, completed.stderr
+    result = json.loads(completed.stdout)
+    assert result["success"] is True
+    assert result["success"] == (result["monitor"]["dof_value"] >= 0.15)
+    assert result["task"] == "open the drawer" and result["affordance"] == "oracle"
+    assert json.loads((tmp_path / "result.json").read_text())["success"] is True
+
+
+def test_planning_failure_ends_the_episode_with_its_reason(monkeypatch):
+    from ram_drake.control import grasp_planner
+
+    def no_grasps(*args, **kwargs):
+        raise grasp_planner.GraspError("no candidate (forced by the test)")
+
+    monkeypatch.setattr(grasp_planner, "sample_grasps", no_grasps)
+    result = run_task_episode("open the drawer", seed=0, time_limit=1.0)
+    assert not result["success"]
+    assert result["sequencer"]["phase"] == "failed"
+    assert "forced by the test" in result["sequencer"]["reason"]
