@@ -84,6 +84,10 @@ def test_imd_and_silhouette_known_answers():
     assert instance_matching_distance(target[:20], target) == pytest.approx(0.0, abs=1e-3)
     shifted = target[:20] + np.array([0.3] + [0.0] * 7, dtype=np.float32)
     assert instance_matching_distance(shifted, target) <= 0.3 + 1e-4
+    # bf16 products: identical features still at distance 0, others within bf16 rounding.
+    assert instance_matching_distance(target[:20], target, bfloat16=True) == pytest.approx(0.0, abs=1e-6)
+    exact, rounded = (instance_matching_distance(shifted, target, b) for b in (False, True))
+    assert rounded == pytest.approx(exact, rel=0.05)
     a, b = np.zeros((4, 4)), np.zeros((4, 4))
     a[:2], b[:, :2] = 1, 1
     assert silhouette_iou(a, a) == 1.0 and silhouette_iou(a, b) == pytest.approx(4 / 12)
@@ -105,22 +109,32 @@ def query(backend, store, index, instruction, config):
     ), record
 
 
+# The identical record's IMD is the fp16 cache rounding (fp32 products) or at most a bf16 near-tie.
+IDENTICAL_IMD = {False: 0.01, True: 0.05}
+
+
+@pytest.mark.parametrize("bfloat16", [False, True])
 @pytest.mark.parametrize("index", [0, 4, 8])
-def test_a_record_identical_to_the_target_has_the_lowest_imd(memory_store, index):
+def test_a_record_identical_to_the_target_has_the_lowest_imd(memory_store, index, bfloat16):
     backend = PatchBackend()
-    config = RetrievalConfig(use_task_retrieval=False, use_semantic_filter=False, silhouette_weight=0.0)
+    config = RetrievalConfig(
+        use_task_retrieval=False, use_semantic_filter=False, silhouette_weight=0.0, imd_bfloat16=bfloat16
+    )
     result, record = query(backend, memory_store, index, "open the drawer", config)
     assert result.best.record_id == record.record_id
-    assert result.geometric[0][1] == pytest.approx(0.0, abs=1e-2)
+    assert result.geometric[0][1] < IDENTICAL_IMD[bfloat16]
     assert result.geometric[1][1] > 0.1
     assert len(result.geometric) == len(memory_store)
 
 
-def test_with_the_default_backend_the_identical_record_has_the_lowest_imd(memory_store, default):
-    config = RetrievalConfig(use_task_retrieval=False, use_semantic_filter=False, silhouette_weight=0.0)
+@pytest.mark.parametrize("bfloat16", [False, True])
+def test_with_the_default_backend_the_identical_record_has_the_lowest_imd(memory_store, default, bfloat16):
+    config = RetrievalConfig(
+        use_task_retrieval=False, use_semantic_filter=False, silhouette_weight=0.0, imd_bfloat16=bfloat16
+    )
     result, record = query(default, memory_store, 5, "open the microwave", config)
     assert result.best.record_id == record.record_id
-    assert result.geometric[0][1] < 0.01  # fp16 cache rounding only
+    assert result.geometric[0][1] < IDENTICAL_IMD[bfloat16]
     assert min(row[1] for row in result.geometric[1:]) > 0.1
 
 

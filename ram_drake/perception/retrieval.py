@@ -74,6 +74,7 @@ class RetrievalConfig:
     semantic_threshold: float | None = None  # None: the backend's calibrated semantic_threshold
     dedup_similarity: float | None = None  # None: the backend's calibrated dedup_similarity
     max_candidates: int = 30
+    imd_bfloat16: bool | None = None  # bf16 IMD products; None: when the CPU has bf16 matrix units
     silhouette_weight: float = 1.0  # 0: IMD alone; cost = IMD / max IMD + w (1 - silhouette IoU)
 
 
@@ -138,13 +139,32 @@ def semantic_filter(
     return kept
 
 
-def instance_matching_distance(source_samples: np.ndarray, target_features: np.ndarray) -> float:
-    """IMD: mean over source samples (P, C) of the L2 distance to the nearest target feature (M, C)."""
-    source = torch.from_numpy(np.asarray(source_samples, dtype=np.float32))
-    target = torch.from_numpy(np.asarray(target_features, dtype=np.float32))
-    squared = (source * source).sum(1, keepdim=True) + (target * target).sum(1)[None]
-    squared -= 2.0 * source @ target.T
-    return float(squared.min(dim=1).values.clamp_min(0.0).sqrt().mean())
+def cpu_has_fast_bfloat16() -> bool:
+    """Whether this CPU multiplies bf16 matrices in hardware (AMX or AVX512-BF16; Linux flags)."""
+    try:
+        with open("/proc/cpuinfo") as cpuinfo:
+            flags = cpuinfo.read(200_000)
+    except OSError:
+        return False
+    return "amx_bf16" in flags or "avx512_bf16" in flags
+
+
+def instance_matching_distance(
+    source_samples: np.ndarray, target_features: np.ndarray, bfloat16: bool = False
+) -> float:
+    """IMD: mean over source samples (P, C) of the L2 distance to the nearest target feature (M, C).
+
+    One matrix multiply finds each sample's nearest target (|t|^2 - 2 s.t, as |s|^2 is the same for all
+    targets); the distances to those are then computed exactly in fp32. bfloat16: that multiply in
+    bf16 (4x faster on CPUs with bf16 matrix units, slower elsewhere); its rounding (~1e-2 on the
+    products) can only pick a near-tie neighbour, so the IMD can only grow by about that much.
+    """
+    source = torch.from_numpy(np.asarray(source_samples)).float()
+    target = torch.from_numpy(np.asarray(target_features)).float()
+    dtype = torch.bfloat16 if bfloat16 else torch.float32
+    products = (source.to(dtype) @ target.to(dtype).T).float()  # (P, M)
+    nearest = ((target * target).sum(1)[None] - 2.0 * products).argmin(dim=1)
+    return float((source - target[nearest]).norm(dim=1).mean())
 
 
 def silhouette_iou(a: np.ndarray, b: np.ndarray) -> float:
@@ -196,12 +216,13 @@ def retrieve(
     clock = time.perf_counter()
 
     if config.use_geometric_retrieval:
+        bfloat16 = cpu_has_fast_bfloat16() if config.imd_bfloat16 is None else config.imd_bfloat16
         flat = target_grid.features.reshape(-1, target_grid.features.shape[2])
         target_features = flat[target_grid.cell_mask.reshape(-1)]
         rows = []
         for record_id in result.semantic_candidates:
             cached = memory.dense(record_id)
-            imd = instance_matching_distance(cached["imd_features"], target_features)
+            imd = instance_matching_distance(cached["imd_features"], target_features, bfloat16)
             rows.append((record_id, imd, silhouette_iou(cached["silhouette"], target_grid.cell_mask)))
         largest = max(max(row[1] for row in rows), 1e-12)
         costs = [imd / largest + config.silhouette_weight * (1.0 - iou) for _, imd, iou in rows]
