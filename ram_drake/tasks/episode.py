@@ -103,6 +103,12 @@ class Episode:
             q[joint.position_start()] = self.initial_dof
             plant.SetPositions(plant_context, q)
 
+    def handle_pose(self, plant: MultibodyPlant, plant_context: Context) -> np.ndarray:
+        """X_WP (4x4): the target's handle box in world as simulated now (for ram_drake.tasks.part_mask)."""
+        instance = plant.GetModelInstanceByName(self.target.model_instance)
+        body = plant.GetBodyByName(self.target.handle.body, instance)
+        return (plant.EvalBodyPoseInWorld(plant_context, body) @ self.target.handle.X_BP()).GetAsMatrix4()
+
     def success_predicate(self) -> SuccessPredicate:
         """The task's threshold turned into a limit on the DoF of interest (m or rad)."""
         task, joint = self.task, self.target.joint
