@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from ram_drake import panda
-from ram_drake.evaluation.episode import TaskEpisodeRun, instance_labels, run_task_episode
+from ram_drake.evaluation.episode import TaskEpisodeRun, find_task, instance_labels, run_task_episode
 from ram_drake.memory.sources.extraction import SourceDataError
 from ram_drake.memory.sources.robot import RobotEpisode, extract_robot_record, save_robot_episode
 from ram_drake.memory.store import MemoryStore
@@ -118,16 +118,24 @@ def collect_demonstrations(
     """Run the scripted expert on `split` objects and append a record per completed episode.
 
     episodes_dir: also keep each recording as a robot-episode .npz there (for add-robot or sharing).
+    Episodes already in the store (by their episode name in the records' provenance) are skipped, so
+    an interrupted collection resumes where it stopped.
     """
-    tasks = list(tasks)
+    tasks = [find_task(task).name for task in tasks]
     total = len(tasks) * episodes_per_task
+    collected = {record.provenance.get("episode"): record.record_id for record in store.records()}
     outcomes: list[CollectionOutcome] = []
     for task in tasks:
         for seed in range(first_seed, first_seed + episodes_per_task):
+            name = f"{task.replace(' ', '_')}_{split}_{seed:03d}"
+            if name in collected:  # collected by an earlier run: collection resumes where it stopped
+                outcomes.append(CollectionOutcome(task, seed, collected[name], reason="already collected"))
+                if progress is not None:
+                    progress(f"[{len(outcomes)}/{total}] {name}: already in the memory as {collected[name]}")
+                continue
             recorder = EpisodeRecorder()
             result = run_task_episode(task, seed=seed, split=split, scenario=scenario, observers=(recorder,))
-            outcome = CollectionOutcome(result["task"], seed)
-            name = f"{result['task'].replace(' ', '_')}_{split}_{seed:03d}"
+            outcome = CollectionOutcome(task, seed)
             if not result["success"]:
                 outcome.reason = (
                     f"the expert failed ({result['sequencer']['reason'] or result['monitor']['criterion']})"

@@ -143,6 +143,8 @@ def run_collect(args: argparse.Namespace) -> int:
         episodes_dir=args.keep_episodes,
         progress=print,
     )
-    added = sum(outcome.record_id is not None for outcome in outcomes)
-    print(f"{added} of {len(outcomes)} episodes added to {args.memory} ({len(store)} records in all)")
-    return 0 if added else 1
+    recorded = sum(outcome.record_id is not None for outcome in outcomes)
+    print(
+        f"{recorded} of {len(outcomes)} episodes are records in {args.memory} ({len(store)} records in all)"
+    )
+    return 0 if recorded else 1

@@ -42,10 +42,41 @@ class PandaSimDriver:
 
 
 @dc.dataclass
+class PandaLcmDriver:
+    """The real Panda through drake-franka-driver in torque mode, over LCM.
+
+    Commands are lcmt_panda_command stamped with wall-clock microseconds (the driver drops commands
+    older than 0.1 s and then holds the arm with gravity compensation and damping); status comes
+    as lcmt_panda_status. The robot compensates gravity itself, as the simulated driver mimics.
+    """
+
+    lcm_bus: str = "default"  # a bus named in Scenario.lcm_buses, e.g. udpm://239.255.76.67:7667?ttl=0
+    command_channel: str = "PANDA_COMMAND"
+    status_channel: str = "PANDA_STATUS"
+    command_period: float = 0.001  # s between published commands
+
+
+@dc.dataclass
+class HandLcmDriver:
+    """A Franka Hand bridge over LCM, speaking the lcmt_schunk_wsg_command / _status messages
+    (target opening in mm and force in N; measured opening, speed and force)."""
+
+    lcm_bus: str = "default"
+    command_channel: str = "HAND_COMMAND"
+    status_channel: str = "HAND_STATUS"
+    command_period: float = 0.05  # s between published commands
+    default_force_limit: float = 20.0  # N, used when nothing else drives hand.force_limit
+
+
+@dc.dataclass
 class HandSimDriver:
     """The simulated Franka Hand: finger width servo (implicit PD in the plant) with a force limit."""
 
     default_force_limit: float = 20.0  # N per finger, used when nothing else drives hand.force_limit
+
+
+ArmDriver = typing.Union[PandaSimDriver, PandaLcmDriver]  # noqa: UP007 (pydrake's YAML reads typing.Union)
+HandDriver = typing.Union[HandSimDriver, HandLcmDriver]  # noqa: UP007
 
 
 @dc.dataclass
@@ -86,8 +117,10 @@ class Scenario:
     )
     plant_config: MultibodyPlantConfig = dc.field(default_factory=_default_plant_config)
     directives: list[ModelDirective] = dc.field(default_factory=list)
-    arm: PandaSimDriver = dc.field(default_factory=PandaSimDriver)  # drives model instance "panda"
-    hand: HandSimDriver = dc.field(default_factory=HandSimDriver)  # drives model instance "hand"
+    # Drivers: simulated (drive the plant's "panda" and "hand" instances) or real (LCM); the station's
+    # ports are the same either way. In YAML: `arm: !PandaLcmDriver {lcm_bus: robot}`.
+    arm: ArmDriver = dc.field(default_factory=PandaSimDriver)
+    hand: HandDriver = dc.field(default_factory=HandSimDriver)
     cameras: dict[str, CameraConfig] = dc.field(default_factory=dict)  # rendered on demand only
     joint_frictions: list[JointFriction] = dc.field(default_factory=list)  # on object joints
     lcm_buses: dict[str, DrakeLcmParams] = dc.field(default_factory=_default_lcm_buses)

@@ -30,14 +30,28 @@ from ram_drake.station.hand_sim_driver import HandSimDriverSystem
 from ram_drake.station.joint_friction import add_joint_friction
 from ram_drake.station.models import make_parser
 from ram_drake.station.panda_sim_driver import make_arm_controller_plant, make_panda_sim_driver
-from ram_drake.station.scenario import Scenario, ScenarioError
+from ram_drake.station.scenario import HandSimDriver, PandaSimDriver, Scenario, ScenarioError
 
 ARM_INSTANCE = "panda"
 HAND_INSTANCE = "hand"
 
 
 def MakeStation(scenario: Scenario, meshcat: Meshcat | None = None) -> Diagram:
-    """Build the simulated station diagram. With meshcat=None nothing is visualised (no sockets)."""
+    """Build the station the scenario describes: simulated, or the real robot when its drivers are the
+    LCM ones (ram_drake.station.hardware). With meshcat=None nothing is visualised (no sockets)."""
+    simulated = (isinstance(scenario.arm, PandaSimDriver), isinstance(scenario.hand, HandSimDriver))
+    if not all(simulated):
+        if any(simulated):
+            raise ScenarioError("arm and hand drivers must both be simulated or both be LCM (hardware)")
+        if meshcat is not None:
+            raise ScenarioError("Meshcat visualisation is not available for the hardware station yet")
+        from ram_drake.station.hardware import MakeHardwareStation
+
+        return MakeHardwareStation(scenario)
+    return _make_sim_station(scenario, meshcat)
+
+
+def _make_sim_station(scenario: Scenario, meshcat: Meshcat | None) -> Diagram:
     builder = DiagramBuilder()
     plant, scene_graph = AddMultibodyPlant(scenario.plant_config, builder)
     _add_models(plant, scenario)

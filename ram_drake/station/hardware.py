@@ -1,0 +1,82 @@
+"""The hardware station: the real Panda, Franka Hand and cameras over LCM, with the sim station's ports.
+
+Perception and control cannot tell the two apart: inputs panda.torque_commanded,
+hand.position_commanded, hand.force_limit; outputs panda.position_measured, panda.velocity_estimated,
+panda.state_estimated, panda.torque_measured, panda.torque_external, hand.state_measured,
+hand.grasp_state and, per camera NAME, NAME.rgb_image, NAME.depth_image and NAME.label_image, decoded
+from lcmt_image_array messages on DRAKE_RGBD_CAMERA_IMAGES_NAME (the channel Drake's own camera
+publishers use; a RealSense bridge publishes there too; the label image stays empty unless a
+segmentation bridge fills it). Camera intrinsics and extrinsics come from the scenario (calibration).
+There is no plant.body_poses: no ground truth exists on hardware.
+
+Run it in real time: set simulator_config.target_realtime_rate: 1.0 in the hardware scenario.
+"""
+
+from drake import lcmt_image_array
+from pydrake.lcm import DrakeLcmInterface
+from pydrake.systems.framework import Diagram, DiagramBuilder
+from pydrake.systems.lcm import ApplyLcmBusConfig, LcmBuses, LcmSubscriberSystem
+from pydrake.systems.sensors import LcmImageArrayToImages
+
+from ram_drake.station.hand_lcm_driver import make_hand_lcm_driver
+from ram_drake.station.panda_lcm_driver import make_panda_lcm_driver
+from ram_drake.station.scenario import HandLcmDriver, PandaLcmDriver, Scenario, ScenarioError
+
+ARM_OUTPUTS = (
+    "position_measured",
+    "velocity_estimated",
+    "state_estimated",
+    "torque_measured",
+    "torque_external",
+)
+
+
+def camera_channel(name: str) -> str:
+    return f"DRAKE_RGBD_CAMERA_IMAGES_{name}"
+
+
+def MakeHardwareStation(scenario: Scenario) -> Diagram:
+    """Build the hardware station from a scenario whose arm and hand drivers are the LCM ones."""
+    if not isinstance(scenario.arm, PandaLcmDriver) or not isinstance(scenario.hand, HandLcmDriver):
+        raise ScenarioError(
+            "the hardware station needs arm: !PandaLcmDriver and hand: !HandLcmDriver "
+            f"(got {type(scenario.arm).__name__} and {type(scenario.hand).__name__})"
+        )
+    builder = DiagramBuilder()
+    buses = ApplyLcmBusConfig(scenario.lcm_buses, builder)
+    arm = builder.AddNamedSystem(
+        "panda.driver", make_panda_lcm_driver(scenario.arm, _bus(buses, "arm", scenario.arm.lcm_bus))
+    )
+    builder.ExportInput(arm.GetInputPort("torque_commanded"), "panda.torque_commanded")
+    for name in ARM_OUTPUTS:
+        builder.ExportOutput(arm.GetOutputPort(name), f"panda.{name}")
+    hand = builder.AddNamedSystem(
+        "hand.driver", make_hand_lcm_driver(scenario.hand, _bus(buses, "hand", scenario.hand.lcm_bus))
+    )
+    for name in ("position_commanded", "force_limit"):
+        builder.ExportInput(hand.GetInputPort(name), f"hand.{name}")
+    for name in ("state_measured", "grasp_state"):
+        builder.ExportOutput(hand.GetOutputPort(name), f"hand.{name}")
+    for name, config in scenario.cameras.items():
+        lcm = _bus(buses, f"camera {name}", config.lcm_bus)
+        subscriber = builder.AddNamedSystem(
+            f"{name}.subscriber",
+            LcmSubscriberSystem.Make(camera_channel(name), lcmt_image_array, lcm, use_cpp_serializer=True),
+        )
+        decoder = builder.AddNamedSystem(f"{name}.decoder", LcmImageArrayToImages())
+        builder.Connect(subscriber.get_output_port(), decoder.image_array_t_input_port())
+        builder.ExportOutput(decoder.color_image_output_port(), f"{name}.rgb_image")
+        builder.ExportOutput(decoder.depth_image_output_port(), f"{name}.depth_image")
+        builder.ExportOutput(decoder.label_image_output_port(), f"{name}.label_image")
+    diagram = builder.Build()
+    diagram.set_name("hardware_station")
+    return diagram
+
+
+def _bus(buses: LcmBuses, what: str, name: str) -> DrakeLcmInterface:
+    try:
+        return buses.Find(what, name)
+    except RuntimeError:
+        raise ScenarioError(
+            f"{what}: no LCM bus named {name!r} in lcm_buses ({buses.GetAllBusNames()})"
+        ) from None
