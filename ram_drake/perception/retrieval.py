@@ -19,6 +19,7 @@ import re
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from functools import lru_cache
 
 import numpy as np
 import torch
@@ -139,6 +140,7 @@ def semantic_filter(
     return kept
 
 
+@lru_cache(maxsize=1)
 def cpu_has_fast_bfloat16() -> bool:
     """Whether this CPU multiplies bf16 matrices in hardware (AMX or AVX512-BF16; Linux flags)."""
     try:
@@ -149,22 +151,35 @@ def cpu_has_fast_bfloat16() -> bool:
     return "amx_bf16" in flags or "avx512_bf16" in flags
 
 
+def instance_matching_distances(
+    source_samples: Sequence[np.ndarray], target_features: np.ndarray, bfloat16: bool = False
+) -> list[float]:
+    """IMD of each candidate: mean over its samples (P, C) of the L2 distance to the nearest target
+    feature (M, C).
+
+    One matrix multiply per candidate finds each sample's nearest target (|t|^2 - 2 s.t, as |s|^2 is
+    the same for all targets); the distances to those are then computed exactly in fp32. bfloat16:
+    that multiply in bf16 (4x faster on CPUs with bf16 matrix units, slower elsewhere); its rounding
+    (~1e-2 on the products) can only pick a near-tie neighbour, so an IMD can only grow by about that.
+    """
+    dtype = torch.bfloat16 if bfloat16 else torch.float32
+    target = torch.from_numpy(np.asarray(target_features)).float()
+    target_rounded_T = target.to(dtype).T.contiguous()
+    target_squared = (target * target).sum(1)[None]
+    distances = []
+    for samples in source_samples:
+        source = torch.from_numpy(np.asarray(samples))
+        products = (source.to(dtype) @ target_rounded_T).float()  # (P, M)
+        nearest = (target_squared - 2.0 * products).argmin(dim=1)
+        distances.append(float((source.float() - target[nearest]).norm(dim=1).mean()))
+    return distances
+
+
 def instance_matching_distance(
     source_samples: np.ndarray, target_features: np.ndarray, bfloat16: bool = False
 ) -> float:
-    """IMD: mean over source samples (P, C) of the L2 distance to the nearest target feature (M, C).
-
-    One matrix multiply finds each sample's nearest target (|t|^2 - 2 s.t, as |s|^2 is the same for all
-    targets); the distances to those are then computed exactly in fp32. bfloat16: that multiply in
-    bf16 (4x faster on CPUs with bf16 matrix units, slower elsewhere); its rounding (~1e-2 on the
-    products) can only pick a near-tie neighbour, so the IMD can only grow by about that much.
-    """
-    source = torch.from_numpy(np.asarray(source_samples)).float()
-    target = torch.from_numpy(np.asarray(target_features)).float()
-    dtype = torch.bfloat16 if bfloat16 else torch.float32
-    products = (source.to(dtype) @ target.to(dtype).T).float()  # (P, M)
-    nearest = ((target * target).sum(1)[None] - 2.0 * products).argmin(dim=1)
-    return float((source - target[nearest]).norm(dim=1).mean())
+    """IMD(S, T) of one candidate (see instance_matching_distances)."""
+    return instance_matching_distances([source_samples], target_features, bfloat16)[0]
 
 
 def silhouette_iou(a: np.ndarray, b: np.ndarray) -> float:
@@ -219,11 +234,12 @@ def retrieve(
         bfloat16 = cpu_has_fast_bfloat16() if config.imd_bfloat16 is None else config.imd_bfloat16
         flat = target_grid.features.reshape(-1, target_grid.features.shape[2])
         target_features = flat[target_grid.cell_mask.reshape(-1)]
-        rows = []
-        for record_id in result.semantic_candidates:
-            cached = memory.dense(record_id)
-            imd = instance_matching_distance(cached["imd_features"], target_features, bfloat16)
-            rows.append((record_id, imd, silhouette_iou(cached["silhouette"], target_grid.cell_mask)))
+        cached = [memory.dense(record_id) for record_id in result.semantic_candidates]
+        imds = instance_matching_distances([c["imd_features"] for c in cached], target_features, bfloat16)
+        rows = [
+            (record_id, imd, silhouette_iou(c["silhouette"], target_grid.cell_mask))
+            for record_id, imd, c in zip(result.semantic_candidates, imds, cached, strict=True)
+        ]
         largest = max(max(row[1] for row in rows), 1e-12)
         costs = [imd / largest + config.silhouette_weight * (1.0 - iou) for _, imd, iou in rows]
         order = np.argsort(costs, kind="stable")
