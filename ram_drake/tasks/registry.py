@@ -126,6 +126,8 @@ def check_split(split: str) -> None:
 # Fronts stand 0.62-0.7 m out: the Panda pulls a handle towards itself with its hand pointing
 # forward, which it cannot do much closer than ~0.4 m; backs stay on the table (x <= 1.15 m).
 FURNITURE_POSES = PoseRange(x=(0.62, 0.7), y=(-0.1, 0.1), yaw_deg=(-15.0, 15.0))
+# A dishwasher door folds down towards the robot, bringing its handle ~0.25 m nearer: stand it back.
+DISHWASHER_POSES = PoseRange(x=(0.68, 0.74), y=(-0.08, 0.08), yaw_deg=(-10.0, 10.0))
 # A trashcan lid's handle is grasped from above and rises away as it opens: bring the can closer.
 TRASHCAN_POSES = PoseRange(x=(0.45, 0.55), y=(-0.1, 0.1), yaw_deg=(-20.0, 20.0))
 TABLETOP_POSES = PoseRange(x=(0.45, 0.62), y=(-0.15, 0.15), yaw_deg=(-45.0, 45.0))
@@ -194,7 +196,7 @@ _TASK_LIST = [
         ("pull down the dishwasher door", "open the dishwasher door"),
         45.0,
         "deg",
-        poses=FURNITURE_POSES,
+        poses=DISHWASHER_POSES,
     ),
     _articulated(
         "open",

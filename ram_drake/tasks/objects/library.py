@@ -165,9 +165,9 @@ def sample_parameters(category: str, instance_seed: int) -> dict[str, Any]:
     if category == "dishwasher":
         return dict(
             common,
-            width=u(0.45, 0.55),
-            depth=u(0.36, 0.4),
-            height=u(0.42, 0.5),
+            width=u(0.42, 0.5),
+            depth=u(0.34, 0.38),
+            height=u(0.36, 0.44),
             hinge="bottom",
             counterbalance=u(0.75, 0.85),
             door_width_fraction=1.0,
