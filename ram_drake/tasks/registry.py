@@ -198,14 +198,7 @@ _TASK_LIST = [
         "deg",
         poses=DISHWASHER_POSES,
     ),
-    _articulated(
-        "open",
-        "refrigerator",
-        ("open the fridge", "open the refrigerator door"),
-        45.0,
-        "deg",
-        poses=FURNITURE_POSES,
-    ),
+    _articulated("open", "refrigerator", ("open the fridge", "open the refrigerator door"), 45.0, "deg"),
     _articulated(
         "open", "trashcan", ("lift the trash can lid", "open the bin"), 30.0, "deg", poses=TRASHCAN_POSES
     ),
