@@ -13,12 +13,12 @@ from pydrake.trajectories import PiecewisePolynomial
 from ram_drake import panda
 from ram_drake.station.hand_sim_driver import HandSimDriverSystem
 from ram_drake.station.models import make_parser
-from ram_drake.tasks.objects.library import PICKABLE, generate_object, sample_parameters
+from ram_drake.tasks.objects.library import CATEGORIES, PICKABLE, generate_object, sample_parameters
 
 PLANT_CONFIG = dict(
     time_step=0.005, discrete_contact_approximation="sap", sap_near_rigid_threshold=0.1, contact_model="point"
 )
-REALISTIC_MASS = {"pot": (0.4, 1.2), "mug": (0.25, 0.5), "bowl": (0.2, 0.6), "bottle": (0.2, 0.6)}  # kg
+REALISTIC_MASS = {"pot": (0.25, 1.0), "mug": (0.25, 0.5), "bowl": (0.2, 0.6), "bottle": (0.2, 0.6)}  # kg
 
 
 def add_table(plant):
@@ -29,12 +29,10 @@ def add_table(plant):
 
 
 def grip_hand_pose(description, X_WO: RigidTransform) -> RigidTransform:
-    """A top-down hand pose X_WH with the TCP at the grip's centre, closing across its thinner
-    horizontal side (the hand's fingers move along its y axis)."""
+    """A top-down hand pose X_WH with the TCP at the grip's centre, the fingers (which move along
+    the hand's y axis) closing along the grip's closing_axis."""
     X_WP = X_WO @ description.handle.X_BP()
-    size = description.handle.size
-    close_P = np.array([1.0, 0.0, 0.0]) if size[0] <= size[1] else np.array([0.0, 1.0, 0.0])
-    close_W = X_WP.rotation() @ close_P
+    close_W = X_WP.rotation() @ np.array(description.handle.closing_axis)
     yaw = np.arctan2(close_W[1], close_W[0]) - np.pi / 2  # hand y (down-facing) maps onto close_W
     R_WH = RotationMatrix(RollPitchYaw(np.pi, 0.0, yaw))
     return RigidTransform(R_WH, X_WP.translation() - R_WH @ np.array([0.0, 0.0, panda.TCP_OFFSET]))
@@ -86,6 +84,14 @@ def lift_with_flying_hand(category, seed, tmp_path, yaw=0.4, lift=0.2, force=20.
 
     simulator = Simulator(diagram)
     context = plant.GetMyContextFromRoot(simulator.get_mutable_context())
+    contacts = plant.get_contact_results_output_port().Eval(context)
+    hand_bodies = set(plant.GetBodyIndices(hand))
+    touching = [
+        plant.get_body(info.bodyB_index()).name()
+        for info in (contacts.point_pair_contact_info(i) for i in range(contacts.num_point_pair_contacts()))
+        if {info.bodyA_index(), info.bodyB_index()} & hand_bodies
+    ]
+    assert touching == [], f"the open hand at the grip pose already touches {touching}"
     com_start = plant.CalcCenterOfMassPositionInWorld(context, [obj])[2]
     simulator.AdvanceTo(1.6)
     rises = []
@@ -132,3 +138,13 @@ def test_flying_panda_hand_lifts_each_pickable_object(category, seed, tmp_path):
 def test_an_open_hand_lifts_nothing(category, tmp_path):
     final_rise, _ = lift_with_flying_hand(category, 0, tmp_path, force=0.0)  # the fingers never close
     assert abs(final_rise) < 0.01
+
+
+@pytest.mark.parametrize("category", CATEGORIES)
+def test_every_grip_fits_the_panda_hand_along_its_closing_axis(category, tmp_path):
+    for seed in (0, 1, 2, 1000, 1001):
+        handle = generate_object(category, sample_parameters(category, seed), tmp_path).handle
+        axis = np.array(handle.closing_axis)
+        assert np.linalg.norm(axis) == pytest.approx(1.0)
+        assert abs(axis @ np.array(handle.size)) < 0.06  # the hand opens 0.08 m; leave room to close
+        assert max(handle.size) > 0.015  # and there is something to hold

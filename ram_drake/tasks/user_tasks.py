@@ -21,7 +21,8 @@ generated model as <model>.yaml):
       joint: {name: lid_hinge, type: revolute, axis_O: [0, 1, 0], origin_O: [0.3, 0, 0.2],
               lower: 0.0, upper: 1.6, damping: 0.1, friction: 0.05}   # m or rad; omit for pickup
       handle: {body: lid, size: [0.02, 0.1, 0.014], translation: [-0.3, 0, 0.03], rpy: [0, 0, 0],
-               p_OB: [0.3, 0, 0.2]}          # m, rad: the grip box in the body; the body in O when closed
+               p_OB: [0.3, 0, 0.2], closing_axis: [0, 0, 1]}
+               # m, rad: the grip box in the body; the body in O when closed; fingers close along
       footprint_radius: 0.3                # m
 
 `ram-drake tasks add SPEC.yaml` checks the spec against the model (bodies and joint exist, joint

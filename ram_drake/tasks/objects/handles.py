@@ -70,5 +70,15 @@ def handle_parts(
             for i, s in enumerate((-1.0, 1.0))
         ]
     parts.append(Part("handle_grip", grip, tuple(grip_center), HANDLE_DENSITY, rgba, mu=HANDLE_MU))
-    spec = PartSpec(body=body, size=grip.size, translation=tuple(float(c) for c in grip_center), p_OB=p_OB)
+    # Fingers close across the bar's section (n x a), or across the knob, horizontally when they can.
+    across = np.cross(n, a) if kind == "bar" else np.cross(n, [0.0, 0.0, 1.0])
+    if np.linalg.norm(across) < 1e-9:  # a knob on a horizontal face (a lid): close along a
+        across = a
+    spec = PartSpec(
+        body=body,
+        size=grip.size,
+        translation=tuple(float(c) for c in grip_center),
+        p_OB=p_OB,
+        closing_axis=tuple(float(c) for c in np.abs(across)),
+    )
     return parts, spec

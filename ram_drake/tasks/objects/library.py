@@ -221,12 +221,12 @@ def _sample_pickable(category: str, rng: np.random.Generator, u) -> dict[str, An
         )
     if category == "pot":
         return dict(
-            radius=u(0.075, 0.095),
-            height=u(0.08, 0.11),
-            wall=0.002,
-            handle_reach=u(0.025, 0.035),
-            handle_width=u(0.015, 0.022),
-            handle_height=u(0.035, 0.05),
+            radius=u(0.07, 0.085),
+            height=u(0.07, 0.095),
+            wall=0.0015,
+            handle_reach=u(0.03, 0.04),
+            handle_width=u(0.018, 0.024),
+            handle_height=u(0.045, 0.06),
             density=2700.0,
             rgba=_pick(rng, METALS),
             handle_rgba=_pick(rng, METALS),

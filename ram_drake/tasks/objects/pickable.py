@@ -55,8 +55,8 @@ def ring(
     return parts
 
 
-def _bottom(radius: float, density: float, rgba) -> Part:
-    return Part("bottom", Cylinder(radius, BOTTOM), (0.0, 0.0, BOTTOM / 2), density, tuple(rgba), mu=MU)
+def _bottom(radius: float, density: float, rgba, thickness: float = BOTTOM) -> Part:
+    return Part("bottom", Cylinder(radius, thickness), (0.0, 0.0, thickness / 2), density, tuple(rgba), mu=MU)
 
 
 def loop_handle(
@@ -72,8 +72,9 @@ def loop_handle(
 ) -> tuple[list[Part], PartSpec]:
     """A vertical handle loop on a wall of outer radius `radius` (m), pointing along `angle` (rad
     about z from +x): two stubs reaching `reach` m out at z_bottom and z_top and an outer bar in
-    three pieces. The fingers close across its `width` (m, tangential). Returns the parts and the grip
-    (a box around the loop whose x axis points out along `angle`)."""
+    three pieces. The fingers close across its `width` (m, tangential). Returns the parts and the grip:
+    a box around the outer bar, where fingers pinch a loop from both sides (its centre is the
+    loop's empty middle), with its x axis pointing out along `angle` (closing along its y)."""
     bar = 0.01
     out = np.array([np.cos(angle), np.sin(angle), 0.0])
     rpy = (0.0, 0.0, angle)
@@ -89,7 +90,7 @@ def loop_handle(
         )
         for level, z in (("top", z_top), ("bottom", z_bottom))
     ]
-    pieces = 3
+    pieces = 4
     piece_h = (z_top - z_bottom - bar) / pieces
     for k in range(pieces):
         z = z_bottom + bar / 2 + (k + 0.5) * piece_h
@@ -104,8 +105,8 @@ def loop_handle(
                 mu=MU,
             )
         )
-    center = out * (radius + reach / 2) + [0.0, 0.0, (z_top + z_bottom) / 2]
-    return parts, (center, (reach, width, z_top - z_bottom + bar), rpy)
+    center = out * (radius + reach - bar / 2) + [0.0, 0.0, (z_top + z_bottom) / 2]
+    return parts, (center, (bar, width, z_top - z_bottom + bar), rpy)
 
 
 def mug(p: dict[str, Any]) -> tuple[Link, PartSpec]:
@@ -127,7 +128,9 @@ def mug(p: dict[str, Any]) -> tuple[Link, PartSpec]:
         density,
         p["handle_rgba"],
     )
-    return Link("mug", parts + handle), PartSpec("mug", size, tuple(center), rpy)
+    return Link("mug", parts + handle), PartSpec(
+        "mug", size, tuple(center), rpy, closing_axis=(0.0, 1.0, 0.0)
+    )
 
 
 def bowl(p: dict[str, Any]) -> tuple[Link, PartSpec]:
@@ -137,15 +140,21 @@ def bowl(p: dict[str, Any]) -> tuple[Link, PartSpec]:
     parts = [_bottom(R - t / 2, density, p["rgba"])]
     parts += ring("wall_lower", R, t, 0.0, mid, 16, density, p["rgba"], angle0=np.pi)
     parts += ring("wall_upper", R, t, mid, H, 16, density, p["rgba"], angle0=np.pi)
-    grip = PartSpec("bowl", (t, 2 * R * np.tan(np.pi / 16), H - mid), (-(R - t / 2), 0.0, (mid + H) / 2))
+    grip = PartSpec(
+        "bowl",
+        (t, 2 * R * np.tan(np.pi / 16), H - mid),
+        (-(R - t / 2), 0.0, (mid + H) / 2),
+        closing_axis=(1.0, 0.0, 0.0),  # across the wall
+    )
     return Link("bowl", parts), grip
 
 
 def pot(p: dict[str, Any]) -> tuple[Link, PartSpec]:
-    """Parameters: radius, height, wall (m), handle_reach, handle_width, handle_height (m), density
-    (kg/m^3), rgba, handle_rgba. Two side handle loops on +-y_O; grip: the one on +y_O."""
+    """Parameters: radius, height, wall (m, also the bottom's thickness), handle_reach, handle_width,
+    handle_height (m), density (kg/m^3), rgba, handle_rgba. Two side handle loops on +-y_O; grip:
+    the one on +y_O."""
     R, H, t, density = p["radius"], p["height"], p["wall"], p["density"]
-    parts = [_bottom(R - t / 2, density, p["rgba"])]
+    parts = [_bottom(R - t / 2, density, p["rgba"], thickness=t)]
     parts += ring("wall", R, t, 0.0, H, 18, density, p["rgba"], angle0=np.pi / 2)
     z_top = H - 0.012
     grip = None
@@ -162,7 +171,7 @@ def pot(p: dict[str, Any]) -> tuple[Link, PartSpec]:
             p["handle_rgba"],
         )
         parts += handle
-        grip = grip or PartSpec("pot", size, tuple(center), rpy)
+        grip = grip or PartSpec("pot", size, tuple(center), rpy, closing_axis=(0.0, 1.0, 0.0))
     return Link("pot", parts), grip
 
 
@@ -221,5 +230,7 @@ def bottle(p: dict[str, Any]) -> tuple[Link, PartSpec]:
         ),
     ]
     r, neck = p["neck_radius"], p["neck_height"]
-    grip = PartSpec("bottle", (2 * r, 2 * r, neck), (0.0, 0.0, h + shoulder + neck / 2))
+    grip = PartSpec(
+        "bottle", (2 * r, 2 * r, neck), (0.0, 0.0, h + shoulder + neck / 2), closing_axis=(1.0, 0.0, 0.0)
+    )
     return Link("bottle", parts), grip

@@ -53,7 +53,8 @@ class PartSpec:
 
     p_OB is where body B's frame sits in the object frame O when the DoF is closed (q = 0); B's
     axes are then parallel to O's. It lets ObjectSpec.handle_pose_in_world() place the handle
-    without a simulator.
+    without a simulator. closing_axis (in P) is the direction a parallel gripper's fingers close
+    along to hold the part: across a bar's section, a loop's width, a rim's wall.
     """
 
     body: str
@@ -61,6 +62,7 @@ class PartSpec:
     translation: tuple[float, float, float]
     rpy: tuple[float, float, float] = (0.0, 0.0, 0.0)  # rad
     p_OB: tuple[float, float, float] = (0.0, 0.0, 0.0)  # m
+    closing_axis: tuple[float, float, float] = (0.0, 1.0, 0.0)  # unit vector in P
 
     def X_BP(self) -> RigidTransform:
         return RigidTransform(RollPitchYaw(*self.rpy), np.array(self.translation))
