@@ -7,15 +7,15 @@ import pytest
 
 from ram_drake import panda
 from ram_drake.control.ik import tcp_pose
-from ram_drake.station.scenario import load_scenario
+from ram_drake.station.scenario import ImpedanceControllerConfig, load_scenario
 from ram_drake.station.station import MakeArmControllerPlant
-from ram_drake.systems.controller import ControllerConfig, ImpedanceSetpoint
+from ram_drake.systems.controller import ImpedanceSetpoint
 from ram_drake.systems.step_response import Response, simulate_response
 
 SCENARIO = load_scenario(
     Path(__file__).resolve().parents[1] / "diagrams" / "default.yaml", "Default", "{cameras: {}}"
 )
-PERIOD = ControllerConfig().control_period
+PERIOD = ImpedanceControllerConfig().control_period
 
 
 @pytest.fixture(scope="module")

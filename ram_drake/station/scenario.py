@@ -75,6 +75,25 @@ class HandSimDriver:
     default_force_limit: float = 20.0  # N per finger, used when nothing else drives hand.force_limit
 
 
+@dc.dataclass
+class ImpedanceControllerConfig:
+    """Gains and limits of the impedance controller (ram_drake.systems.controller), in the range
+    Franka's own examples use. Damping is 2 zeta sqrt(K) for unit inertia, shaped by the TCP's
+    apparent inertia (Cartesian) so that zeta = 1 is critically damped on the real arm."""
+
+    control_period: float = 0.002  # s between torque updates (the Panda's own loop runs at 1 ms)
+    joint_stiffness: list[float] = dc.field(
+        default_factory=lambda: [600.0, 600.0, 600.0, 600.0, 250.0, 150.0, 50.0]
+    )  # Nm/rad per joint
+    joint_damping_ratio: float = 1.0  # zeta
+    cartesian_translational: float = 600.0  # N/m
+    cartesian_rotational: float = 30.0  # Nm/rad
+    cartesian_damping_ratio: float = 1.0  # zeta
+    nullspace_stiffness: float = 10.0  # Nm/rad
+    compensate_gravity: bool = False  # the Panda (and PandaSimDriver) compensate gravity already
+    dtau_max: float = 1000.0  # Nm/s, torque-rate limit
+
+
 ArmDriver = typing.Union[PandaSimDriver, PandaLcmDriver]  # noqa: UP007 (pydrake's YAML reads typing.Union)
 HandDriver = typing.Union[HandSimDriver, HandLcmDriver]  # noqa: UP007
 
@@ -121,6 +140,7 @@ class Scenario:
     # ports are the same either way. In YAML: `arm: !PandaLcmDriver {lcm_bus: robot}`.
     arm: ArmDriver = dc.field(default_factory=PandaSimDriver)
     hand: HandDriver = dc.field(default_factory=HandSimDriver)
+    controller: ImpedanceControllerConfig = dc.field(default_factory=ImpedanceControllerConfig)
     cameras: dict[str, CameraConfig] = dc.field(default_factory=dict)  # rendered on demand only
     joint_frictions: list[JointFriction] = dc.field(default_factory=list)  # on object joints
     lcm_buses: dict[str, DrakeLcmParams] = dc.field(default_factory=_default_lcm_buses)

@@ -18,6 +18,7 @@ from ram_drake.control.impedance import (
     joint_impedance_torque,
     limit_torque,
 )
+from ram_drake.station.scenario import ImpedanceControllerConfig
 from ram_drake.systems.plant_context import declare_plant_context_cache
 
 
@@ -43,30 +44,17 @@ class ImpedanceSetpoint:
         return cls("joint", np.asarray(q, dtype=float), joint_gains=gains)
 
 
-@dataclass(frozen=True)
-class ControllerConfig:
-    """Gains and limits of the impedance controller (defaults in the range Franka's examples use)."""
+def joint_gains(config: ImpedanceControllerConfig) -> JointImpedanceGains:
+    return JointImpedanceGains.from_stiffness(np.array(config.joint_stiffness), config.joint_damping_ratio)
 
-    control_period: float = 0.002  # s, the torque update period (the Panda's own loop runs at 1 ms)
-    joint_stiffness: tuple[float, ...] = (600.0, 600.0, 600.0, 600.0, 250.0, 150.0, 50.0)  # Nm/rad
-    joint_damping_ratio: float = 1.0  # joint damping 2 zeta sqrt(K)
-    cartesian_damping_ratio: float = 1.0  # Cartesian damping 2 zeta Lambda^1/2 K^1/2 (see below)
-    cartesian_translational: float = 600.0  # N/m
-    cartesian_rotational: float = 30.0  # Nm/rad
-    nullspace_stiffness: float = 10.0  # Nm/rad
-    compensate_gravity: bool = False  # the Panda (and PandaSimDriver) already compensates gravity
-    dtau_max: float = panda.DTAU_MAX  # Nm/s
 
-    def joint_gains(self) -> JointImpedanceGains:
-        return JointImpedanceGains.from_stiffness(np.array(self.joint_stiffness), self.joint_damping_ratio)
-
-    def cartesian_gains(self) -> CartesianImpedanceGains:
-        return CartesianImpedanceGains.isotropic(
-            self.cartesian_translational,
-            self.cartesian_rotational,
-            self.cartesian_damping_ratio,
-            self.nullspace_stiffness,
-        )
+def cartesian_gains(config: ImpedanceControllerConfig) -> CartesianImpedanceGains:
+    return CartesianImpedanceGains.isotropic(
+        config.cartesian_translational,
+        config.cartesian_rotational,
+        config.cartesian_damping_ratio,
+        config.nullspace_stiffness,
+    )
 
 
 def inertia_shaped_damping(
@@ -110,10 +98,10 @@ class ImpedanceController(LeafSystem):
     Until a setpoint is connected-and-given, the controller holds the measured posture.
     """
 
-    def __init__(self, controller_plant: MultibodyPlant, config: ControllerConfig | None = None):
+    def __init__(self, controller_plant: MultibodyPlant, config: ImpedanceControllerConfig | None = None):
         super().__init__()
         self._plant = controller_plant
-        self._config = config or ControllerConfig()
+        self._config = config or ImpedanceControllerConfig()
         self._tcp = controller_plant.GetFrameByName("panda_tcp")
         n = panda.NUM_JOINTS
         self._state = self.DeclareVectorInputPort("panda.state_estimated", 2 * n)
@@ -128,7 +116,7 @@ class ImpedanceController(LeafSystem):
         )
 
     @property
-    def config(self) -> ControllerConfig:
+    def config(self) -> ImpedanceControllerConfig:
         return self._config
 
     def desired_torque(self, context: Context) -> np.ndarray:
@@ -152,7 +140,7 @@ class ImpedanceController(LeafSystem):
                 dq,
                 setpoint.q_desired,
                 setpoint.dq_desired,
-                setpoint.joint_gains or self._config.joint_gains(),
+                setpoint.joint_gains or joint_gains(self._config),
                 coriolis,
                 gravity,
             )
@@ -163,7 +151,7 @@ class ImpedanceController(LeafSystem):
         J_WG = self._plant.CalcJacobianSpatialVelocity(
             plant_context, JacobianWrtVariable.kV, self._tcp, np.zeros(3), world, world
         )
-        gains = setpoint.cartesian_gains or self._config.cartesian_gains()
+        gains = setpoint.cartesian_gains or cartesian_gains(self._config)
         mass_matrix = self._plant.CalcMassMatrix(plant_context)
         gains = inertia_shaped_damping(gains, J_WG, mass_matrix, self._config.cartesian_damping_ratio)
         return cartesian_impedance_torque(

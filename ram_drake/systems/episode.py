@@ -24,7 +24,7 @@ from ram_drake import panda
 from ram_drake.control.grasp_planner import GraspPlannerConfig
 from ram_drake.station.scenario import Scenario, camera_intrinsics, camera_pose_in_world
 from ram_drake.station.station import MakeArmControllerPlant, MakeStation
-from ram_drake.systems.controller import ControllerConfig, ImpedanceController
+from ram_drake.systems.controller import ImpedanceController
 from ram_drake.systems.grasp_planner import GraspPlannerSystem
 from ram_drake.systems.sequencer import Sequencer, SequencerConfig
 
@@ -36,7 +36,6 @@ AffordanceSource = Callable[[DiagramBuilder, Diagram], OutputPort]
 class EpisodeConfig:
     camera: str = "camera0"  # the camera the grasp planner (and perception) look through
     random_seed: int = 0
-    controller: ControllerConfig = field(default_factory=ControllerConfig)
     sequencer: SequencerConfig = field(default_factory=SequencerConfig)
     grasp_planner: GraspPlannerConfig = field(default_factory=GraspPlannerConfig)
 
@@ -56,7 +55,7 @@ def build_episode_diagram(
     station = builder.AddNamedSystem("station", MakeStation(scenario, meshcat=meshcat))
     controller_plant = MakeArmControllerPlant(scenario)
     controller = builder.AddNamedSystem(
-        "controller", ImpedanceController(controller_plant, config.controller)
+        "controller", ImpedanceController(controller_plant, scenario.controller)
     )
     sequencer = builder.AddNamedSystem("sequencer", Sequencer(controller_plant, config.sequencer))
     planner = builder.AddNamedSystem(
@@ -96,7 +95,7 @@ def build_episode_diagram(
     builder.Connect(planner.GetOutputPort("grasp_plan"), sequencer.GetInputPort("grasp_plan"))
 
     torque_log = builder.AddNamedSystem(
-        "torque_log", VectorLogSink(panda.NUM_JOINTS, publish_period=config.controller.control_period)
+        "torque_log", VectorLogSink(panda.NUM_JOINTS, publish_period=scenario.controller.control_period)
     )
     builder.Connect(controller.GetOutputPort("panda.torque_commanded"), torque_log.get_input_port())
     diagram = builder.Build()

@@ -19,9 +19,9 @@ from pydrake.systems.primitives import ConstantValueSource, ConstantVectorSource
 
 from ram_drake import panda
 from ram_drake.control.ik import tcp_pose
-from ram_drake.station.scenario import Scenario
+from ram_drake.station.scenario import ImpedanceControllerConfig, Scenario
 from ram_drake.station.station import MakeArmControllerPlant, MakeStation
-from ram_drake.systems.controller import ControllerConfig, ImpedanceController, ImpedanceSetpoint
+from ram_drake.systems.controller import ImpedanceController, ImpedanceSetpoint
 
 
 @dataclass(frozen=True)
@@ -62,7 +62,7 @@ def simulate_response(
     scenario: Scenario,
     setpoint: ImpedanceSetpoint | None,
     duration: float,
-    config: ControllerConfig | None = None,
+    config: ImpedanceControllerConfig | None = None,
     initial_velocity: np.ndarray | None = None,
     controller_plant: MultibodyPlant | None = None,
 ) -> Response:
@@ -73,7 +73,9 @@ def simulate_response(
     controller_plant = controller_plant or MakeArmControllerPlant(scenario)
     builder = DiagramBuilder()
     station = builder.AddNamedSystem("station", MakeStation(scenario))
-    controller = builder.AddNamedSystem("controller", ImpedanceController(controller_plant, config))
+    controller = builder.AddNamedSystem(
+        "controller", ImpedanceController(controller_plant, config or scenario.controller)
+    )
     if setpoint is not None:
         source = builder.AddSystem(ConstantValueSource(AbstractValue.Make(setpoint)))
         builder.Connect(source.get_output_port(), controller.GetInputPort("setpoint"))
