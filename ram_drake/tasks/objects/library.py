@@ -217,7 +217,7 @@ def _sample_pickable(category: str, rng: np.random.Generator, u) -> dict[str, An
         )
     if category == "bowl":
         return dict(
-            radius=u(0.065, 0.09), height=u(0.05, 0.065), wall=0.006, density=1200.0, rgba=_pick(rng, GLAZES)
+            radius=u(0.065, 0.09), height=u(0.06, 0.075), wall=0.007, density=1200.0, rgba=_pick(rng, GLAZES)
         )
     if category == "pot":
         return dict(
