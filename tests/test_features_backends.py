@@ -8,7 +8,7 @@ import torch
 from test_perception_support import PatchBackend, default_backend, textured_image
 
 from ram_drake.perception.errors import PerceptionError, WeightsNotFoundError
-from ram_drake.perception.features import make_backend
+from ram_drake.perception.features import make_backend, parse_backend_options
 from ram_drake.perception.features.base import COUNTERS
 
 HEIGHT, WIDTH = 120, 160
@@ -81,9 +81,18 @@ def test_conse_score_ranks_the_predicted_class_name_first(default):
     assert batch[0] == pytest.approx(scores["microwave"], abs=1e-6) and batch[1] < batch[0]
 
 
-def test_unknown_backend_name_is_a_typed_error():
+def test_unknown_backend_names_and_options_are_typed_errors():
     with pytest.raises(PerceptionError, match="unknown feature backend"):
         make_backend("resnet")
+    with pytest.raises(PerceptionError, match="has no option colour.*max_side"):
+        make_backend("default", colour="red")
+    with pytest.raises(PerceptionError, match="KEY=VALUE"):
+        parse_backend_options(["model_dir"])
+
+
+def test_backend_options_parse_numbers_booleans_and_paths():
+    options = parse_backend_options(["image_size=448", "bfloat16=true", "model_dir=/m/sd", "scale=0.5"])
+    assert options == {"image_size": 448, "bfloat16": True, "model_dir": "/m/sd", "scale": 0.5}
 
 
 # --- tiny random models through the real loading code --------------------------------------------

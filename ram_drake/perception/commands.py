@@ -6,6 +6,11 @@ import argparse
 
 from ram_drake.perception.features import BACKEND_NAMES
 
+BACKEND_OPTION_HELP = (
+    "a backend constructor option, repeatable: e.g. model_dir=DIR (dinov2, dift), weights_path=FILE "
+    "(clip), bfloat16=true (default)"
+)
+
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     transfer = subparsers.add_parser(
@@ -21,6 +26,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     transfer.add_argument("--memory", required=True, help="memory store directory")
     transfer.add_argument("--mask", help="object mask PNG (nonzero = object); default: the whole image")
     transfer.add_argument("--backend", default="default", choices=BACKEND_NAMES)
+    transfer.add_argument(
+        "--backend-option", action="append", default=[], metavar="KEY=VALUE", help=BACKEND_OPTION_HELP
+    )
     transfer.add_argument("--seed", type=int, default=0, help="RANSAC and KMeans seed")
     ablations = transfer.add_argument_group("retrieval stages (the paper's ablations)")
     ablations.add_argument("--no-task-retrieval", action="store_true", help="search every task's records")
@@ -53,6 +61,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     perception.add_argument("--records", type=int, default=660, help="memory size (default 660)")
     perception.add_argument("--backend", default="default", choices=BACKEND_NAMES)
+    perception.add_argument(
+        "--backend-option", action="append", default=[], metavar="KEY=VALUE", help=BACKEND_OPTION_HELP
+    )
     perception.add_argument("--queries", type=int, default=5)
     perception.add_argument("--width", type=int, default=640)
     perception.add_argument("--height", type=int, default=480)
@@ -114,7 +125,7 @@ def run_transfer(args: argparse.Namespace) -> None:
 
     from ram_drake.geometry import load_depth_image
     from ram_drake.memory.store import MemoryStore
-    from ram_drake.perception.features import make_backend
+    from ram_drake.perception.features import make_backend, parse_backend_options
     from ram_drake.perception.memory_features import stderr_progress
     from ram_drake.perception.pipeline import RamPerception
     from ram_drake.perception.retrieval import RetrievalConfig
@@ -150,7 +161,7 @@ def run_transfer(args: argparse.Namespace) -> None:
     )
     perception = RamPerception(
         store,
-        make_backend(args.backend),
+        make_backend(args.backend, **parse_backend_options(args.backend_option)),
         retrieval=retrieval_config,
         seed=args.seed,
         progress=stderr_progress,
@@ -203,7 +214,12 @@ def run_perf_perception(args: argparse.Namespace) -> None:
 
     if args.records < 1 or args.queries < 1:
         raise ValueError("--records and --queries must be at least 1")
-    report = run_perception_perf(args.records, args.backend, args.queries, args.width, args.height)
+    from ram_drake.perception.features import parse_backend_options
+
+    options = parse_backend_options(args.backend_option)
+    report = run_perception_perf(
+        args.records, args.backend, args.queries, args.width, args.height, backend_options=options
+    )
     if args.json:
         print(json.dumps(report))
         return

@@ -28,10 +28,13 @@ def run_perception_perf(
     backend=None,
     seed: int = 0,
     progress=None,
+    backend_options: dict | None = None,
 ) -> dict:
     """Build a synthetic memory of `records` images in a temporary directory, cache its features,
     run `queries` queries on new synthetic views and report median stage times (ms) and, per query,
-    the model loads and feature extractions (a warm system does 0 and 1)."""
+    the model loads and feature extractions (a warm system does 0 and 1).
+
+    backend: an already loaded backend (else make_backend(backend_name, **backend_options))."""
     from ram_drake.memory.store import MemoryStore
     from ram_drake.perception.features import make_backend
     from ram_drake.perception.memory_features import stderr_progress
@@ -45,7 +48,7 @@ def run_perception_perf(
         build_s = time.perf_counter() - start
 
         start = time.perf_counter()
-        backend = backend or make_backend(backend_name)
+        backend = backend or make_backend(backend_name, **(backend_options or {}))
         load_s = time.perf_counter() - start
         start = time.perf_counter()
         perception = RamPerception(store, backend, seed=seed, progress=progress)

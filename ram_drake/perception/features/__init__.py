@@ -4,7 +4,14 @@ from __future__ import annotations
 
 from typing import Any
 
-BACKEND_NAMES = ("default", "clip", "dift", "dinov2", "sd_dinov2")
+BACKEND_CLASSES = {
+    "default": ("ram_drake.perception.features.default", "DefaultBackend"),
+    "clip": ("ram_drake.perception.features.clip", "ClipBackend"),
+    "dift": ("ram_drake.perception.features.dift", "DiftBackend"),
+    "dinov2": ("ram_drake.perception.features.dinov2", "Dinov2Backend"),
+    "sd_dinov2": ("ram_drake.perception.features.sd_dinov2", "SdDinov2Backend"),
+}
+BACKEND_NAMES = tuple(BACKEND_CLASSES)
 
 
 def make_backend(name: str = "default", **options: Any):
@@ -14,26 +21,49 @@ def make_backend(name: str = "default", **options: Any):
     sd_dinov2: foundation models loaded from a local weights directory or the Hugging Face cache
     (options such as model_dir=...); a WeightsNotFoundError says what to download and where.
     """
-    if name == "default":
-        from ram_drake.perception.features.default import DefaultBackend
+    import importlib
+    import inspect
 
-        return DefaultBackend(**options)
-    if name == "clip":
-        from ram_drake.perception.features.clip import ClipBackend
-
-        return ClipBackend(**options)
-    if name == "dift":
-        from ram_drake.perception.features.dift import DiftBackend
-
-        return DiftBackend(**options)
-    if name == "dinov2":
-        from ram_drake.perception.features.dinov2 import Dinov2Backend
-
-        return Dinov2Backend(**options)
-    if name == "sd_dinov2":
-        from ram_drake.perception.features.sd_dinov2 import SdDinov2Backend
-
-        return SdDinov2Backend(**options)
     from ram_drake.perception.errors import PerceptionError
 
-    raise PerceptionError(f"unknown feature backend {name!r}; choose one of {', '.join(BACKEND_NAMES)}")
+    if name not in BACKEND_CLASSES:
+        raise PerceptionError(f"unknown feature backend {name!r}; choose one of {', '.join(BACKEND_NAMES)}")
+    module_name, class_name = BACKEND_CLASSES[name]
+    backend_class = getattr(importlib.import_module(module_name), class_name)
+    accepted = inspect.signature(backend_class.__init__).parameters
+    takes_any = any(p.kind is inspect.Parameter.VAR_KEYWORD for p in accepted.values())
+    unknown = [key for key in options if key not in accepted and not takes_any]
+    if unknown:
+        allowed = [key for key in accepted if key not in ("self", "semantic", "text_encoder")]
+        raise PerceptionError(
+            f"backend {name!r} has no option {', '.join(unknown)}; its options: {', '.join(allowed)}"
+        )
+    return backend_class(**options)
+
+
+def parse_backend_options(items: list[str]) -> dict[str, Any]:
+    """KEY=VALUE strings -> options (ints, floats, true/false/none parsed; the rest stay strings)."""
+    from ram_drake.perception.errors import PerceptionError
+
+    options: dict[str, Any] = {}
+    for item in items:
+        key, separator, text = item.partition("=")
+        if not separator or not key.isidentifier():
+            raise PerceptionError(
+                f"backend option {item!r} must look like KEY=VALUE, e.g. model_dir=/models/sd"
+            )
+        lowered = text.lower()
+        if lowered in ("true", "false"):
+            value: Any = lowered == "true"
+        elif lowered == "none":
+            value = None
+        else:
+            try:
+                value = int(text)
+            except ValueError:
+                try:
+                    value = float(text)
+                except ValueError:
+                    value = text
+        options[key] = value
+    return options
