@@ -81,6 +81,22 @@ def test_without_the_mask_restriction_a_grown_box_finds_matches_off_the_object()
     assert not mask[int(affordance.waypoints_uv[-1, 1]), int(affordance.waypoints_uv[-1, 0])]
 
 
+def test_contact_stays_on_the_object_while_the_trajectory_leaves_it():
+    # A pull: the contact is on the object, the hand's later positions lie off it (here: beyond the
+    # mask's right edge). Forcing every waypoint onto the mask would fold the motion back onto it.
+    source, target = shifted_pair(4, 3)
+    mask = np.zeros((HEIGHT, WIDTH), dtype=bool)
+    mask[35:75, 45:85] = True  # holds the contact (56, 48) + (4, 3), not the last waypoints
+    backend = PatchBackend()
+    features = backend.encode(source).sample(WAYPOINTS)
+    affordance = transfer_affordance(features, backend.encode(target), mask, np.random.default_rng(0))
+    u, v = affordance.contact_uv.round().astype(int)
+    assert mask[v, u]
+    np.testing.assert_allclose(affordance.waypoints_uv, WAYPOINTS + [4, 3], atol=2.0)
+    expected = (WAYPOINTS[-1] - WAYPOINTS[0]) / np.linalg.norm(WAYPOINTS[-1] - WAYPOINTS[0])
+    assert affordance.direction_uv @ expected > 0.99
+
+
 @pytest.mark.parametrize("direction", [(0.0, 1.0), (0.0, -1.0), (1.0, 0.0), (-1.0, 0.0), (0.6, -0.8)])
 def test_ransac_finds_lines_in_any_orientation_with_outliers(direction):
     rng = np.random.default_rng(3)

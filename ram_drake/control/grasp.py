@@ -261,6 +261,9 @@ def _enclosing_poses(i: int, cloud_W: np.ndarray, normals_W: np.ndarray, tree: c
     nearby = cloud_W[tree.query_ball_point(p_entry, config.approach_opening)]
     offsets = nearby - p_entry
     band = offsets[np.abs(offsets @ z_G) <= FINGER_PAD_LENGTH / 2]
+    if len(band) < config.min_points_between_pads:
+        yield "support"  # too little surface in the pads' depth band to close on
+        return
     in_plane = band - np.outer(band @ z_G, z_G)
     in_plane -= in_plane.mean(axis=0)
     long_axis = np.linalg.eigh(in_plane.T @ in_plane)[1][:, -1]

@@ -67,6 +67,10 @@ class GraspPlannerConfig:
     # contact among them); the rest follow, so an awkward grasp is tried only when no aligned one works.
     max_approach_angle: float = np.deg2rad(35.0)  # rad
     max_candidates: int = 20  # IK is tried on at most this many of the best-ranked candidates
+    # A candidate whose approach is within this angle of one that just failed IK, at a TCP this close,
+    # is skipped, so the attempts spread over different approaches.
+    similar_approach_angle: float = np.deg2rad(10.0)  # rad
+    similar_distance: float = 0.01  # m
     sampler: GraspSamplerConfig = GraspSamplerConfig()
     ik: IKSettings = IKSettings()
 
@@ -107,7 +111,15 @@ def plan_grasp(
         c for c in candidates if c.X_WG[:3, 2] @ preferred < np.cos(config.max_approach_angle)
     ]
     failures: list[str] = []
-    for k, candidate in enumerate(candidates[: config.max_candidates]):
+    failed_poses: list[np.ndarray] = []
+    tried = 0
+    for k, candidate in enumerate(candidates):
+        if tried == config.max_candidates:
+            break
+        if any(_similar(candidate.X_WG, X, config) for X in failed_poses):
+            continue  # IK just failed on nearly this pose: try a different approach instead
+        tried += 1
+        failed_poses.append(candidate.X_WG)
         for X_WG in _symmetric_variants(candidate.X_WG):
             X_WG_pregrasp = X_WG.copy()
             X_WG_pregrasp[:3, 3] -= config.pregrasp_distance * X_WG[:3, 2]
@@ -118,9 +130,8 @@ def plan_grasp(
                 failures.append(f"candidate {k}: {error}")
                 continue
             return GraspPlan(X_WG_pregrasp, X_WG, q_pregrasp, q_grasp, candidate.width, candidate, k + 1)
-    tried = min(len(candidates), config.max_candidates)
     raise GraspPlanningError(
-        f"none of the {tried} best grasps (of {len(candidates)}) near "
+        f"none of the {tried} grasps tried (of {len(candidates)} candidates, varied in approach) near "
         f"{np.round(affordance.p_WC, 3).tolist()} "
         f"is reachable; first failure: {failures[0] if failures else 'none'}"
     )
@@ -134,6 +145,13 @@ def default_approach(affordance: WorldAffordance, viewpoint_W: np.ndarray) -> np
     """
     towards_camera = affordance.direction_W @ (np.asarray(viewpoint_W, dtype=float) - affordance.p_WC) >= 0
     return -affordance.direction_W if towards_camera else affordance.direction_W
+
+
+def _similar(X_a: np.ndarray, X_b: np.ndarray, config: GraspPlannerConfig) -> bool:
+    return bool(
+        np.linalg.norm(X_a[:3, 3] - X_b[:3, 3]) <= config.similar_distance
+        and X_a[:3, 2] @ X_b[:3, 2] >= np.cos(config.similar_approach_angle)
+    )
 
 
 def _symmetric_variants(X_WG: np.ndarray) -> list[np.ndarray]:

@@ -35,8 +35,13 @@ class Affordance2D:
 
 @dataclass(frozen=True)
 class TransferConfig:
-    restrict_to_mask: bool = True  # match only pixels on the target's object mask
-    box_margin: float = 0.0  # grow the searched box around the mask by this fraction (without the mask)
+    restrict_to_mask: bool = True  # match the contact only on pixels of the target's object mask
+    box_margin: float = 0.0  # grow the contact's searched box around the mask by this fraction
+    # The waypoints after the contact trace the hand, which has left the object (a drawer's handle
+    # pulled towards the camera, a lid lifted): they are searched on and off the mask, in the mask's
+    # box grown by this fraction. Forcing them onto the object folds the motion back onto it and can
+    # reverse the direction.
+    trajectory_box_margin: float = 0.5
     refine_radius_px: int = 8  # refine each match with full hypercolumns this close to it (0: off)
     ransac_threshold_px: float = 5.0  # inlier distance to the line
     ransac_min_samples: int = 2  # points per hypothesis (2 = a minimal line)
@@ -200,7 +205,17 @@ def transfer_affordance(
     """Transfer a record's waypoints (their features (K, C), in order; row 0 is the contact) onto an
     encoded target with object mask target_mask (H, W) bool."""
     candidates_mask = target_mask if config.restrict_to_mask else None
-    uv, similarity = match_waypoints(
-        source_features, target, transfer_box(target_mask, config), candidates_mask, config.refine_radius_px
+    contact_uv, contact_similarity = match_waypoints(
+        source_features[:1],
+        target,
+        transfer_box(target_mask, config),
+        candidates_mask,
+        config.refine_radius_px,
     )
+    trajectory_box = mask_box(target_mask, config.trajectory_box_margin)
+    trajectory_uv, trajectory_similarity = match_waypoints(
+        source_features[1:], target, trajectory_box, None, config.refine_radius_px
+    )
+    uv = np.concatenate([contact_uv, trajectory_uv])
+    similarity = np.concatenate([contact_similarity, trajectory_similarity])
     return affordance_from_waypoints(uv, similarity, rng, config)
