@@ -11,6 +11,7 @@ Conventions (used across ram_drake):
 from __future__ import annotations
 
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
@@ -33,6 +34,9 @@ class CameraIntrinsics:
     def __post_init__(self) -> None:
         if self.width <= 0 or self.height <= 0:
             raise GeometryError(f"image size must be positive, got {self.width}x{self.height}")
+        values = {name: getattr(self, name) for name in ("fx", "fy", "cx", "cy")}
+        if not all(np.isfinite(value) for value in values.values()):
+            raise GeometryError(f"intrinsics must be finite, got {values}")
         if not (self.fx > 0 and self.fy > 0):
             raise GeometryError(f"focal lengths must be positive, got fx={self.fx}, fy={self.fy}")
 
@@ -122,8 +126,8 @@ def depth_to_point_cloud(
         depth = depth[:, :, 0]
     if depth.shape != (intrinsics.height, intrinsics.width):
         raise GeometryError(
-            f"depth image is {depth.shape[1]}x{depth.shape[0]} but the intrinsics describe "
-            f"{intrinsics.width}x{intrinsics.height}"
+            f"depth image has shape {depth.shape} but the intrinsics describe a "
+            f"{intrinsics.width}x{intrinsics.height} image"
         )
     keep = valid_depth_mask(depth)
     if mask is not None:
@@ -137,18 +141,21 @@ def depth_to_point_cloud(
 
 def load_depth_image(path: str, depth_scale: float = 0.001) -> np.ndarray:
     """Read a depth image: a .npy of float metres, or a 16-bit PNG scaled by depth_scale (m per unit)."""
-    from pathlib import Path
-
     path = Path(path)
     if not path.exists():
         raise FileNotFoundError(f"depth image {path} does not exist")
-    if path.suffix == ".npy":
+    if path.suffix.lower() == ".npy":
         depth = np.load(path).astype(np.float32)
     else:
-        from PIL import Image
+        from PIL import Image, UnidentifiedImageError
 
-        with Image.open(path) as image:
-            raw = np.asarray(image)
+        try:
+            with Image.open(path) as image:
+                raw = np.asarray(image)
+        except UnidentifiedImageError:
+            raise GeometryError(
+                f"{path} is not an image file PIL can read; a depth image is a 16-bit PNG or a .npy"
+            ) from None
         if raw.dtype not in (np.uint16, np.int32, np.uint32, np.int16):
             raise GeometryError(
                 f"{path} holds {raw.dtype} pixels; a depth PNG must be 16-bit (units of {depth_scale} m)"
@@ -157,3 +164,84 @@ def load_depth_image(path: str, depth_scale: float = 0.001) -> np.ndarray:
     if depth.ndim != 2:
         raise GeometryError(f"depth image {path} must be single-channel, got shape {depth.shape}")
     return depth
+
+
+@dataclass(frozen=True)
+class ImageCrop:
+    """A box of an image cut out and resized: the object-centric view RAM compares.
+
+    Original pixel (u, v) maps to ((u - u0 + 0.5) sx - 0.5, (v - v0 + 0.5) sy - 0.5) in the crop
+    (pixel centres at integers, as everywhere in ram_drake). The crop is width x height pixels.
+    """
+
+    u0: int
+    v0: int
+    box_width: int  # pixels of the original image the crop covers
+    box_height: int
+    width: int  # pixels of the crop
+    height: int
+
+    @property
+    def scale(self) -> tuple[float, float]:
+        return self.width / self.box_width, self.height / self.box_height
+
+    def to_crop(self, uv: np.ndarray) -> np.ndarray:
+        sx, sy = self.scale
+        uv = np.asarray(uv, dtype=float)
+        return np.stack(
+            [(uv[..., 0] - self.u0 + 0.5) * sx - 0.5, (uv[..., 1] - self.v0 + 0.5) * sy - 0.5], -1
+        )
+
+    def from_crop(self, uv: np.ndarray) -> np.ndarray:
+        sx, sy = self.scale
+        uv = np.asarray(uv, dtype=float)
+        return np.stack(
+            [(uv[..., 0] + 0.5) / sx - 0.5 + self.u0, (uv[..., 1] + 0.5) / sy - 0.5 + self.v0], -1
+        )
+
+    def intrinsics(self, intrinsics: CameraIntrinsics) -> CameraIntrinsics:
+        """The camera that sees exactly the crop: same optical centre and frame, scaled pixels."""
+        sx, sy = self.scale
+        cx, cy = self.to_crop(np.array([intrinsics.cx, intrinsics.cy]))
+        return CameraIntrinsics(self.width, self.height, intrinsics.fx * sx, intrinsics.fy * sy, cx, cy)
+
+    def apply(self, image: np.ndarray, nearest: bool = False) -> np.ndarray:
+        """The crop of an (H, W) or (H, W, C) image; nearest=True for depth, masks and labels."""
+        from PIL import Image
+
+        box = np.asarray(image)[self.v0 : self.v0 + self.box_height, self.u0 : self.u0 + self.box_width]
+        dtype = box.dtype
+        resample = Image.Resampling.NEAREST if nearest else Image.Resampling.BILINEAR
+        if dtype == np.bool_:
+            box = box.astype(np.uint8)
+        if box.ndim == 3 and box.dtype == np.uint8:
+            resized = np.asarray(Image.fromarray(box).resize((self.width, self.height), resample))
+        elif box.ndim == 2:
+            resized = np.asarray(Image.fromarray(box).resize((self.width, self.height), resample))
+        else:
+            raise GeometryError(f"cannot crop an image of shape {box.shape} and type {dtype}")
+        return resized.astype(dtype)
+
+
+def object_crop(mask: np.ndarray, margin: float = 0.5, long_side: int = 384) -> ImageCrop:
+    """A crop around the mask's box grown by `margin` x its size on every side, resized so its
+    longer side has `long_side` pixels (aspect kept). Raises GeometryError for an empty mask."""
+    mask = np.asarray(mask, dtype=bool)
+    v, u = np.nonzero(mask)
+    if len(u) == 0:
+        raise GeometryError("the object mask is empty: nothing to crop around")
+    height, width = mask.shape
+    du = int(np.ceil(margin * (u.max() - u.min() + 1)))
+    dv = int(np.ceil(margin * (v.max() - v.min() + 1)))
+    u0, u1 = max(u.min() - du, 0), min(u.max() + du + 1, width)
+    v0, v1 = max(v.min() - dv, 0), min(v.max() + dv + 1, height)
+    box_width, box_height = int(u1 - u0), int(v1 - v0)
+    scale = long_side / max(box_width, box_height)
+    return ImageCrop(
+        int(u0),
+        int(v0),
+        box_width,
+        box_height,
+        max(int(round(box_width * scale)), 1),
+        max(int(round(box_height * scale)), 1),
+    )

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from ram_drake.evaluation.collect import collect_demonstrations
+from ram_drake.evaluation.collect import collect_demonstrations, object_centric
 from ram_drake.evaluation.episode import run_task_episode
 from ram_drake.memory.sources.robot import extract_robot_record, load_robot_episode
 from ram_drake.memory.store import MemoryStore
@@ -40,8 +40,11 @@ def test_an_expert_episode_becomes_a_robot_record(collected):
 def test_the_saved_episode_extracts_to_the_same_record(collected):
     store, outcomes, _ = collected
     episode = load_robot_episode(outcomes[0].episode_file)
-    again = extract_robot_record(episode, episode_name="again")
-    assert np.allclose(again.waypoints, store.get(outcomes[0].record_id).waypoints)
+    again = object_centric(extract_robot_record(episode, episode_name="again"))
+    record = store.get(outcomes[0].record_id)
+    assert np.allclose(again.waypoints, record.waypoints)
+    assert record.image_size == (again.image.shape[1], again.image.shape[0])
+    assert max(record.image_size) == 384  # the object-centric crop RAM perceives in
 
 
 def test_ram_perception_drives_an_episode_on_an_evaluation_object(collected):

@@ -14,17 +14,20 @@ first frame). Only episodes the expert completed become records.
 from __future__ import annotations
 
 from collections.abc import Callable, Iterable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
 
 from ram_drake import panda
 from ram_drake.evaluation.episode import TaskEpisodeRun, find_task, instance_labels, run_task_episode
-from ram_drake.memory.sources.extraction import SourceDataError
+from ram_drake.geometry import object_crop
+from ram_drake.memory.record import CameraInfo
+from ram_drake.memory.sources.extraction import ExtractedRecord, SourceDataError, waypoints_until_image_exit
 from ram_drake.memory.sources.robot import RobotEpisode, extract_robot_record, save_robot_episode
 from ram_drake.memory.store import MemoryStore
 from ram_drake.station.scenario import Scenario, camera_intrinsics, camera_pose_in_world
+from ram_drake.systems.perception import OBJECT_CROP_MARGIN, OBJECT_CROP_SIZE
 
 ROBOT_INSTANCES = ("panda", "hand")
 
@@ -95,6 +98,28 @@ class EpisodeRecorder:
         )
 
 
+def object_centric(record: ExtractedRecord) -> ExtractedRecord:
+    """The record cut to the object-centric view RAM perceives in (systems.perception's crop):
+    image, mask, waypoints and camera intrinsics in the crop's pixels; the trajectory ends where it
+    leaves the crop."""
+    crop = object_crop(record.mask, OBJECT_CROP_MARGIN, OBJECT_CROP_SIZE)
+    waypoints = waypoints_until_image_exit(crop.to_crop(record.waypoints), crop.width, crop.height)
+    if len(waypoints) < 2:
+        raise SourceDataError("the post-contact trajectory leaves the object-centric crop at once")
+    camera = record.camera
+    if camera is not None:
+        camera = CameraInfo(crop.intrinsics(camera.intrinsics), camera.X_WC)
+    provenance = dict(record.provenance, crop={"u0": crop.u0, "v0": crop.v0, "scale": list(crop.scale)})
+    return replace(
+        record,
+        image=crop.apply(record.image),
+        mask=crop.apply(record.mask, nearest=True),
+        waypoints=waypoints,
+        camera=camera,
+        provenance=provenance,
+    )
+
+
 @dataclass
 class CollectionOutcome:
     task: str
@@ -148,7 +173,7 @@ def collect_demonstrations(
                         path.parent.mkdir(parents=True, exist_ok=True)
                         save_robot_episode(path, episode)
                         outcome.episode_file = str(path)
-                    record = extract_robot_record(episode, episode_name=name)
+                    record = object_centric(extract_robot_record(episode, episode_name=name))
                     record.provenance.update(
                         {"collected_by": "ram-drake collect", "split": split, "seed": seed}
                     )

@@ -15,11 +15,16 @@ from pydrake.systems.framework import Context, LeafSystem, ValueProducer
 from pydrake.systems.sensors import ImageDepth32F, ImageLabel16I, ImageRgba8U
 
 from ram_drake.control.grasp_planner import WorldAffordance
-from ram_drake.geometry import CameraIntrinsics, transform_points
-from ram_drake.perception.pipeline import PerceptionResult, RamPerception
+from ram_drake.geometry import CameraIntrinsics, object_crop, transform_points
+from ram_drake.perception.pipeline import RamPerception
 
 # image (H, W, 3) uint8 and label image (H, W) int -> object mask (H, W) bool
 Segmenter = Callable[[np.ndarray, np.ndarray], np.ndarray]
+
+# The object-centric view: the mask's box grown by half its size on every side (room for the hand's
+# path), resized to 384 pixels on its longer side. ram-drake collect crops its records the same way.
+OBJECT_CROP_MARGIN = 0.5
+OBJECT_CROP_SIZE = 384
 
 
 class LabelSegmenter:
@@ -53,7 +58,8 @@ class RamPerceptionSystem(LeafSystem):
         - perception_result
 
     intrinsics and X_WC come from the scenario. perception_result carries the retrieval ranking,
-    the 2D and 3D affordances and per-stage timings for inspection.
+    the 2D affordance (in the object-centric crop's pixels), the 3D affordance (camera frame) and
+    per-stage timings for inspection.
     """
 
     def __init__(
@@ -86,7 +92,7 @@ class RamPerceptionSystem(LeafSystem):
         self.DeclareAbstractOutputPort(
             "perception_result",
             lambda: AbstractValue.Make(object()),
-            lambda context, value: value.set_value(self._result.Eval(context)),
+            lambda context, value: value.set_value(self._result.Eval(context)[1]),
             {self._result.ticket()},
         )
         self.DeclareAbstractOutputPort(
@@ -101,19 +107,33 @@ class RamPerceptionSystem(LeafSystem):
         depth = np.asarray(self._depth.Eval(context).data, dtype=np.float32)[:, :, 0].copy()
         label = np.asarray(self._label.Eval(context).data)[:, :, 0]
         mask = self._segmenter(rgb, label)
-        value.set_value(self._perception(rgb, depth, self._intrinsics, self._instruction, mask))
+        # RAM compares object-centric images: perceive in a crop around the object, scaled to a
+        # fixed size (the crop's camera keeps the frame C, so 3D results need no conversion).
+        crop = object_crop(mask, OBJECT_CROP_MARGIN, OBJECT_CROP_SIZE)
+        result = self._perception(
+            crop.apply(rgb),
+            crop.apply(depth, nearest=True),
+            crop.intrinsics(self._intrinsics),
+            self._instruction,
+            crop.apply(mask, nearest=True),
+        )
+        value.set_value((crop, result))
 
     def _CalcAffordance(self, context: Context, value: AbstractValue) -> None:
-        result: PerceptionResult = self._result.Eval(context)
+        crop, result = self._result.Eval(context)
         lifted = result.affordance_3d
         p_WC = transform_points(self._X_WC, lifted.contact_C)
         direction_W = self._X_WC[:3, :3] @ lifted.direction_C
         info = {
             "retrieved_record": result.retrieval.best.record_id,
-            "contact_2d": result.affordance_2d.contact_uv.tolist(),
-            "direction_2d": result.affordance_2d.direction_uv.tolist(),
+            "contact_2d": crop.from_crop(result.affordance_2d.contact_uv).tolist(),
+            "direction_2d": _unit(result.affordance_2d.direction_uv / np.array(crop.scale)).tolist(),
             "contact_3d_camera": lifted.contact_C.tolist(),
             "direction_3d_camera": lifted.direction_C.tolist(),
             "stage_ms": dict(result.stage_ms),
         }
         value.set_value(WorldAffordance(p_WC, direction_W, info))
+
+
+def _unit(vector: np.ndarray) -> np.ndarray:
+    return vector / np.linalg.norm(vector)
