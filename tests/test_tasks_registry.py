@@ -115,3 +115,26 @@ def test_unknown_categories_and_splits_are_errors():
         sample_parameters("toaster", 0)
     with pytest.raises(TaskError, match="evaluation"):
         get_task("open the drawer").instances("training")
+
+
+@pytest.mark.parametrize(
+    ("instruction", "expected"),
+    [
+        ("close the fridge", ["open the refrigerator"]),
+        ("close the dishwasher", ["open the dishwasher"]),
+        ("shut the trash can", ["open the trashcan"]),
+        ("open the mug", ["pickup the mug"]),
+    ],
+)
+def test_an_instruction_whose_verb_no_task_of_its_object_does_is_an_error(instruction, expected):
+    # Once any task of the object named sufficed: the robot then did the opposite of what was asked.
+    with pytest.raises(TaskError, match="tasks for the object") as error:
+        resolve_task(instruction)
+    for name in expected:
+        assert name in str(error.value)
+
+
+def test_the_verb_picks_among_an_objects_tasks():
+    assert resolve_task("close the drawer to tidy up").name == "close the drawer"
+    assert resolve_task("open the cabinet door").name == "open the cabinet"
+    assert resolve_task("lift the bin lid").name == "open the trashcan"  # no verb word: the object decides

@@ -258,12 +258,14 @@ _VOCABULARY = {task.category for task in _TASK_LIST} | set(OBJECT_WORDS)
 
 
 def resolve_task(instruction: str, tasks: Mapping[str, Task] | None = None) -> Task:
-    """The task an instruction asks for: an exact name, else the task whose object the instruction
-    names (synonyms such as "fridge" count), its verb breaking ties, then word overlap with the
-    task's name and paraphrases (so "lift the bin lid" opens the trashcan, "lift the bowl" picks it up).
+    """The task an instruction asks for: an exact name, else a task whose object the instruction
+    names (synonyms such as "fridge" count) and, if it has a verb word ("open", "shut", "grab", ...),
+    whose kind that verb is; ties go to word overlap with the task's name and paraphrases (so "lift
+    the bin lid", with no verb word, opens the trashcan and "lift the bowl" picks it up).
 
     A light fallback for the perception side's neural task retrieval; TaskError if no task's
-    object is named.
+    object is named, or if none of the named object's tasks does what the verb asks ("close the
+    fridge", "open the mug").
     """
     tasks = TASKS if tasks is None else tasks
     if instruction in tasks:
@@ -271,15 +273,20 @@ def resolve_task(instruction: str, tasks: Mapping[str, Task] | None = None) -> T
     words = _words(instruction)
     objects = {OBJECT_WORDS.get(w, w) for w in words}
     verbs = {VERB_WORDS[w] for w in words if w in VERB_WORDS}
-    best, best_score = None, 0.0
-    for task in tasks.values():
-        if task.category not in objects:
+    named = [task for task in tasks.values() if task.category in objects]
+    if verbs and named and not any(task.kind in verbs for task in named):
+        raise TaskError(
+            f"no task matches {instruction!r}: it asks to {' or '.join(sorted(verbs))}, but the tasks "
+            f"for the object(s) it names are {sorted(task.name for task in named)}"
+        )
+    best, best_score = None, -1.0
+    for task in named:
+        if verbs and task.kind not in verbs:
             continue
         texts = [set(_words(text)) for text in (task.name, *task.paraphrases)]
         overlap = max(len(t & set(words)) / len(t | set(words)) for t in texts)
-        score = 2.0 + (1.0 if task.kind in verbs else 0.0) + overlap
-        if score > best_score:
-            best, best_score = task, score
+        if overlap > best_score:
+            best, best_score = task, overlap
     if best is None:
         raise TaskError(
             f"no task matches {instruction!r}: it names none of the objects "
