@@ -13,7 +13,15 @@ from pydrake.trajectories import PiecewisePolynomial
 from ram_drake import panda
 from ram_drake.station.hand_sim_driver import HandSimDriverSystem
 from ram_drake.station.models import make_parser
-from ram_drake.tasks.objects.library import CATEGORIES, PICKABLE, generate_object, sample_parameters
+from ram_drake.tasks.objects.library import (
+    CATEGORIES,
+    PICKABLE,
+    generate_object,
+    pickable_generators,
+    sample_parameters,
+)
+from ram_drake.tasks.objects.sdf_model import Box, Cylinder
+from ram_drake.tasks.registry import EVALUATION_INSTANCES, MEMORY_INSTANCES
 
 PLANT_CONFIG = dict(
     time_step=0.005, discrete_contact_approximation="sap", sap_near_rigid_threshold=0.1, contact_model="point"
@@ -102,7 +110,7 @@ def lift_with_flying_hand(category, seed, tmp_path, yaw=0.4, lift=0.2, force=20.
 
 
 @pytest.mark.parametrize("category", PICKABLE)
-@pytest.mark.parametrize("seed", [0, 1, 1004])
+@pytest.mark.parametrize("seed", [0, 1, 8, 1004])
 def test_pickable_object_rests_on_the_table_for_one_second(category, seed, tmp_path):
     description = generate_object(category, sample_parameters(category, seed), tmp_path)
     assert not description.fixed and description.joint is None
@@ -148,3 +156,25 @@ def test_every_grip_fits_the_panda_hand_along_its_closing_axis(category, tmp_pat
         assert np.linalg.norm(axis) == pytest.approx(1.0)
         assert abs(axis @ np.array(handle.size)) < 0.06  # the hand opens 0.08 m; leave room to close
         assert max(handle.size) > 0.015  # and there is something to hold
+
+
+def _lowest_z(part, link_z: float) -> float:
+    """The lowest point (m) of a part in the body frame, from its shape and pose alone."""
+    R = RotationMatrix(RollPitchYaw(*part.rpy)).matrix()
+    z = link_z + part.xyz[2]
+    if isinstance(part.shape, Box):
+        return z - sum(abs(R[2, i]) * part.shape.size[i] / 2 for i in range(3))
+    if isinstance(part.shape, Cylinder):
+        cos = abs(R[2, 2])
+        return z - cos * part.shape.length / 2 - part.shape.radius * np.sqrt(max(0.0, 1 - cos**2))
+    return z - part.shape.radius
+
+
+@pytest.mark.parametrize("category", PICKABLE)
+def test_no_part_of_any_pickable_instance_is_below_its_bottom(category):
+    # Memory pot 8's lower handle stubs once reached 1.3 mm below the bottom: it rested on its handles.
+    for seed in MEMORY_INSTANCES + EVALUATION_INSTANCES:
+        link, _ = pickable_generators[category](sample_parameters(category, seed))
+        for part in link.parts:
+            low = _lowest_z(part, link.xyz[2])
+            assert low >= -1e-9, f"{category} {seed}: {part.name} reaches {low * 1e3:.2f} mm below the table"

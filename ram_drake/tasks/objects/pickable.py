@@ -164,7 +164,7 @@ def pot(p: dict[str, Any]) -> tuple[Link, PartSpec]:
             R,
             p["handle_reach"],
             p["handle_width"],
-            z_top - p["handle_height"],
+            max(BOTTOM + 0.01, z_top - p["handle_height"]),  # the lower stub (0.01 m thick) clears the table
             z_top,
             angle,
             density,
