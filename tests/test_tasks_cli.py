@@ -108,7 +108,8 @@ def test_tasks_list_runs_as_a_subprocess(tmp_path):
     assert "pickup the bottle" in result.stdout and "held 1 s" in result.stdout
 
 
-def test_tasks_show_resolves_an_instruction(capsys, tmp_path):
+def test_tasks_show_resolves_an_instruction(capsys, tmp_path, monkeypatch):
+    monkeypatch.setenv("RAM_DRAKE_TASKS", str(tmp_path / "no-user-tasks"))  # not the developer's own
     args = [
         "tasks",
         "show",
@@ -125,7 +126,8 @@ def test_tasks_show_resolves_an_instruction(capsys, tmp_path):
     assert drawer["joint"]["type"] == "prismatic" and Path(drawer["file"].removeprefix("file://")).is_file()
 
 
-def test_tasks_show_of_an_unknown_instruction_exits_2(capsys):
+def test_tasks_show_of_an_unknown_instruction_exits_2(capsys, tmp_path, monkeypatch):
+    monkeypatch.setenv("RAM_DRAKE_TASKS", str(tmp_path / "no-user-tasks"))
     assert main(["tasks", "show", "water the plants"]) == 2
     assert "names none of the objects" in capsys.readouterr().err
 
@@ -223,6 +225,24 @@ def test_bad_user_specs_name_what_is_wrong(changes, message, tmp_path):
     spec = toolbox_spec(tmp_path, **changes)
     with pytest.raises(TaskSpecError, match=message):
         add_user_task(spec, tmp_path / "tasks")
+
+
+def test_a_bad_spec_in_the_task_directory_is_skipped_with_a_warning(capsys, tmp_path, monkeypatch):
+    # Once the first bad file raised, so a stale bad.yaml broke every `tasks list` and `tasks show`.
+    assets = tmp_path / "assets"
+    assets.mkdir()
+    task_dir = tmp_path / "tasks"
+    add_user_task(toolbox_spec(assets), task_dir)
+    (task_dir / "bad.yaml").write_text(yaml.safe_dump({"name": "wiggle the toolbox", "kind": "wiggle"}))
+    (task_dir / "broken.yaml").write_text("name: [unclosed\n")
+    assert main(["tasks", "list", "--json", "--task-dir", str(task_dir)]) == 0
+    captured = capsys.readouterr()
+    rows = json.loads(captured.out)
+    assert len(rows) == 14 and rows[0]["name"] == "open the toolbox"
+    assert "bad.yaml" in captured.err and "broken.yaml" in captured.err and "skipping" in captured.err
+    monkeypatch.setenv("RAM_DRAKE_TASKS", str(task_dir))
+    assert main(["tasks", "show", "open the drawer", "--cache-dir", str(tmp_path / "cache")]) == 0
+    assert json.loads(capsys.readouterr().out)["task"] == "open the drawer"
 
 
 def test_a_spec_with_unknown_fields_is_rejected(tmp_path):

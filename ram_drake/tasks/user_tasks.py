@@ -35,6 +35,7 @@ from __future__ import annotations
 import dataclasses as dc
 import os
 import re
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -230,7 +231,11 @@ def add_user_task(spec_path: str | Path, task_dir: str | Path | None = None) -> 
 
 
 def load_user_tasks(task_dir: str | Path | None = None) -> dict[str, Task]:
-    """Every task spec (*.yaml) in task_dir (default: the user task directory, if it exists)."""
+    """Every valid task spec (*.yaml) in task_dir (default: the user task directory, if it exists).
+
+    An invalid spec is skipped with a warning on stderr naming the file and what is wrong, so one
+    stale file does not hide the other tasks (the built-in ones included).
+    """
     directory = Path(task_dir) if task_dir is not None else default_task_dir()
     if not directory.is_dir():
         if task_dir is not None:
@@ -238,7 +243,11 @@ def load_user_tasks(task_dir: str | Path | None = None) -> dict[str, Task]:
         return {}
     tasks = {}
     for path in sorted(directory.glob("*.yaml")):
-        task = load_task_spec(path)
+        try:
+            task = load_task_spec(path)
+        except TaskSpecError as error:
+            print(f"ram-drake: warning: skipping the user task spec {path}: {error}", file=sys.stderr)
+            continue
         tasks[task.name] = task
     return tasks
 
