@@ -99,14 +99,19 @@ def test_applied_force_opens_and_closes_the_joint_through_its_range(category, se
     assert spec.lower - LIMIT_TOLERANCE <= q_closed <= spec.lower + 0.05 * spec.range
 
 
-def test_generated_joint_matches_its_description(tmp_path):
-    description = generate_object("cabinet", sample_parameters("cabinet", 2), tmp_path)
-    _, plant, context, joint = object_plant(description, RigidTransform())
-    assert joint.type_name() == "revolute"
-    assert joint.position_lower_limits()[0] == pytest.approx(description.joint.lower)
-    assert joint.position_upper_limits()[0] == pytest.approx(description.joint.upper)
-    assert joint.default_damping() == pytest.approx(description.joint.damping)
-    assert np.abs(joint.revolute_axis()) == pytest.approx(np.abs(description.joint.axis_O))
+@pytest.mark.parametrize("category", ARTICULATED)
+def test_generated_joint_matches_its_description(category, tmp_path):
+    description = generate_object(category, sample_parameters(category, 2), tmp_path)
+    _, plant, context, joint = object_plant(description, RigidTransform())  # frame O = world
+    assert joint.type_name() == description.joint.type
+    # the SDF carries 6 decimals
+    assert joint.position_lower_limits()[0] == pytest.approx(description.joint.lower, abs=1e-6)
+    assert joint.position_upper_limits()[0] == pytest.approx(description.joint.upper, abs=1e-6)
+    assert joint.default_damping() == pytest.approx(description.joint.damping, abs=1e-6)
+    # signed, in O: positive motion opens (comparing absolute values would hide a flipped axis)
+    axis_F = joint.revolute_axis() if joint.type_name() == "revolute" else joint.translation_axis()
+    axis_W = joint.frame_on_parent().CalcPoseInWorld(context).rotation() @ axis_F
+    assert axis_W == pytest.approx(np.array(description.joint.axis_O), abs=1e-9)
     handle_body = plant.GetBodyByName(description.handle.body)
     assert handle_body is joint.child_body()
 

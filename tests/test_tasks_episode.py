@@ -15,7 +15,7 @@ from pydrake.systems.framework import DiagramBuilder
 from ram_drake import panda
 from ram_drake.station.models import make_parser
 from ram_drake.station.scenario import JointFriction, load_scenario
-from ram_drake.station.station import MakeStation
+from ram_drake.station.station import ARM_INSTANCE, HAND_INSTANCE, MakeStation
 from ram_drake.tasks.objects.library import PICKABLE
 from ram_drake.tasks.registry import TASKS, TaskError, get_task
 
@@ -207,8 +207,11 @@ def test_episode_objects_load_into_the_station_clear_of_the_robot(name, cache_di
         start = monitor.dof_value
         Simulator(station, context).AdvanceTo(0.5)
         contacts = plant.get_contact_results_output_port().Eval(plant_context)
-        robot = {plant.GetBodyByName(n).index() for n in ("panda_link7", "panda_hand", "panda_leftfinger")}
-        robot |= {plant.GetBodyByName(f"panda_link{i}").index() for i in range(7)}
+        robot = {  # every body of the arm and the hand, both fingers included
+            index
+            for instance in (ARM_INSTANCE, HAND_INSTANCE)
+            for index in plant.GetBodyIndices(plant.GetModelInstanceByName(instance))
+        }
         touching = [
             (plant.get_body(info.bodyA_index()).name(), plant.get_body(info.bodyB_index()).name())
             for info in (
