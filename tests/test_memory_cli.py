@@ -3,6 +3,7 @@
 import json
 
 import numpy as np
+import pytest
 from PIL import Image
 
 from ram_drake.cli import main
@@ -165,3 +166,22 @@ def test_add_custom_on_a_real_photo_with_a_binary_mask(tmp_path, real_rgbd_dir, 
                  "--object", "o", "--start", "100,400", "--end", "600,300", "--mask",
                  str(scene / "workspace_mask.png")]) == 2  # fmt: skip
     assert "not on the object mask" in capsys.readouterr().err
+
+
+def test_inspect_limit_must_be_positive(tmp_path, capsys):
+    for limit in ("0", "-5", "many"):
+        with pytest.raises(SystemExit) as exit:
+            main(
+                ["memory", "inspect", str(tmp_path), "--sheet", str(tmp_path / "sheet.png"), "--limit", limit]
+            )
+        assert exit.value.code == 2
+        assert f"expected a positive integer, got '{limit}'" in capsys.readouterr().err
+    assert not (tmp_path / "sheet.png").exists()
+
+
+def test_add_robot_with_a_npy_file_skips_it_with_a_reason(tmp_path, capsys):
+    with open(tmp_path / "episode.npy", "wb") as file:
+        np.save(file, np.zeros(3))
+    assert main(["memory", "add-robot", str(tmp_path / "memory"), str(tmp_path / "episode.npy")]) == 1
+    out = capsys.readouterr().out
+    assert "[1/1] episode: skipped: " in out and "is not a readable episode .npz" in out

@@ -9,7 +9,7 @@ from ram_drake.geometry import CameraIntrinsics, invert_pose, project_points, tr
 from ram_drake.memory.object_names import object_name_from_task
 from ram_drake.memory.record import RecordError
 from ram_drake.memory.sources.custom import extract_custom_record, interpolate_waypoints
-from ram_drake.memory.sources.extraction import SourceDataError, ingest_files
+from ram_drake.memory.sources.extraction import ExtractedRecord, SourceDataError, ingest_files
 from ram_drake.memory.sources.hoi import (
     HoiSequence,
     extract_hoi_record,
@@ -239,6 +239,38 @@ def test_malformed_robot_episode_files_are_rejected(tmp_path):
         load_robot_episode(tmp_path / "garbage.npz")
 
 
+@pytest.mark.parametrize("load", [load_robot_episode, load_hoi_sequence])
+def test_a_npy_file_given_as_an_episode_or_sequence_is_a_source_data_error(tmp_path, load):
+    with open(tmp_path / "episode.npy", "wb") as file:
+        np.save(file, np.zeros((2, 3)))
+    with pytest.raises(SourceDataError, match=r"episode.npy is not a readable .* \.npz .*single \.npy array"):
+        load(tmp_path / "episode.npy")
+
+
+def test_robot_and_hoi_reject_a_non_finite_K_alike():
+    K = INTRINSICS.K.copy()
+    K[0, 2] = np.inf
+    with pytest.raises(SourceDataError, match="K is not a valid intrinsic matrix: K contains NaN or inf"):
+        extract_robot_record(make_episode(K=K))
+    with pytest.raises(SourceDataError, match="K is not a valid intrinsic matrix: K contains NaN or inf"):
+        extract_hoi_record(make_sequence(K=K))
+
+
+def test_extracted_waypoints_are_a_read_only_copy():
+    waypoints = np.array([[40.0, 30.0], [45.0, 30.0]])
+    extracted = ExtractedRecord(
+        task="open the drawer",
+        object_name="drawer",
+        source="custom",
+        waypoints=waypoints,
+        image=np.zeros((HEIGHT, WIDTH, 3), np.uint8),
+        mask=object_mask(),
+    )
+    waypoints[0] = [0.0, 0.0]
+    np.testing.assert_array_equal(extracted.waypoints[0], [40.0, 30.0])
+    assert not extracted.waypoints.flags.writeable
+
+
 def test_ingest_adds_good_episodes_and_reports_bad_ones(tmp_path):
     save_robot_episode(tmp_path / "good.npz", make_episode())
     save_robot_episode(tmp_path / "bad.npz", make_episode(gripper=np.zeros(24)))
@@ -367,6 +399,7 @@ def test_custom_with_a_mask_keeps_it():
         ((10, 10), (10, 10), None, "same pixel"),
         ((10, 10), (40, 30), "object", r"start pixel \(10, 10\) is not on the object mask"),
         ((35, 25), (40, 30), np.ones((4, 4), bool), "mask is 4x4 but the image is 64x48"),
+        ((35, 25), (40, 30), np.ones(64, bool), r"mask is of shape \(64,\) but the image is 64x48"),
     ],
 )
 def test_bad_custom_annotations_are_rejected(start, end, mask, reason):

@@ -174,6 +174,21 @@ def edit_first_row(root: Path, edit) -> None:
             ),
             "line 1: field 'camera.intrinsics' describes another image size",
         ),
+        (
+            lambda row: row.update(
+                camera={"intrinsics": {"width": 12.7, "height": 9, "fx": 1, "fy": 1, "cx": 0, "cy": 0}}
+            ),
+            "line 1: field 'camera.intrinsics.width' must be an integer",
+        ),
+        (
+            lambda row: row.update(
+                camera={
+                    "intrinsics": {"width": 12, "height": 9, "fx": 1, "fy": 1, "cx": float("nan"), "cy": 0}
+                }
+            ),
+            "line 1: field 'camera.intrinsics': intrinsics must be finite",
+        ),
+        (lambda row: row.update(object_name=" "), "line 1: .*object name is empty"),
     ],
 )
 def test_schema_errors_name_the_line_and_field(tmp_path, edit, message):
@@ -227,6 +242,7 @@ def test_missing_images_are_reported(tmp_path):
         ({"waypoints": np.array([[1.0, np.nan], [1.0, 1.0]])}, "NaN"),
         ({"source": "internet"}, "source must be one of"),
         ({"task": "  "}, "task text is empty"),
+        ({"object_name": ""}, "object name is empty"),
         ({"provenance": {"frame": np.int64(3)}}, "JSON-serialisable"),
         (
             {"camera": CameraInfo(CameraIntrinsics(640, 480, 1, 1, 0, 0))},
@@ -240,6 +256,45 @@ def test_append_validates_before_writing(tmp_path, change, message):
         store.append(**(small_record_inputs() | change))
     assert len(MemoryStore.open(tmp_path)) == 0
     assert list((tmp_path / "images").iterdir()) == []
+
+
+def test_a_row_that_cannot_be_serialised_writes_no_file(tmp_path, monkeypatch):
+    store = MemoryStore.open(tmp_path, create=True)
+
+    def unserialisable_row(record):
+        return {"id": record.record_id, "fx": float("inf")}  # json.dumps(allow_nan=False) refuses it
+
+    monkeypatch.setattr(store_module, "_record_to_row", unserialisable_row)
+    with pytest.raises(MemoryStoreError, match="cannot append: Out of range float"):
+        store.append(**small_record_inputs())
+    assert list((tmp_path / "images").iterdir()) == [] and list((tmp_path / "masks").iterdir()) == []
+    assert (tmp_path / "records.jsonl").read_bytes() == b""
+
+
+def test_records_do_not_share_the_callers_arrays(tmp_path):
+    store = MemoryStore.open(tmp_path, create=True)
+    inputs = small_record_inputs()
+    X_WC = np.eye(4)
+    record = store.append(
+        **inputs, camera=CameraInfo(CameraIntrinsics(12, 9, 10.0, 10.0, 5.5, 4.0), X_WC=X_WC)
+    )
+    inputs["waypoints"][0] = [0.0, 0.0]
+    X_WC[0, 3] = 5.0
+    np.testing.assert_array_equal(store.get(record.record_id).contact, [4.25, 3.5])
+    assert store.get(record.record_id).camera.X_WC[0, 3] == 0.0
+    assert not record.waypoints.flags.writeable and not record.camera.X_WC.flags.writeable
+    with pytest.raises(ValueError, match="read-only"):
+        record.waypoints[0, 0] = 1.0
+
+
+def test_a_feature_cache_holding_a_single_npy_array_is_a_memory_store_error(tmp_path):
+    store = MemoryStore.open(tmp_path, create=True)
+    record = store.append(**small_record_inputs())
+    store.write_features("default", record.record_id, {"pixels": np.ones((2, 3))})
+    with open(tmp_path / "features" / "default" / f"{record.record_id}.npz", "wb") as file:
+        np.save(file, np.ones((2, 3)))  # .npy content under the .npz name
+    with pytest.raises(MemoryStoreError, match="not a readable .npz .*single .npy array"):
+        store.read_features("default", record.record_id)
 
 
 def test_fault_between_file_writes_keeps_earlier_records(tmp_path, monkeypatch):
@@ -309,6 +364,9 @@ def test_sigkill_mid_append_leaves_every_acknowledged_record_loadable(tmp_path):
         for record in store.records():
             assert store.load_image(record).shape == (16, 16, 3)
             assert store.load_mask(record).sum() == 64
+        # A kill after a line is written but before its id is printed leaves a stored record that was
+        # never acknowledged; the next writer appends after it, so carry it over as acknowledged.
+        acknowledged = ids
 
 
 def test_concurrent_writers_are_serialised_by_the_lock(tmp_path):

@@ -32,7 +32,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     inspect.add_argument("store", type=Path, metavar="DIR")
     inspect.add_argument("--json", action="store_true", help="print the summary as JSON")
     inspect.add_argument("--sheet", type=Path, metavar="OUT.png", help="write a contact sheet of the records")
-    inspect.add_argument("--limit", type=int, default=48, help="records on the contact sheet (default 48)")
+    inspect.add_argument(
+        "--limit", type=positive_int, default=48, help="records on the contact sheet (default 48)"
+    )
     inspect.set_defaults(handler=inspect_store)
 
     custom = commands.add_parser("add-custom", help="add a two-click annotation of an image")
@@ -69,6 +71,17 @@ def pixel(text: str) -> tuple[float, float]:
     except ValueError:
         raise argparse.ArgumentTypeError(f"expected a pixel as U,V (e.g. 120,88), got {text!r}") from None
     return u, v
+
+
+def positive_int(text: str) -> int:
+    """Parse a count that must be at least 1."""
+    try:
+        value = int(text)
+    except ValueError:
+        value = 0
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}")
+    return value
 
 
 def store_summary(store: MemoryStore) -> dict[str, Any]:

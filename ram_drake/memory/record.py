@@ -17,12 +17,27 @@ class RecordError(ValueError):
     """A record (or the raw data it is built from) is malformed; the message says which field."""
 
 
+def read_only_copy(array: Any) -> np.ndarray:
+    """A float copy of `array` that cannot be written to: records never share the caller's arrays."""
+    copy = np.array(array, dtype=float)
+    copy.flags.writeable = False
+    return copy
+
+
 @dataclass(frozen=True)
 class CameraInfo:
     """What is known of the camera that took a record's image."""
 
     intrinsics: CameraIntrinsics
     X_WC: np.ndarray | None = None  # 4x4 pose of the camera in the world, when known
+
+    def __post_init__(self) -> None:
+        if self.X_WC is not None:
+            try:
+                X_WC = read_only_copy(self.X_WC)
+            except (TypeError, ValueError):
+                raise RecordError(f"camera X_WC must be a 4x4 matrix of numbers, got {self.X_WC!r}") from None
+            object.__setattr__(self, "X_WC", X_WC)
 
 
 @dataclass(frozen=True)
@@ -45,7 +60,12 @@ class AffordanceRecord:
     provenance: dict[str, Any] = field(default_factory=dict)  # dataset, episode, frame, tool, ...
 
     def __post_init__(self) -> None:
-        waypoints = np.asarray(self.waypoints, dtype=float)
+        try:
+            waypoints = read_only_copy(self.waypoints)
+        except (TypeError, ValueError):
+            raise RecordError(
+                f"record {self.record_id!r}: waypoints must be (K >= 2, 2) numbers, got {self.waypoints!r}"
+            ) from None
         if waypoints.ndim != 2 or waypoints.shape[1] != 2 or waypoints.shape[0] < 2:
             raise RecordError(
                 f"record {self.record_id!r}: waypoints must be (K >= 2, 2) pixels, got {waypoints.shape}"
@@ -63,6 +83,8 @@ class AffordanceRecord:
             raise RecordError(f"record {self.record_id!r}: source must be one of {SOURCES}")
         if not self.task.strip():
             raise RecordError(f"record {self.record_id!r}: task text is empty")
+        if not self.object_name.strip():
+            raise RecordError(f"record {self.record_id!r}: object name is empty")
         object.__setattr__(self, "waypoints", waypoints)
 
     @property

@@ -95,7 +95,7 @@ class MemoryStore:
     """An affordance memory directory (see the module docstring for its layout and guarantees).
 
     Open with `MemoryStore.open(path)`; `records()` are held in memory in append order and refreshed
-    by `reload()` and by every `append()`.
+    by every `append()` (open the store again to see what other processes appended).
     """
 
     def __init__(self, root: Path, records: list[AffordanceRecord]) -> None:
@@ -137,10 +137,6 @@ class MemoryStore:
                     f"them, or inspect the store with `ram-drake memory inspect {root}`"
                 )
         return store
-
-    def reload(self) -> None:
-        """Re-read the records table (e.g. after another process appended)."""
-        self._set_records(_read_table(self._root / TABLE_FILE))
 
     # ----------------------------------------------------------------------------------------------
     # Reading records
@@ -251,20 +247,21 @@ class MemoryStore:
                     task=task,
                     object_name=object_name,
                     source=source,
-                    waypoints=np.asarray(waypoints, dtype=float),
+                    waypoints=waypoints,
                     image_path=f"{IMAGES_DIR}/{record_id}.png",
                     mask_path=f"{MASKS_DIR}/{record_id}.png",
                     image_size=(width, height),
                     camera=camera,
                     provenance=provenance,
                 )
-            except RecordError as error:
+                line = json.dumps(_record_to_row(record), allow_nan=False)
+            except (RecordError, TypeError, ValueError) as error:  # ValueError: NaN or inf in the row
                 raise MemoryStoreError(f"cannot append: {error}") from None
             for directory in (IMAGES_DIR, MASKS_DIR):
                 (self._root / directory).mkdir(exist_ok=True)
             _write_png_atomically(self._root / record.image_path, image)
             _write_png_atomically(self._root / record.mask_path, mask.astype(np.uint8) * 255)
-            _append_line(self._root / TABLE_FILE, json.dumps(_record_to_row(record), allow_nan=False))
+            _append_line(self._root / TABLE_FILE, line)
             self._set_records([*records, record])
         return record
 
@@ -441,7 +438,10 @@ def _record_to_row(record: AffordanceRecord) -> dict[str, Any]:
     if record.camera is not None:
         intrinsics = record.camera.intrinsics
         camera = {
-            "intrinsics": {name: getattr(intrinsics, name) for name in _INTRINSICS_FIELDS},
+            "intrinsics": {
+                name: (int if name in ("width", "height") else float)(getattr(intrinsics, name))
+                for name in _INTRINSICS_FIELDS
+            },
             "X_WC": None if record.camera.X_WC is None else np.asarray(record.camera.X_WC).tolist(),
         }
     return {
@@ -519,11 +519,14 @@ def _row_to_camera(camera: Any, where: str) -> CameraInfo | None:
         raise MemoryStoreError(f"{where}: field 'camera' must be null or an object with 'intrinsics'")
     values = camera["intrinsics"]
     for name in _INTRINSICS_FIELDS:
-        if not _is_number(values.get(name)):
+        if name in ("width", "height"):
+            if not _is_int(values.get(name)):
+                raise MemoryStoreError(f"{where}: field 'camera.intrinsics.{name}' must be an integer")
+        elif not _is_number(values.get(name)):
             raise MemoryStoreError(f"{where}: field 'camera.intrinsics.{name}' must be a number")
     try:
         intrinsics = CameraIntrinsics(
-            int(values["width"]), int(values["height"]), *(float(values[n]) for n in ("fx", "fy", "cx", "cy"))
+            values["width"], values["height"], *(float(values[n]) for n in ("fx", "fy", "cx", "cy"))
         )
     except GeometryError as error:
         raise MemoryStoreError(f"{where}: field 'camera.intrinsics': {error}") from None
@@ -640,7 +643,10 @@ def _read_npz(path: Path) -> dict[str, np.ndarray]:
     import zipfile
 
     try:
-        with np.load(path, allow_pickle=False) as arrays:
+        arrays = np.load(path, allow_pickle=False)
+        if not isinstance(arrays, np.lib.npyio.NpzFile):
+            raise ValueError("it holds a single .npy array, not named arrays")
+        with arrays:
             return {name: arrays[name] for name in arrays.files}
     except (zipfile.BadZipFile, ValueError, OSError, EOFError) as error:
         raise MemoryStoreError(

@@ -69,9 +69,8 @@ def extract_custom_record(
     else:
         mask = np.asarray(mask).astype(bool)
         if mask.shape != (height, width):
-            raise SourceDataError(
-                f"mask is {mask.shape[1]}x{mask.shape[0]} but the image is {width}x{height}"
-            )
+            size = f"{mask.shape[1]}x{mask.shape[0]}" if mask.ndim == 2 else f"of shape {mask.shape}"
+            raise SourceDataError(f"mask is {size} but the image is {width}x{height}")
         if not pixel_in_mask(mask, start):
             raise SourceDataError(
                 f"start pixel ({start[0]:g}, {start[1]:g}) is not on the object mask; the contact must lie "

@@ -9,7 +9,8 @@ from typing import Any
 
 import numpy as np
 
-from ram_drake.memory.record import AffordanceRecord, CameraInfo, RecordError
+from ram_drake.geometry import CameraIntrinsics, GeometryError
+from ram_drake.memory.record import AffordanceRecord, CameraInfo, RecordError, read_only_copy
 from ram_drake.memory.store import MemoryStore, MemoryStoreError
 
 
@@ -34,6 +35,12 @@ class ExtractedRecord:
     camera: CameraInfo | None = None
     provenance: dict[str, Any] = field(default_factory=dict)
 
+    def __post_init__(self) -> None:
+        try:
+            object.__setattr__(self, "waypoints", read_only_copy(self.waypoints))
+        except (TypeError, ValueError):
+            raise SourceDataError(f"waypoints must be (K, 2) numbers, got {self.waypoints!r}") from None
+
     def append_to(self, store: MemoryStore) -> AffordanceRecord:
         return store.append(
             task=self.task,
@@ -45,6 +52,17 @@ class ExtractedRecord:
             camera=self.camera,
             provenance=self.provenance,
         )
+
+
+def intrinsics_from_K(K: np.ndarray, width: int, height: int) -> CameraIntrinsics:
+    """The intrinsics of a width x height camera with intrinsic matrix K; SourceDataError if K is bad."""
+    try:
+        K = np.asarray(K, dtype=float)
+        if not np.all(np.isfinite(K)):
+            raise GeometryError("K contains NaN or inf")
+        return CameraIntrinsics.from_matrix(K, width, height)
+    except (GeometryError, TypeError, ValueError) as error:
+        raise SourceDataError(f"K is not a valid intrinsic matrix: {error}") from None
 
 
 def waypoints_until_image_exit(waypoints: np.ndarray, width: int, height: int) -> np.ndarray:

@@ -31,12 +31,12 @@ from pathlib import Path
 
 import numpy as np
 
-from ram_drake.geometry import CameraIntrinsics, GeometryError
 from ram_drake.memory.object_names import object_name_from_task
 from ram_drake.memory.record import CameraInfo
 from ram_drake.memory.sources.extraction import (
     ExtractedRecord,
     SourceDataError,
+    intrinsics_from_K,
     nearest_mask_pixel,
     pixel_in_mask,
     waypoints_until_image_exit,
@@ -91,7 +91,10 @@ def load_hoi_sequence(path: str | os.PathLike) -> HoiSequence:
     if not path.is_file():
         raise FileNotFoundError(f"HOI sequence {path} does not exist")
     try:
-        with np.load(path, allow_pickle=False) as arrays:
+        arrays = np.load(path, allow_pickle=False)
+        if not isinstance(arrays, np.lib.npyio.NpzFile):
+            raise ValueError("it holds a single .npy array, not named arrays")
+        with arrays:
             data = {name: arrays[name] for name in arrays.files}
     except (ValueError, OSError, EOFError) as error:
         raise SourceDataError(f"{path} is not a readable sequence .npz ({error})") from None
@@ -160,12 +163,7 @@ def extract_hoi_record(
     shifted = waypoints_until_image_exit(waypoints + shift, width, height)
     if len(shifted) < 2:
         raise SourceDataError("the shifted hand trajectory leaves the image right after the contact")
-    camera = None
-    if sequence.K is not None:
-        try:
-            camera = CameraInfo(CameraIntrinsics.from_matrix(sequence.K, width, height))
-        except GeometryError as error:
-            raise SourceDataError(f"K is not a valid intrinsic matrix: {error}") from None
+    camera = None if sequence.K is None else CameraInfo(intrinsics_from_K(sequence.K, width, height))
     task = str(sequence.task)
     return ExtractedRecord(
         task=task,

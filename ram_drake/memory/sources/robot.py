@@ -46,10 +46,15 @@ from pathlib import Path
 
 import numpy as np
 
-from ram_drake.geometry import CameraIntrinsics, GeometryError, invert_pose, transform_points
+from ram_drake.geometry import CameraIntrinsics, invert_pose, transform_points
 from ram_drake.memory.object_names import object_name_from_task
 from ram_drake.memory.record import CameraInfo
-from ram_drake.memory.sources.extraction import ExtractedRecord, SourceDataError, waypoints_until_image_exit
+from ram_drake.memory.sources.extraction import (
+    ExtractedRecord,
+    SourceDataError,
+    intrinsics_from_K,
+    waypoints_until_image_exit,
+)
 
 _REQUIRED_KEYS = ("rgb", "K", "X_WC", "p_WE", "gripper", "object_mask", "instruction")
 _OPTIONAL_KEYS = ("task", "object_name", "robot_mask")
@@ -97,13 +102,7 @@ class RobotEpisode:
         return self.rgb.shape[0]
 
     def intrinsics(self) -> CameraIntrinsics:
-        K = np.asarray(self.K, dtype=float)
-        if not np.all(np.isfinite(K)):
-            raise SourceDataError("K contains NaN or inf")
-        try:
-            return CameraIntrinsics.from_matrix(K, self.rgb.shape[2], self.rgb.shape[1])
-        except GeometryError as error:
-            raise SourceDataError(f"K is not a valid intrinsic matrix: {error}") from None
+        return intrinsics_from_K(self.K, self.rgb.shape[2], self.rgb.shape[1])
 
     def X_WC_at(self, step: int) -> np.ndarray:
         X_WC = np.asarray(self.X_WC, dtype=float)
@@ -130,7 +129,10 @@ def load_robot_episode(path: str | os.PathLike) -> RobotEpisode:
     if not path.is_file():
         raise FileNotFoundError(f"robot episode {path} does not exist")
     try:
-        with np.load(path, allow_pickle=False) as arrays:
+        arrays = np.load(path, allow_pickle=False)
+        if not isinstance(arrays, np.lib.npyio.NpzFile):
+            raise ValueError("it holds a single .npy array, not named arrays")
+        with arrays:
             data = {name: arrays[name] for name in arrays.files}
     except (ValueError, OSError, EOFError) as error:
         raise SourceDataError(f"{path} is not a readable episode .npz ({error})") from None

@@ -1,0 +1,44 @@
+"""The shared pinhole-camera floor: intrinsics validation, depth loading and shape errors."""
+
+import numpy as np
+import pytest
+
+from ram_drake.geometry import CameraIntrinsics, GeometryError, depth_to_point_cloud, load_depth_image
+
+
+@pytest.mark.parametrize("name", ["fx", "fy", "cx", "cy"])
+@pytest.mark.parametrize("value", [np.nan, np.inf, -np.inf])
+def test_non_finite_intrinsics_are_rejected(name, value):
+    values = {"fx": 100.0, "fy": 100.0, "cx": 31.5, "cy": 23.5} | {name: value}
+    with pytest.raises(GeometryError, match="intrinsics must be finite"):
+        CameraIntrinsics(64, 48, **values)
+
+
+def test_non_finite_intrinsic_matrix_is_rejected():
+    K = CameraIntrinsics(64, 48, 100.0, 100.0, 31.5, 23.5).K
+    K[1, 2] = np.nan
+    with pytest.raises(GeometryError, match="intrinsics must be finite"):
+        CameraIntrinsics.from_matrix(K, 64, 48)
+
+
+def test_a_file_that_is_not_an_image_is_a_geometry_error(tmp_path):
+    notes = tmp_path / "notes.txt"
+    notes.write_text("not a depth image")
+    with pytest.raises(GeometryError, match="notes.txt is not an image file"):
+        load_depth_image(str(notes))
+
+
+def test_npy_depth_suffix_is_case_insensitive(tmp_path):
+    depth = np.full((4, 5), 0.75, dtype=np.float32)
+    with open(tmp_path / "depth.NPY", "wb") as file:
+        np.save(file, depth)
+    np.testing.assert_array_equal(load_depth_image(str(tmp_path / "depth.NPY")), depth)
+
+
+@pytest.mark.parametrize("shape", [(48,), (2, 48, 64)])
+def test_depth_of_the_wrong_dimension_is_a_geometry_error(shape):
+    intrinsics = CameraIntrinsics(64, 48, 100.0, 100.0, 31.5, 23.5)
+    with pytest.raises(
+        GeometryError, match=r"depth image has shape \(.*\) but the intrinsics describe a 64x48"
+    ):
+        depth_to_point_cloud(intrinsics, np.ones(shape, np.float32))
