@@ -90,6 +90,23 @@ def test_unknown_backend_names_and_options_are_typed_errors():
         parse_backend_options(["model_dir"])
 
 
+def test_sd_dinov2_options_are_checked_against_dift_too_before_any_model_loads():
+    loads = COUNTERS.model_loads
+    # Its **dift_options reach DiftBackend: an unknown key is named up front, with DIFT's options listed.
+    with pytest.raises(PerceptionError, match="has no option colour.*dinov2_model_dir.*ensemble_size"):
+        make_backend("sd_dinov2", colour="red")
+    assert COUNTERS.model_loads == loads  # rejected before the default companion was loaded
+
+
+@pytest.mark.parametrize(
+    ("name", "key"), [("dift", "semantic"), ("sd_dinov2", "semantic"), ("default", "text_encoder")]
+)
+def test_object_options_given_as_values_are_typed_errors(name, key):
+    # `--backend-option semantic=clip` would hand the backend a string where an object is expected.
+    with pytest.raises(PerceptionError, match=f"{key} takes a loaded model object"):
+        make_backend(name, **parse_backend_options([f"{key}=clip"]))
+
+
 def test_backend_options_parse_numbers_booleans_and_paths():
     options = parse_backend_options(["image_size=448", "bfloat16=true", "model_dir=/m/sd", "scale=0.5"])
     assert options == {"image_size": 448, "bfloat16": True, "model_dir": "/m/sd", "scale": 0.5}
@@ -137,9 +154,52 @@ def test_clip_backend_loads_a_checkpoint_and_encodes(tiny_clip, image):
     assert backend.semantic_threshold == 0.1
 
 
-def test_clip_backend_without_weights_says_what_to_download(tmp_path):
+def test_clip_releases_sharing_a_cached_checkpoint_name_get_their_own_settings_key(tiny_clip, monkeypatch):
+    # Every release in the Hugging Face cache has the same checkpoint file name: the tag must count.
+    import ram_drake.perception.features.clip as clip
+
+    monkeypatch.setattr(clip, "cached_open_clip_checkpoint", lambda model_name, pretrained: str(tiny_clip))
+    laion = clip.ClipBackend("ram-test-tiny-clip", "laion2b_s34b_b88k")
+    openai = clip.ClipBackend("ram-test-tiny-clip", "openai")
+    assert laion.settings["pretrained"] == "laion2b_s34b_b88k" and openai.settings["pretrained"] == "openai"
+    assert laion.settings_key != openai.settings_key
+    assert clip.ClipBackend("ram-test-tiny-clip", "openai").settings_key == openai.settings_key
+
+
+def test_local_clip_checkpoints_are_identified_by_path_and_file(tiny_clip, tmp_path):
+    import shutil
+
     from ram_drake.perception.features.clip import ClipBackend
 
+    copy = tmp_path / "other" / tiny_clip.name  # the same file name in another directory
+    copy.parent.mkdir()
+    shutil.copy(tiny_clip, copy)
+    first = ClipBackend("ram-test-tiny-clip", weights_path=str(tiny_clip))
+    assert first.settings["weights"]["path"] == str(tiny_clip.resolve())
+    assert ClipBackend("ram-test-tiny-clip", weights_path=str(copy)).settings_key != first.settings_key
+
+
+def test_default_backend_with_other_weights_gets_its_own_settings_key(default, tmp_path):
+    import shutil
+
+    from ram_drake.perception.features.default import DefaultBackend, default_weights_path
+
+    weights = tmp_path / "lite0.pth"
+    shutil.copy(default_weights_path(), weights)
+    custom = DefaultBackend(weights_path=str(weights), text_encoder=default.text)
+    assert custom.settings_key != default.settings_key
+    assert DefaultBackend(text_encoder=default.text).settings_key == default.settings_key
+
+
+def test_clip_backend_without_weights_says_what_to_download(tmp_path, monkeypatch):
+    import huggingface_hub.constants
+
+    from ram_drake.perception.features.clip import ClipBackend
+
+    # An empty Hugging Face cache, whatever this machine has downloaded.
+    monkeypatch.setenv("HF_HOME", str(tmp_path / "hf"))
+    monkeypatch.setenv("HF_HUB_CACHE", str(tmp_path / "hf" / "hub"))
+    monkeypatch.setattr(huggingface_hub.constants, "HF_HUB_CACHE", str(tmp_path / "hf" / "hub"))
     with pytest.raises(WeightsNotFoundError, match="huggingface-cli download laion/"):
         ClipBackend("ViT-B-16", "laion2b_s34b_b88k")
     with pytest.raises(WeightsNotFoundError, match="does not exist"):
@@ -178,6 +238,24 @@ def test_dinov2_backend_loads_a_local_model_and_encodes(tiny_dinov2, image):
     np.testing.assert_allclose(backend.embed_encoded(encoded, MASK), companion)
     with pytest.raises(WeightsNotFoundError, match="huggingface-cli download facebook/dinov2-base"):
         Dinov2Backend(model_dir=str(tiny_dinov2 / "missing"), semantic=PatchBackend())
+
+
+def test_local_model_directories_get_their_own_settings_key(tiny_dinov2, tmp_path):
+    import shutil
+
+    from ram_drake.perception.features.dinov2 import Dinov2Backend
+
+    first = Dinov2Backend(model_dir=str(tiny_dinov2), semantic=PatchBackend())
+    assert first.settings["model"]["path"] == str(tiny_dinov2.resolve())
+    assert (
+        Dinov2Backend(model_dir=str(tiny_dinov2), semantic=PatchBackend()).settings_key == first.settings_key
+    )
+    other = shutil.copytree(tiny_dinov2, tmp_path / "dinov2-other")  # e.g. another release
+    assert Dinov2Backend(model_dir=str(other), semantic=PatchBackend()).settings_key != first.settings_key
+    config = other / "config.json"  # the same directory with other contents
+    before = Dinov2Backend(model_dir=str(other), semantic=PatchBackend()).settings_key
+    config.write_text(config.read_text() + " ")
+    assert Dinov2Backend(model_dir=str(other), semantic=PatchBackend()).settings_key != before
 
 
 @pytest.fixture(scope="module")
@@ -229,7 +307,9 @@ def tiny_stable_diffusion(tmp_path_factory):
     return root
 
 
-def test_dift_backend_loads_a_diffusers_directory_and_encodes(tiny_stable_diffusion, image):
+def test_dift_backend_loads_a_diffusers_directory_and_encodes(tiny_stable_diffusion, image, tmp_path):
+    import shutil
+
     from ram_drake.perception.features.dift import DiftBackend
 
     loads = COUNTERS.model_loads
@@ -246,9 +326,17 @@ def test_dift_backend_loads_a_diffusers_directory_and_encodes(tiny_stable_diffus
     assert first.dense(MASK, 8).features.shape == (8, 8, 32)
     with pytest.raises(WeightsNotFoundError, match="stable-diffusion-2-1"):
         DiftBackend(model_dir=str(tiny_stable_diffusion / "missing"), semantic=PatchBackend())
+    # Another Stable Diffusion directory (e.g. SD 1.5 beside SD 2.1) never shares this cache namespace.
+    other = shutil.copytree(tiny_stable_diffusion, tmp_path / "sd-other")
+    copy = DiftBackend(model_dir=str(other), image_size=64, ensemble_size=2, semantic=PatchBackend())
+    assert copy.settings_key != backend.settings_key
 
 
-def test_sd_dinov2_concatenates_unit_dift_and_dinov2_features(tiny_stable_diffusion, tiny_dinov2, image):
+def test_sd_dinov2_concatenates_unit_dift_and_dinov2_features(
+    tiny_stable_diffusion, tiny_dinov2, image, tmp_path
+):
+    import shutil
+
     from ram_drake.perception.features.sd_dinov2 import SdDinov2Backend
 
     backend = SdDinov2Backend(
@@ -263,3 +351,13 @@ def test_sd_dinov2_concatenates_unit_dift_and_dinov2_features(tiny_stable_diffus
     assert dense.features.shape == (8, 8, 64)
     np.testing.assert_allclose(np.linalg.norm(dense.features[..., :32], axis=2), 1.0, rtol=1e-4)
     np.testing.assert_allclose(np.linalg.norm(dense.features[..., 32:], axis=2), 1.0, rtol=1e-4)
+    other = shutil.copytree(tiny_dinov2, tmp_path / "dinov2-other")
+    copy = SdDinov2Backend(
+        sd_model_dir=str(tiny_stable_diffusion),
+        dinov2_model_dir=str(other),
+        dinov2_image_size=112,
+        semantic=PatchBackend(),
+        image_size=64,
+        ensemble_size=1,
+    )
+    assert copy.settings_key != backend.settings_key

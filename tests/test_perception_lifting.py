@@ -81,9 +81,15 @@ def affordance_at(contact_uv, direction_uv) -> Affordance2D:
     )
 
 
-def image_direction(p_C, direction_C, length=0.05) -> np.ndarray:
-    uv = project_points(INTRINSICS, np.stack([p_C, p_C + length * direction_C]))
+def image_direction(p_C, direction_C, length=0.05, intrinsics=INTRINSICS) -> np.ndarray:
+    uv = project_points(intrinsics, np.stack([p_C, p_C + length * direction_C]))
     return unit(uv[1] - uv[0])
+
+
+def image_angle_deg(lifted, direction_uv, intrinsics=INTRINSICS) -> float:
+    """Angle between tau2D and the image of tau3D at c3D, projected here (not by lift_affordance)."""
+    projected = image_direction(lifted.contact_C, lifted.direction_C, intrinsics=intrinsics)
+    return float(np.degrees(np.arccos(np.clip(projected @ unit(direction_uv), -1.0, 1.0))))
 
 
 def test_plane_normals_cluster_to_the_plane_normal():
@@ -101,10 +107,11 @@ def test_lifting_a_box_face_returns_its_normal_when_tau2d_points_along_it():
     direction_uv = image_direction(FRONT_CENTRE, front)
     lifted = lift_affordance(affordance_at(contact_uv, direction_uv), depth, INTRINSICS)
     assert np.degrees(np.arccos(lifted.direction_C @ front)) < 5.0
-    assert (
-        len(lifted.candidates_C) == 10
-        and lifted.angles.min() == lifted.angles[np.argmax(lifted.candidates_C @ lifted.direction_C)]
-    )
+    assert len(lifted.candidates_C) == 10
+    # tau3D's own image at c3D runs along tau2D (measured 6.2 deg: c3D is off the face's centre), and the
+    # reported angle of the chosen candidate is that angle.
+    angle = image_angle_deg(lifted, direction_uv)
+    assert angle < 10.0 and abs(np.degrees(lifted.angles.min()) - angle) < 0.5
     # c3D is the back-projected contact, on the front face.
     assert abs((lifted.contact_C - FRONT_CENTRE) @ front) < 0.005
 
@@ -203,4 +210,6 @@ def test_lifting_on_real_frames_handles_holes(real_rgbd_dir):
     lifted = lift_affordance(affordance, depth, intrinsics, config=LiftingConfig(depth_search_radius_px=40))
     assert np.isfinite(lifted.contact_C).all() and 0.2 < lifted.contact_C[2] < 1.6
     assert np.allclose(np.linalg.norm(lifted.candidates_C, axis=1), 1.0)
-    assert lifted.angles.min() == lifted.angles[np.argmax(lifted.candidates_C @ lifted.direction_C)]
+    # tau3D's own image at c3D runs along tau2D (up in the image; measured 10.1 deg on this frame).
+    angle = image_angle_deg(lifted, [0.0, -1.0], intrinsics)
+    assert angle < 15.0 and abs(np.degrees(lifted.angles.min()) - angle) < 0.5

@@ -82,6 +82,13 @@ def test_a_query_without_depth_stops_at_2d_and_bad_inputs_are_typed_errors(perce
         perception(target.image.astype(float), None, None, "open the cabinet", target.mask)
 
 
+def test_a_depth_image_of_another_size_is_a_typed_error(perception):
+    target = draw_synthetic_object("drawer", 12, WIDTH, HEIGHT)
+    half = target.depth()[::2, ::2]  # 80x60 beside a 160x120 rgb image
+    with pytest.raises(PerceptionError, match=r"depth is \(60, 80\) but the rgb image is \(120, 160\)"):
+        perception(target.image, half, INTRINSICS, "open the drawer", target.mask)
+
+
 def test_perf_reports_zero_model_loads_and_one_extraction_per_query(default):
     report = run_perception_perf(
         records=4, queries=2, width=WIDTH, height=HEIGHT, backend=default, progress=lambda done, total: None
@@ -176,6 +183,18 @@ def test_transfer_command_errors_are_one_line(tmp_path, store_path, cached_backe
     assert "mask is empty" in capsys.readouterr().err
     assert cli.main([*base[:-4], "--memory", str(tmp_path / "nowhere"), "--out", str(tmp_path / "o")]) == 2
     assert "does not exist" in capsys.readouterr().err
+    # Files that are not images, and directories, are one-line errors too (not tracebacks).
+    (tmp_path / "notes.png").write_text("not an image")
+    for flag, path in (
+        ("--rgb", tmp_path / "notes.png"),
+        ("--rgb", tmp_path),
+        ("--mask", tmp_path / "notes.png"),
+    ):
+        arguments = [*base, flag, str(path)] if flag == "--mask" else [*base[:1], flag, str(path), *base[3:]]
+        assert cli.main(arguments) == 2
+        error = capsys.readouterr().err
+        assert f"{flag} {path} is not a readable image" in error and "Traceback" not in error
+        assert len(error.strip().splitlines()) == 1
 
 
 def test_perf_command_prints_one_json_object(cached_backend, capsys):

@@ -159,7 +159,10 @@ def test_stages_narrow_the_candidates_and_can_be_switched_off(memory_store, defa
     assert result.cross_task and result.matched_tasks[0][0] == "open the cabinet"
 
 
-def test_memory_features_are_cached_once_per_backend_settings(memory_store):
+def test_memory_features_are_cached_once_per_backend_settings(tmp_path):
+    # Its own store: the record appended below must not change the module's store for other tests.
+    memory_store = MemoryStore.open(tmp_path / "store", create=True)
+    build_synthetic_memory(memory_store, 9, WIDTH, HEIGHT, seed=3)
     backend = PatchBackend()
     ensure_memory_features(memory_store, backend, progress=None)
     assert ensure_memory_features(memory_store, backend, progress=None) == 0  # nothing left to encode

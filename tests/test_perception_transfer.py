@@ -72,13 +72,22 @@ def test_restricting_to_the_mask_keeps_matches_on_the_object():
 def test_without_the_mask_restriction_a_grown_box_finds_matches_off_the_object():
     source, target = shifted_pair(4, 3)
     mask = np.zeros((HEIGHT, WIDTH), dtype=bool)
-    mask[40:80, 50:90] = True  # the waypoints' matches reach past its right edge
+    # The contact's true match (56, 48) + (4, 3) lies left of this mask, inside its box grown by 0.5;
+    # the last waypoints' matches reach past its right edge.
+    mask[40:80, 64:100] = True
     backend = PatchBackend()
-    config = TransferConfig(restrict_to_mask=False, box_margin=0.5)
     features = backend.encode(source).sample(WAYPOINTS)
-    affordance = transfer_affordance(features, backend.encode(target), mask, np.random.default_rng(0), config)
+    encoded = backend.encode(target)
+    config = TransferConfig(restrict_to_mask=False, box_margin=0.5)
+    affordance = transfer_affordance(features, encoded, mask, np.random.default_rng(0), config)
     np.testing.assert_allclose(affordance.waypoints_uv, WAYPOINTS + [4, 3], atol=2.0)
     assert not mask[int(affordance.waypoints_uv[-1, 1]), int(affordance.waypoints_uv[-1, 0])]
+    u, v = affordance.contact_uv.round().astype(int)
+    assert not mask[v, u]  # found off the object
+    restricted = TransferConfig(restrict_to_mask=True, box_margin=0.5)
+    affordance = transfer_affordance(features, encoded, mask, np.random.default_rng(0), restricted)
+    u, v = affordance.contact_uv.round().astype(int)
+    assert mask[v, u]  # held to the object
 
 
 def test_contact_stays_on_the_object_while_the_trajectory_leaves_it():
@@ -109,9 +118,18 @@ def test_ransac_finds_lines_in_any_orientation_with_outliers(direction):
     affordance = affordance_from_waypoints(points, np.ones(12), np.random.default_rng(0))
     np.testing.assert_allclose(affordance.direction_uv, direction, atol=0.02)
     assert affordance.inlier_count == 10 and not affordance.inliers[[3, 8]].any()
-    # The contact is the first waypoint, projected onto the fitted line.
-    offset = affordance.contact_uv - points[0]
-    assert abs(offset @ affordance.direction_uv) < 1e-9 and np.linalg.norm(offset) < 2.0
+    # The contact is the first waypoint itself (the line gives only the direction).
+    np.testing.assert_array_equal(affordance.contact_uv, points[0])
+
+
+def test_the_contact_is_the_matched_pixel_not_its_projection_onto_the_line():
+    # Waypoints on u + v = 60 and a contact 2 px off that line at the image's left edge: an inlier,
+    # whose projection onto the line (-1.5, 61.5) would lie outside the image.
+    points = np.array([[0.0, 63.0], [10.0, 50.0], [20.0, 40.0], [30.0, 30.0], [40.0, 20.0]])
+    affordance = affordance_from_waypoints(points, np.ones(5), np.random.default_rng(0))
+    assert affordance.inliers[0]
+    np.testing.assert_array_equal(affordance.contact_uv, [0.0, 63.0])
+    np.testing.assert_allclose(affordance.direction_uv, np.array([1.0, -1.0]) / np.sqrt(2), atol=0.05)
 
 
 def test_vertical_and_horizontal_motion_give_the_right_direction_end_to_end():

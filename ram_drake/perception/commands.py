@@ -100,6 +100,8 @@ def read_rgb(path: str):
             return np.asarray(image.convert("RGB"))
     except FileNotFoundError:
         raise FileNotFoundError(f"--rgb {path} does not exist") from None
+    except OSError as error:  # not an image (PIL.UnidentifiedImageError), a directory, unreadable
+        raise TransferArgumentError(f"--rgb {path} is not a readable image: {error}") from None
 
 
 def read_mask(path: str, shape: tuple[int, int]):
@@ -111,6 +113,8 @@ def read_mask(path: str, shape: tuple[int, int]):
             mask = np.asarray(image.convert("L")) > 0
     except FileNotFoundError:
         raise FileNotFoundError(f"--mask {path} does not exist") from None
+    except OSError as error:  # not an image (PIL.UnidentifiedImageError), a directory, unreadable
+        raise TransferArgumentError(f"--mask {path} is not a readable image: {error}") from None
     if mask.shape != shape:
         raise TransferArgumentError(
             f"--mask is {mask.shape[1]}x{mask.shape[0]} but --rgb is {shape[1]}x{shape[0]}; they must match"

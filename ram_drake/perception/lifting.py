@@ -190,8 +190,8 @@ def lift_affordance(
 ) -> Affordance3D:
     """Lift a 2D affordance to 3D with a depth image (H, W) in metres (0, NaN, inf = invalid).
 
-    mask: (H, W) bool object mask; when given, c3D comes from a pixel on it (a contact projected onto
-    the fitted line can land just off the object, on the background's depth).
+    mask: (H, W) bool object mask; when given, c3D comes from a pixel on it (a contact without valid
+    depth is replaced by the nearest valid pixel, which could otherwise lie on the background).
     """
     depth = np.asarray(depth, dtype=np.float32)
     if depth.shape != (intrinsics.height, intrinsics.width):

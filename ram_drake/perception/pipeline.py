@@ -70,6 +70,10 @@ class RamPerception:
         mask = check_mask(mask, rgb.shape)
         if depth is not None and intrinsics is None:
             raise PerceptionError("lifting needs the camera intrinsics along with the depth image")
+        if depth is not None and np.shape(depth) != rgb.shape[:2]:
+            raise PerceptionError(
+                f"depth is {np.shape(depth)} but the rgb image is {rgb.shape[:2]}; they must match"
+            )
         stage_ms: dict[str, float] = {}
         start = time.perf_counter()
         encoded = self.backend.encode(rgb)

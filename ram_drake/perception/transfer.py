@@ -174,15 +174,15 @@ def affordance_from_waypoints(
     config: TransferConfig = TransferConfig(),
 ) -> Affordance2D:
     """Contact and direction from transferred waypoints (K, 2), ordered as in the source record."""
-    centroid, direction, inliers = fit_line_ransac(
+    _, direction, inliers = fit_line_ransac(
         waypoints_uv, rng, config.ransac_threshold_px, config.ransac_min_samples, config.ransac_trials
     )
     ordered = waypoints_uv[inliers]
     if float(np.sum(np.diff(ordered, axis=0) @ direction)) < 0:
         direction = -direction
-    contact = waypoints_uv[0]
-    if inliers[0]:
-        contact = centroid + float((contact - centroid) @ direction) * direction
+    # The contact is the matched pixel itself: the line gives only the direction (projecting the contact
+    # onto it could move it up to ransac_threshold_px off the mask, or out of the image).
+    contact = np.array(waypoints_uv[0], dtype=float)
     count = int(inliers.sum())
     return Affordance2D(
         contact_uv=contact,

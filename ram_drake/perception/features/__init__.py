@@ -22,7 +22,6 @@ def make_backend(name: str = "default", **options: Any):
     (options such as model_dir=...); a WeightsNotFoundError says what to download and where.
     """
     import importlib
-    import inspect
 
     from ram_drake.perception.errors import PerceptionError
 
@@ -30,15 +29,41 @@ def make_backend(name: str = "default", **options: Any):
         raise PerceptionError(f"unknown feature backend {name!r}; choose one of {', '.join(BACKEND_NAMES)}")
     module_name, class_name = BACKEND_CLASSES[name]
     backend_class = getattr(importlib.import_module(module_name), class_name)
-    accepted = inspect.signature(backend_class.__init__).parameters
-    takes_any = any(p.kind is inspect.Parameter.VAR_KEYWORD for p in accepted.values())
-    unknown = [key for key in options if key not in accepted and not takes_any]
+    # semantic (a FeatureBackend) and text_encoder (a MiniLMTextEncoder) take loaded objects, never the
+    # text of a --backend-option KEY=VALUE.
+    values = [key for key in OBJECT_OPTIONS if isinstance(options.get(key), (str, int, float, bool))]
+    if values:
+        raise PerceptionError(
+            f"backend option {', '.join(values)} takes a loaded model object, not a value; "
+            "build that object in Python and pass it to the backend's constructor"
+        )
+    accepted = constructor_options(backend_class)
+    if name == "sd_dinov2":  # its **dift_options go to DiftBackend
+        from ram_drake.perception.features.dift import DiftBackend
+
+        accepted += [key for key in constructor_options(DiftBackend) if key not in accepted + ["model_dir"]]
+    unknown = [key for key in options if key not in accepted]
     if unknown:
-        allowed = [key for key in accepted if key not in ("self", "semantic", "text_encoder")]
+        allowed = [key for key in accepted if key not in OBJECT_OPTIONS]
         raise PerceptionError(
             f"backend {name!r} has no option {', '.join(unknown)}; its options: {', '.join(allowed)}"
         )
     return backend_class(**options)
+
+
+OBJECT_OPTIONS = ("semantic", "text_encoder")
+
+
+def constructor_options(backend_class) -> list[str]:
+    """The named keyword parameters of a backend's constructor (less self and **kwargs)."""
+    import inspect
+
+    return [
+        key
+        for key, parameter in inspect.signature(backend_class.__init__).parameters.items()
+        if key != "self"
+        and parameter.kind not in (inspect.Parameter.VAR_KEYWORD, inspect.Parameter.VAR_POSITIONAL)
+    ]
 
 
 def parse_backend_options(items: list[str]) -> dict[str, Any]:

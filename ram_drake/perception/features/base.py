@@ -12,6 +12,7 @@ import hashlib
 import json
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -191,6 +192,20 @@ class EncodedImage:
             d = np.hypot(flat[:, 0] - um.mean(), flat[:, 1] - vm.mean())
             cell_mask.reshape(-1)[int(np.argmin(d))] = True
         return DenseFeatures(features, box, cell_mask)
+
+
+def local_weights_id(path: str) -> dict[str, str]:
+    """Identify local weights (a file or a model directory) for a cache namespace: the resolved path and
+    a hash of every file's relative name, size and modification time, so two models in different
+    directories, or a directory whose weights or config changed, never share a feature cache."""
+    root = Path(path).resolve()
+    files = [root] if root.is_file() else sorted(p for p in root.rglob("*") if p.is_file())
+    digest = hashlib.sha1()
+    for file in files:
+        stat = file.stat()
+        name = "" if file == root else file.relative_to(root).as_posix()
+        digest.update(f"{name}\0{stat.st_size}\0{stat.st_mtime_ns}\n".encode())
+    return {"path": str(root), "files": digest.hexdigest()[:16]}
 
 
 class FeatureBackend(ABC):

@@ -25,6 +25,7 @@ from ram_drake.perception.features.base import (
     FeatureBackend,
     FeatureLevel,
     check_mask,
+    local_weights_id,
     mask_box,
 )
 
@@ -57,7 +58,8 @@ class ClipBackend(FeatureBackend):
     ):
         import open_clip
 
-        if weights_path is None:
+        from_cache = weights_path is None
+        if from_cache:
             weights_path = cached_open_clip_checkpoint(model_name, pretrained)
             if weights_path is None:
                 repo = (open_clip.get_pretrained_cfg(model_name, pretrained) or {}).get("hf_hub", "?")
@@ -68,6 +70,9 @@ class ClipBackend(FeatureBackend):
                 )
         elif not Path(weights_path).is_file():
             raise WeightsNotFoundError(f"open_clip checkpoint {weights_path} does not exist")
+        # The cache namespace names the release (pretrained) and, for a local checkpoint, the file itself:
+        # every cached release's checkpoint has the same generic file name.
+        weights = {} if from_cache else {"weights": local_weights_id(weights_path)}
         self.model = open_clip.create_model(model_name, pretrained=str(weights_path)).eval()
         COUNTERS.model_loads += 1
         self.tokenizer = open_clip.get_tokenizer(model_name)
@@ -80,7 +85,8 @@ class ClipBackend(FeatureBackend):
         super().__init__(
             {
                 "model": model_name,
-                "pretrained": pretrained if weights_path is None else Path(weights_path).name,
+                "pretrained": pretrained,
+                **weights,
                 "image_size": list(self.image_size),
             }
         )

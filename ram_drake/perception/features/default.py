@@ -25,6 +25,7 @@ from ram_drake.perception.features.base import (
     FeatureLevel,
     check_mask,
     grid_points,
+    local_weights_id,
     mask_box,
 )
 from ram_drake.perception.features.efficientnet_lite import EfficientNetLite0, load_efficientnet_lite0
@@ -83,7 +84,9 @@ class DefaultBackend(FeatureBackend):
                 "conse_top_t": conse_top_t,
                 "bfloat16": bfloat16,
                 "levels": sorted(LEVEL_STRIDES),
-                "weights": "efficientnet-lite0-57934424",
+                "weights": (
+                    "efficientnet-lite0-57934424" if weights_path is None else local_weights_id(weights_path)
+                ),
             }
         )
         self.max_side = max_side

@@ -15,7 +15,7 @@ import torch
 from torch.nn import functional
 
 from ram_drake.perception.errors import WeightsNotFoundError
-from ram_drake.perception.features.base import COUNTERS, FeatureBackend, FeatureLevel
+from ram_drake.perception.features.base import COUNTERS, FeatureBackend, FeatureLevel, local_weights_id
 from ram_drake.perception.features.semantic_companion import DenseWithSemanticCompanion
 
 
@@ -84,7 +84,7 @@ class DiftBackend(DenseWithSemanticCompanion):
         self.ensemble_size, self.seed = ensemble_size, seed
         super().__init__(
             {
-                "model": model_id if model_dir is None else "local",
+                "model": model_id if model_dir is None else local_weights_id(model_dir),
                 "image_size": image_size,
                 "t": timestep,
                 "up_ft_index": up_ft_index,

@@ -14,7 +14,7 @@ import torch
 from torch.nn import functional
 
 from ram_drake.perception.errors import WeightsNotFoundError
-from ram_drake.perception.features.base import COUNTERS, FeatureBackend, FeatureLevel
+from ram_drake.perception.features.base import COUNTERS, FeatureBackend, FeatureLevel, local_weights_id
 from ram_drake.perception.features.semantic_companion import DenseWithSemanticCompanion, resized_input_size
 
 IMAGENET_MEAN = (0.485, 0.456, 0.406)
@@ -68,7 +68,7 @@ class Dinov2Backend(DenseWithSemanticCompanion):
         self.image_size = image_size
         super().__init__(
             {
-                "model": model_id if model_dir is None else "local",
+                "model": model_id if model_dir is None else local_weights_id(model_dir),
                 "image_size": image_size,
                 "hidden_size": self.model.config.hidden_size,
             },

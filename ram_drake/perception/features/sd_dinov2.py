@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ram_drake.perception.features.base import FeatureBackend, FeatureLevel
+from ram_drake.perception.features.base import FeatureBackend, FeatureLevel, local_weights_id
 from ram_drake.perception.features.dift import DiftBackend
 from ram_drake.perception.features.dinov2 import dinov2_levels, load_dinov2
 from ram_drake.perception.features.semantic_companion import DenseWithSemanticCompanion
@@ -36,7 +36,7 @@ class SdDinov2Backend(DenseWithSemanticCompanion):
         super().__init__(
             {
                 "dift": self.dift.settings,
-                "dinov2": dinov2_model_id if dinov2_model_dir is None else "local",
+                "dinov2": dinov2_model_id if dinov2_model_dir is None else local_weights_id(dinov2_model_dir),
                 "dinov2_image_size": dinov2_image_size,
             },
             semantic,
