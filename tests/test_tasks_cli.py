@@ -188,6 +188,7 @@ def test_tasks_add_stores_a_user_task_that_lists_resolves_and_simulates(capsys, 
         ),
         (
             {
+                "threshold_unit": "fraction",  # deg would not fit a prismatic joint at all
                 "object.joint": {
                     "name": "lid_hinge",
                     "type": "prismatic",
@@ -195,7 +196,7 @@ def test_tasks_add_stores_a_user_task_that_lists_resolves_and_simulates(capsys, 
                     "origin_O": [0, 0, 0],
                     "lower": 0,
                     "upper": 1,
-                }
+                },
             },
             "is revolute in the model",
         ),
@@ -243,6 +244,82 @@ def test_a_bad_spec_in_the_task_directory_is_skipped_with_a_warning(capsys, tmp_
     monkeypatch.setenv("RAM_DRAKE_TASKS", str(task_dir))
     assert main(["tasks", "show", "open the drawer", "--cache-dir", str(tmp_path / "cache")]) == 0
     assert json.loads(capsys.readouterr().out)["task"] == "open the drawer"
+
+
+FREE_OBJECT = {  # the toolbox as one free body without a joint, for pickup specs
+    "category": "toolbox",
+    "file": "toolbox.sdf",
+    "base_body": "base",
+    "fixed": False,
+    "handle": {"body": "base", "size": [0.3, 0.4, 0.2], "translation": [0.15, 0, 0.1]},
+}
+HINGE = {
+    "name": "lid_hinge",
+    "type": "revolute",
+    "axis_O": [0, 1, 0],
+    "origin_O": [0.3, 0, 0.2],
+    "lower": 0.0,
+    "upper": 1.6,
+}
+HANDLE = {"body": "lid", "size": [0.014, 0.12, 0.014], "translation": [-0.27, 0, 0.04]}
+
+
+@pytest.mark.parametrize(
+    ("changes", "message"),
+    [
+        ({"threshold_unit": "m"}, "threshold_unit 'm' does not fit a revolute joint"),
+        (
+            {"kind": "pickup", "threshold_unit": "deg", "object": FREE_OBJECT},
+            "'deg' does not fit a lift height",
+        ),
+        ({"kind": "pickup", "threshold_unit": "m", "object": dict(FREE_OBJECT, fixed=True)}, "must be free"),
+        ({"initial_open_fraction": [1.5, 2]}, r"initial_open_fraction \[1.5, 2.0\] must lie within \[0, 1\]"),
+        ({"initial_open_fraction": [-0.1, 0.5]}, "must lie within"),
+        ({"num_distractors": [-1, 2]}, "num_distractors .* whole numbers >= 0"),
+        ({"num_distractors": [0, 1.5]}, "whole numbers"),
+        ({"success_threshold": "far"}, "success_threshold: 'far' is invalid"),
+        ({"time_limit": [20]}, "time_limit: .* is invalid"),
+        ({"success_threshold": -5}, "must be positive"),
+        ({"paraphrases": "lift the lid"}, "paraphrases must be a list"),
+        ({"pose_range": {"x": [0.5, 0.6]}}, "pose_range must map x, y and yaw_deg"),
+        ({"pose_range": {"x": [0.5, "a"], "y": [0, 0], "yaw_deg": [0, 0]}}, r"pose_range.x: 'a' is invalid"),
+        ({"object.joint": dict(HINGE, axis_O=1.0)}, r"object.joint.axis_O: 1.0 is invalid \(expected 3"),
+        ({"object.joint": dict(HINGE, axis_O=[0, 2, 0])}, "axis_O: .* is not a unit vector"),
+        ({"object.joint": dict(HINGE, lower="low")}, "object.joint.lower: 'low' is invalid"),
+        ({"object.joint": dict(HINGE, damping=-1)}, "joint.damping: -1.0 is negative"),
+        ({"object.joint": dict(HINGE, type=[1, 2])}, "joint.type"),
+        ({"object.handle": dict(HANDLE, closing_axis=[0, 0, 0])}, "closing_axis: .* is not a unit vector"),
+        ({"object.handle": dict(HANDLE, size=[0.01, 0, 0.01])}, "handle.size: .* must be positive"),
+        ({"object.handle": dict(HANDLE, translation=[0, 0])}, r"handle.translation: .* \(expected 3"),
+        ({"object.footprint_radius": "big"}, "object.footprint_radius: 'big' is invalid"),
+        ({"object.footprint_radius": 0}, "footprint_radius: 0.0 must be positive"),
+        ({"object.parameters": 5}, "object.parameters: expected a mapping"),
+        ({"object.fixed": "false"}, "object.fixed: 'false' is not true or false"),
+    ],
+)
+def test_under_specified_user_specs_are_rejected_at_load_naming_the_field(changes, message, tmp_path):
+    # Each was once accepted (and failed later, or was silently misread) or raised a bare error.
+    spec = toolbox_spec(tmp_path, **changes)
+    with pytest.raises(TaskSpecError, match=message):
+        load_task_spec(spec)
+
+
+def test_a_bad_spec_value_through_the_cli_exits_2_naming_the_field(capsys, tmp_path):
+    spec = toolbox_spec(tmp_path, **{"object.parameters": 5})  # once a TypeError traceback
+    assert main(["tasks", "add", str(spec), "--task-dir", str(tmp_path / "tasks")]) == 2
+    assert "object.parameters" in capsys.readouterr().err
+
+
+def test_numbers_yaml_reads_as_strings_and_unit_axes_to_rounding_are_accepted(tmp_path):
+    joint = dict(HINGE, axis_O=[0, 0.99999, 0], damping="1e-3")  # YAML reads 1e-3 as a string
+    task = load_task_spec(toolbox_spec(tmp_path, **{"object.joint": joint}))
+    assert task.source.description.joint.damping == 1e-3
+    assert np.linalg.norm(task.source.description.joint.axis_O) == pytest.approx(1.0)
+
+
+def test_a_pickup_spec_on_a_free_object_loads(tmp_path):
+    task = load_task_spec(toolbox_spec(tmp_path, kind="pickup", threshold_unit="m", object=FREE_OBJECT))
+    assert task.kind == "pickup" and not task.source.description.fixed
 
 
 def test_a_spec_with_unknown_fields_is_rejected(tmp_path):

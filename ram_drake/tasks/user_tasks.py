@@ -7,18 +7,18 @@ generated model as <model>.yaml):
     paraphrases: [lift the toolbox lid]
     kind: open                             # open | close | pickup
     success_threshold: 30                  # in threshold_unit
-    threshold_unit: deg                    # m | deg | fraction (of the joint's range)
+    threshold_unit: deg                    # m (prismatic; pickup) | deg (revolute) | fraction (of the range)
     time_limit: 20                         # s
     hold_time: 0                           # s the predicate must hold (pickup: 1)
-    initial_open_fraction: [0.0, 0.0]      # of the range (close: e.g. [0.5, 0.9])
-    num_distractors: [0, 0]                # built-in pickable objects placed around it
+    initial_open_fraction: [0.0, 0.0]      # of the range, within [0, 1] (close: e.g. [0.5, 0.9])
+    num_distractors: [0, 0]                # built-in pickable objects placed around it (>= 0)
     pose_range: {x: [0.55, 0.62], y: [-0.1, 0.1], yaw_deg: [-20, 20]}   # m, m, deg: frame O in world
     object:
       category: toolbox
       file: toolbox.sdf                    # relative to the spec, or a package:// or file:// URL
       base_body: base                      # welded at the pose if fixed, else a free body
-      fixed: true
-      joint: {name: lid_hinge, type: revolute, axis_O: [0, 1, 0], origin_O: [0.3, 0, 0.2],
+      fixed: true                          # false for a pickup object
+      joint: {name: lid_hinge, type: revolute, axis_O: [0, 1, 0], origin_O: [0.3, 0, 0.2],  # unit axis
               lower: 0.0, upper: 1.6, damping: 0.1, friction: 0.05}   # m or rad; omit for pickup
       handle: {body: lid, size: [0.02, 0.1, 0.014], translation: [-0.3, 0, 0.03], rpy: [0, 0, 0],
                p_OB: [0.3, 0, 0.2], closing_axis: [0, 0, 1]}
@@ -41,7 +41,7 @@ from typing import Any
 
 import yaml
 
-from ram_drake.tasks.objects.spec import ObjectDescription, ObjectSpecError
+from ram_drake.tasks.objects.spec import ObjectDescription, ObjectSpecError, as_number
 from ram_drake.tasks.registry import KINDS, TASKS, THRESHOLD_UNITS, PoseRange, Task, TaskError, check_split
 
 TASKS_ENV = "RAM_DRAKE_TASKS"
@@ -127,37 +127,65 @@ def task_from_dict(data: Any, base_dir: Path, where: str) -> Task:
         raise TaskSpecError(
             f"{where}: a {kind} task needs an object {'without' if kind == 'pickup' else 'with'} a joint"
         )
-    try:
-        pose = data["pose_range"]
-        pose_range = PoseRange(**{k: _pair(pose[k], f"pose_range.{k}") for k in ("x", "y", "yaw_deg")})
-        return Task(
-            name=str(data["name"]).strip().lower(),
-            paraphrases=tuple(str(p) for p in data.get("paraphrases", [])),
-            category=description.category,
-            kind=kind,
-            success_threshold=float(data["success_threshold"]),
-            threshold_unit=unit,
-            time_limit=float(data.get("time_limit", 30.0)),
-            pose_range=pose_range,
-            source=UserObject(description),
-            initial_open_fraction=_pair(
-                data.get("initial_open_fraction", [0.0, 0.0]), "initial_open_fraction"
-            ),
-            num_distractors=tuple(
-                int(n) for n in _pair(data.get("num_distractors", [0, 0]), "num_distractors")
-            ),
-            hold_time=float(data.get("hold_time", 0.0)),
+    if kind == "pickup":
+        units, dof = ("m",), "a lift height"
+    else:
+        units = ("fraction", "m" if description.joint.type == "prismatic" else "deg")
+        dof = f"a {description.joint.type} joint"
+    if unit not in units:
+        raise TaskSpecError(f"{where}: threshold_unit {unit!r} does not fit {dof}; use one of {list(units)}")
+    if kind == "pickup" and description.fixed:
+        raise TaskSpecError(f"{where}: object.fixed: a pickup object must be free (fixed: false)")
+    paraphrases = data.get("paraphrases", [])
+    if not isinstance(paraphrases, list):
+        raise TaskSpecError(f"{where}: paraphrases must be a list of instructions, got {paraphrases!r}")
+    pose = data["pose_range"]
+    if not isinstance(pose, dict) or set(pose) != {"x", "y", "yaw_deg"}:
+        raise TaskSpecError(f"{where}: pose_range must map x, y and yaw_deg to [low, high], got {pose!r}")
+    pose_range = PoseRange(**{k: _pair(pose[k], f"{where}: pose_range.{k}") for k in ("x", "y", "yaw_deg")})
+    opened = _pair(data.get("initial_open_fraction", [0.0, 0.0]), f"{where}: initial_open_fraction")
+    if opened[0] < 0.0 or opened[1] > 1.0:
+        raise TaskSpecError(f"{where}: initial_open_fraction {list(opened)} must lie within [0, 1]")
+    distractors = _pair(data.get("num_distractors", [0, 0]), f"{where}: num_distractors")
+    if distractors[0] < 0 or any(n != int(n) for n in distractors):
+        raise TaskSpecError(f"{where}: num_distractors {list(distractors)} must be whole numbers >= 0")
+    threshold = _number(data["success_threshold"], f"{where}: success_threshold")
+    time_limit = _number(data.get("time_limit", 30.0), f"{where}: time_limit")
+    hold_time = _number(data.get("hold_time", 0.0), f"{where}: hold_time")
+    if threshold <= 0 or time_limit <= 0 or hold_time < 0:
+        raise TaskSpecError(
+            f"{where}: success_threshold ({threshold}) and time_limit ({time_limit}) must be positive, "
+            f"hold_time ({hold_time}) not negative"
         )
-    except (KeyError, TypeError, ValueError) as error:
-        raise TaskSpecError(f"{where}: {error}") from None
+    return Task(
+        name=str(data["name"]).strip().lower(),
+        paraphrases=tuple(str(p) for p in paraphrases),
+        category=description.category,
+        kind=kind,
+        success_threshold=threshold,
+        threshold_unit=unit,
+        time_limit=time_limit,
+        pose_range=pose_range,
+        source=UserObject(description),
+        initial_open_fraction=opened,
+        num_distractors=(int(distractors[0]), int(distractors[1])),
+        hold_time=hold_time,
+    )
 
 
-def _pair(value: Any, name: str) -> tuple[float, float]:
+def _number(value: Any, where: str) -> float:
+    try:
+        return as_number(value, where)
+    except ObjectSpecError as error:
+        raise TaskSpecError(str(error)) from None
+
+
+def _pair(value: Any, where: str) -> tuple[float, float]:
     if not isinstance(value, (list, tuple)) or len(value) != 2:
-        raise ValueError(f"{name} must be a [low, high] pair, got {value!r}")
-    low, high = float(value[0]), float(value[1])
+        raise TaskSpecError(f"{where} must be a [low, high] pair, got {value!r}")
+    low, high = _number(value[0], where), _number(value[1], where)
     if low > high:
-        raise ValueError(f"{name}: low {low} exceeds high {high}")
+        raise TaskSpecError(f"{where}: low {low} exceeds high {high}")
     return low, high
 
 

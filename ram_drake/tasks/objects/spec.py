@@ -106,16 +106,32 @@ class ObjectDescription:
                 raise ObjectSpecError(
                     f"{where}.joint: upper ({joint.upper}) must exceed lower ({joint.lower})"
                 )
+            for name in ("damping", "friction"):
+                if getattr(joint, name) < 0:
+                    raise ObjectSpecError(f"{where}.joint.{name}: {getattr(joint, name)} is negative")
+            joint = dc.replace(joint, axis_O=_unit(joint.axis_O, f"{where}.joint.axis_O"))
         handle = _build(PartSpec, data["handle"], f"{where}.handle")
+        if min(handle.size) <= 0:
+            raise ObjectSpecError(f"{where}.handle.size: {list(handle.size)} must be positive")
+        handle = dc.replace(handle, closing_axis=_unit(handle.closing_axis, f"{where}.handle.closing_axis"))
+        fixed = data.get("fixed", joint is not None)
+        if not isinstance(fixed, bool):
+            raise ObjectSpecError(f"{where}.fixed: {fixed!r} is not true or false")
+        parameters = data.get("parameters", {})
+        if not isinstance(parameters, dict):
+            raise ObjectSpecError(f"{where}.parameters: expected a mapping, got {parameters!r}")
+        footprint_radius = as_number(data.get("footprint_radius", 0.1), f"{where}.footprint_radius")
+        if footprint_radius <= 0:
+            raise ObjectSpecError(f"{where}.footprint_radius: {footprint_radius} must be positive")
         return ObjectDescription(
             category=str(data["category"]),
             file=str(data["file"]),
             base_body=str(data["base_body"]),
-            fixed=bool(data.get("fixed", joint is not None)),
+            fixed=fixed,
             joint=joint,
             handle=handle,
-            footprint_radius=float(data.get("footprint_radius", 0.1)),
-            parameters=dict(data.get("parameters", {})),
+            footprint_radius=footprint_radius,
+            parameters=dict(parameters),
         )
 
 
@@ -169,6 +185,8 @@ class ObjectSpec:
 
 
 def _build(cls, data: Any, where: str):
+    """A JointSpec or PartSpec from a mapping: str fields as strings, 3-vectors as 3 numbers, the
+    rest as numbers; ObjectSpecError names a field of the wrong shape."""
     if not isinstance(data, dict):
         raise ObjectSpecError(f"{where}: expected a mapping, got {type(data).__name__}")
     fields = {f.name: f for f in dc.fields(cls)}
@@ -180,18 +198,36 @@ def _build(cls, data: Any, where: str):
         raise ObjectSpecError(f"{where}: missing field(s) {missing}")
     values = {}
     for name, value in data.items():
-        try:
-            if isinstance(value, (list, tuple)):
-                values[name] = tuple(float(v) for v in value)
-                if len(values[name]) != 3:
-                    raise ValueError("expected 3 numbers")
-            elif name in ("name", "type", "body"):
-                values[name] = str(value)
-            else:
-                values[name] = float(value)
-        except (TypeError, ValueError) as error:
-            raise ObjectSpecError(f"{where}.{name}: {value!r} is invalid ({error})") from None
+        kind = str(fields[name].type)
+        if kind == "str":
+            values[name] = str(value)
+        elif kind.startswith("tuple"):
+            if not isinstance(value, (list, tuple)) or len(value) != 3:
+                raise ObjectSpecError(f"{where}.{name}: {value!r} is invalid (expected 3 numbers)")
+            values[name] = tuple(as_number(v, f"{where}.{name}") for v in value)
+        else:
+            values[name] = as_number(value, f"{where}.{name}")
     return cls(**values)
+
+
+def as_number(value: Any, where: str) -> float:
+    """A finite number (YAML reads 1e-3 as a string: numeric strings count; booleans do not);
+    ObjectSpecError naming the field otherwise."""
+    try:
+        number = float(value) if not isinstance(value, (bool, list, tuple, dict)) else None
+    except (TypeError, ValueError):
+        number = None
+    if number is None or not np.isfinite(number):
+        raise ObjectSpecError(f"{where}: {value!r} is invalid (expected a number)")
+    return number
+
+
+def _unit(vector: tuple[float, float, float], where: str) -> tuple[float, float, float]:
+    """The vector if it has unit length (to 1e-3, then normalised); ObjectSpecError otherwise."""
+    norm = float(np.linalg.norm(vector))
+    if abs(norm - 1.0) > 1e-3:
+        raise ObjectSpecError(f"{where}: {list(vector)} is not a unit vector (its length is {norm:.4g})")
+    return tuple(float(v) / norm for v in vector)
 
 
 def _plain(value: Any) -> Any:
