@@ -51,7 +51,6 @@ Smoke:
 
 # Every option the scenario offers, set to a non-default value (the CLI smoke test runs it).
 OneOfEverything:
-  random_seed: 3
   simulation_duration: 0.1
   simulator_config:
     integration_scheme: runge_kutta3

@@ -74,9 +74,9 @@ def test_missing_file_and_unknown_name():
 
 
 def test_saved_scenario_loads_back_identically(tmp_path):
-    scenario = load_scenario(DEFAULT_FILE, "Default", "{random_seed: 5}")
+    scenario = load_scenario(DEFAULT_FILE, "Default", "{simulation_duration: 5.0}")
     save_scenario(scenario, tmp_path / "scenario.yaml")
     again = load_scenario(tmp_path / "scenario.yaml", "Default")
-    assert again.random_seed == 5
+    assert again.simulation_duration == 5.0
     assert again.cameras["camera0"].X_PB.translation.tolist() == [-0.2, 0.5, 0.95]
     assert len(again.directives) == len(scenario.directives)

@@ -1,4 +1,4 @@
-"""Writes models/panda/panda_arm.sdf and panda_hand.sdf: a Franka Panda written for ram_drake.
+"""Writes models/panda/panda_arm.sdf, panda_hand.sdf and panda_hand_payload.sdf: a Franka Panda for ram_drake.
 
     python models/panda/generate_panda.py            # rewrite the model file
     python models/panda/generate_panda.py --check    # exit 1 if the committed file is stale

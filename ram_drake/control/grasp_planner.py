@@ -50,7 +50,7 @@ class GraspPlan:
     q_grasp: np.ndarray
     width: float  # m, the object's thickness between the pads
     candidate: GraspCandidate
-    candidates_tried: int
+    candidates_tried: int  # IK was tried on this many candidates
 
 
 def empty_grasp_plan() -> GraspPlan:
@@ -129,7 +129,7 @@ def plan_grasp(
             except IKError as error:
                 failures.append(f"candidate {k}: {error}")
                 continue
-            return GraspPlan(X_WG_pregrasp, X_WG, q_pregrasp, q_grasp, candidate.width, candidate, k + 1)
+            return GraspPlan(X_WG_pregrasp, X_WG, q_pregrasp, q_grasp, candidate.width, candidate, tried)
     raise GraspPlanningError(
         f"none of the {tried} grasps tried (of {len(candidates)} candidates, varied in approach) near "
         f"{np.round(affordance.p_WC, 3).tolist()} "

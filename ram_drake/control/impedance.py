@@ -14,7 +14,7 @@ Spatial vectors follow Drake: [rotational; translational], expressed in W. Dampi
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from scipy.spatial.transform import Rotation
@@ -71,9 +71,11 @@ def joint_impedance_torque(
     n = len(np.atleast_1d(q))
     K = _vector("stiffness", gains.stiffness, n)
     D = _vector("damping", gains.damping, n)
-    tau = (K * (_vector("q_desired", q_desired, n) - _vector("q", q, n))
-           + D * (_vector("dq_desired", dq_desired, n) - _vector("dq", dq, n))
-           + _vector("coriolis", coriolis, n))
+    tau = (
+        K * (_vector("q_desired", q_desired, n) - _vector("q", q, n))
+        + D * (_vector("dq_desired", dq_desired, n) - _vector("dq", dq, n))
+        + _vector("coriolis", coriolis, n)
+    )
     if gravity is not None:
         tau -= _vector("gravity", gravity, n)
     return tau
@@ -93,16 +95,28 @@ class CartesianImpedanceGains:
     nullspace_damping: float = 2.0 * np.sqrt(10.0)
 
     @classmethod
-    def isotropic(cls, translational: float = 600.0, rotational: float = 30.0, damping_ratio: float = 1.0,
-                  nullspace_stiffness: float = 10.0) -> CartesianImpedanceGains:
+    def isotropic(
+        cls,
+        translational: float = 600.0,
+        rotational: float = 30.0,
+        damping_ratio: float = 1.0,
+        nullspace_stiffness: float = 10.0,
+    ) -> CartesianImpedanceGains:
         """The same stiffness in every direction (defaults: 600 N/m, 30 Nm/rad), damping 2 zeta sqrt(K)."""
-        return cls.from_translational_matrix(translational * np.eye(3), rotational, damping_ratio,
-                                             nullspace_stiffness)
+        return cls.from_translational_matrix(
+            translational * np.eye(3), rotational, damping_ratio, nullspace_stiffness
+        )
 
     @classmethod
-    def for_pull(cls, direction_W: np.ndarray, along: float = 600.0, across: float = 50.0,
-                 rotational: float = 30.0, damping_ratio: float = 1.0,
-                 nullspace_stiffness: float = 10.0) -> CartesianImpedanceGains:
+    def for_pull(
+        cls,
+        direction_W: np.ndarray,
+        along: float = 600.0,
+        across: float = 50.0,
+        rotational: float = 30.0,
+        damping_ratio: float = 1.0,
+        nullspace_stiffness: float = 10.0,
+    ) -> CartesianImpedanceGains:
         """Stiff along a pull direction (N/m), soft across it so a drawer or door guides the hand."""
         direction_W = np.asarray(direction_W, dtype=float).reshape(-1)
         norm = np.linalg.norm(direction_W)
@@ -110,13 +124,21 @@ class CartesianImpedanceGains:
             raise ImpedanceError(f"direction_W must be a non-zero finite 3-vector, got {direction_W}")
         u = direction_W / norm
         along_part = np.outer(u, u)
-        return cls.from_translational_matrix(along * along_part + across * (np.eye(3) - along_part),
-                                             rotational, damping_ratio, nullspace_stiffness)
+        return cls.from_translational_matrix(
+            along * along_part + across * (np.eye(3) - along_part),
+            rotational,
+            damping_ratio,
+            nullspace_stiffness,
+        )
 
     @classmethod
-    def from_translational_matrix(cls, K_translational: np.ndarray, rotational: float,
-                                  damping_ratio: float = 1.0,
-                                  nullspace_stiffness: float = 10.0) -> CartesianImpedanceGains:
+    def from_translational_matrix(
+        cls,
+        K_translational: np.ndarray,
+        rotational: float,
+        damping_ratio: float = 1.0,
+        nullspace_stiffness: float = 10.0,
+    ) -> CartesianImpedanceGains:
         """A 3x3 symmetric translational stiffness (N/m, in W) and an isotropic rotational one."""
         K_translational = np.asarray(K_translational, dtype=float)
         if K_translational.shape != (3, 3) or not np.allclose(K_translational, K_translational.T):
@@ -126,8 +148,12 @@ class CartesianImpedanceGains:
         K = np.zeros((6, 6))
         K[:3, :3] = rotational * np.eye(3)
         K[3:, 3:] = K_translational
-        return cls(K, 2.0 * damping_ratio * _matrix_sqrt(K), nullspace_stiffness,
-                   2.0 * damping_ratio * np.sqrt(nullspace_stiffness))
+        return cls(
+            K,
+            2.0 * damping_ratio * _matrix_sqrt(K),
+            nullspace_stiffness,
+            2.0 * damping_ratio * np.sqrt(nullspace_stiffness),
+        )
 
 
 def pose_error(X_WG: np.ndarray, X_WGd: np.ndarray) -> np.ndarray:
@@ -181,8 +207,10 @@ def cartesian_impedance_torque(
     if gains.stiffness.shape != (6, 6) or gains.damping.shape != (6, 6):
         raise ImpedanceError("Cartesian stiffness and damping must be 6x6")
     wrench = gains.stiffness @ pose_error(X_WG, X_WGd) + gains.damping @ (V_desired - J @ dq)
-    tau_nullspace = (gains.nullspace_stiffness * (_vector("q_nullspace", q_nullspace, n) - q)
-                     - gains.nullspace_damping * dq)
+    tau_nullspace = (
+        gains.nullspace_stiffness * (_vector("q_nullspace", q_nullspace, n) - q)
+        - gains.nullspace_damping * dq
+    )
     tau = J.T @ wrench + nullspace_projector_transpose(J, mass_matrix) @ tau_nullspace
     tau += _vector("coriolis", coriolis, n)
     if gravity is not None:
@@ -210,3 +238,19 @@ def limit_torque(
     step = dtau_max * dt
     rate_limited = tau_prev + np.clip(tau - tau_prev, -step, step)
     return np.clip(rate_limited, -tau_max, tau_max)
+
+
+def inertia_shaped_damping(
+    gains: CartesianImpedanceGains, J_WG: np.ndarray, mass_matrix: np.ndarray, damping_ratio: float
+) -> CartesianImpedanceGains:
+    """Replace the damping with D = 2 zeta Lambda^1/2 (Lambda^-1/2 K Lambda^-1/2)^1/2 Lambda^1/2.
+
+    Lambda = (J M^-1 J^T)^-1 is the TCP's apparent inertia. For unit inertia this is the familiar
+    2 zeta sqrt(K); with the arm's real inertia (2-5 kg at the TCP) it keeps the response critically
+    damped at zeta = 1, where 2 sqrt(K) alone overshoots by ~20%.
+    """
+    task_inertia = np.linalg.pinv(J_WG @ np.linalg.solve(mass_matrix, J_WG.T))
+    root = _matrix_sqrt(0.5 * (task_inertia + task_inertia.T))
+    inverse_root = np.linalg.pinv(root)
+    damping = 2.0 * damping_ratio * root @ _matrix_sqrt(inverse_root @ gains.stiffness @ inverse_root) @ root
+    return replace(gains, damping=damping)

@@ -129,7 +129,6 @@ def _default_visualization() -> VisualizationConfig:
 
 @dc.dataclass
 class Scenario:
-    random_seed: int = 0  # seeds every random choice made while building or running
     simulation_duration: float = 2.0  # s of simulated time for `ram-drake simulate`
     simulator_config: SimulatorConfig = dc.field(
         default_factory=lambda: SimulatorConfig(publish_every_time_step=False)
@@ -252,4 +251,10 @@ def camera_pose_in_world(config: CameraConfig) -> np.ndarray:
         )
     X_PB = config.X_PB.GetDeterministicValue()
     X_BC = config.X_BC.GetDeterministicValue()
+    X_BD = config.X_BD.GetDeterministicValue()
+    if not RigidTransform(X_BC).IsNearlyEqualTo(RigidTransform(X_BD), 1e-9):
+        # Depth is back-projected with the colour camera's pose and intrinsics throughout.
+        raise ScenarioError(
+            f"camera {config.name!r}: X_BD differs from X_BC; ram_drake needs depth registered to colour"
+        )
     return (RigidTransform(X_PB) @ RigidTransform(X_BC)).GetAsMatrix4()

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
 import numpy as np
 from pydrake.common.value import AbstractValue
@@ -15,6 +15,7 @@ from ram_drake.control.impedance import (
     CartesianImpedanceGains,
     JointImpedanceGains,
     cartesian_impedance_torque,
+    inertia_shaped_damping,
     joint_impedance_torque,
     limit_torque,
 )
@@ -29,6 +30,7 @@ class ImpedanceSetpoint:
     mode "joint": q_desired, dq_desired (rad, rad/s) with joint_gains.
     mode "cartesian": X_WG_desired (4x4 TCP pose in W), V_WG_desired ([w; v], world), with
     cartesian_gains; q_desired is then the nullspace posture.
+    mode "damp": no target, joint damping only (while no valid state is known).
     """
 
     mode: str
@@ -43,6 +45,10 @@ class ImpedanceSetpoint:
     def hold(cls, q: np.ndarray, gains: JointImpedanceGains | None = None) -> ImpedanceSetpoint:
         return cls("joint", np.asarray(q, dtype=float), joint_gains=gains)
 
+    @classmethod
+    def damp(cls) -> ImpedanceSetpoint:
+        return cls("damp", np.zeros(panda.NUM_JOINTS))
+
 
 def joint_gains(config: ImpedanceControllerConfig) -> JointImpedanceGains:
     return JointImpedanceGains.from_stiffness(np.array(config.joint_stiffness), config.joint_damping_ratio)
@@ -55,29 +61,6 @@ def cartesian_gains(config: ImpedanceControllerConfig) -> CartesianImpedanceGain
         config.cartesian_damping_ratio,
         config.nullspace_stiffness,
     )
-
-
-def inertia_shaped_damping(
-    gains: CartesianImpedanceGains, J_WG: np.ndarray, mass_matrix: np.ndarray, damping_ratio: float
-) -> CartesianImpedanceGains:
-    """Replace the damping with D = 2 zeta Lambda^1/2 (Lambda^-1/2 K Lambda^-1/2)^1/2 Lambda^1/2.
-
-    Lambda = (J M^-1 J^T)^-1 is the TCP's apparent inertia. For unit inertia this is the familiar
-    2 zeta sqrt(K); with the arm's real inertia (2-5 kg at the TCP) it keeps the response critically
-    damped at zeta = 1, where 2 sqrt(K) alone overshoots by ~20%.
-    """
-    task_inertia = np.linalg.pinv(J_WG @ np.linalg.solve(mass_matrix, J_WG.T))
-    root = _symmetric_sqrt(task_inertia)
-    inverse_root = np.linalg.pinv(root)
-    damping = (
-        2.0 * damping_ratio * root @ _symmetric_sqrt(inverse_root @ gains.stiffness @ inverse_root) @ root
-    )
-    return replace(gains, damping=damping)
-
-
-def _symmetric_sqrt(A: np.ndarray) -> np.ndarray:
-    eigenvalues, eigenvectors = np.linalg.eigh(0.5 * (A + A.T))
-    return (eigenvectors * np.sqrt(np.clip(eigenvalues, 0.0, None))) @ eigenvectors.T
 
 
 class ImpedanceController(LeafSystem):
@@ -95,7 +78,7 @@ class ImpedanceController(LeafSystem):
     The torque is recomputed every control_period from the measured state (a discrete update, as on
     the real robot) with Coriolis terms from `controller_plant` (the arm carrying the hand; gravity
     too if config.compensate_gravity), then limited to |tau| <= tau_max and |dtau/dt| <= dtau_max.
-    Until a setpoint is connected-and-given, the controller holds the measured posture.
+    With no setpoint connected it only damps the joints (no stiffness: the arm is not held in place).
     """
 
     def __init__(self, controller_plant: MultibodyPlant, config: ImpedanceControllerConfig | None = None):
@@ -125,27 +108,27 @@ class ImpedanceController(LeafSystem):
         x = self._state.Eval(context)
         n = panda.NUM_JOINTS
         q, dq = x[:n], x[n:]
-        setpoint = self._setpoint.Eval(context) if self._setpoint.HasValue(context) else None
-        if setpoint is None:
-            setpoint = ImpedanceSetpoint.hold(q)
+        setpoint = (
+            self._setpoint.Eval(context) if self._setpoint.HasValue(context) else ImpedanceSetpoint.damp()
+        )
         coriolis = self._plant.CalcBiasTerm(plant_context)
         gravity = (
             self._plant.CalcGravityGeneralizedForces(plant_context)
             if self._config.compensate_gravity
             else None
         )
-        if setpoint.mode == "joint":
+        if setpoint.mode in ("joint", "damp"):
+            gains = setpoint.joint_gains or joint_gains(self._config)
+            if setpoint.mode == "damp":  # no target: stiffness off, damping on
+                gains = JointImpedanceGains(np.zeros(n), gains.damping)
+                setpoint = ImpedanceSetpoint("joint", q)
             return joint_impedance_torque(
-                q,
-                dq,
-                setpoint.q_desired,
-                setpoint.dq_desired,
-                setpoint.joint_gains or joint_gains(self._config),
-                coriolis,
-                gravity,
+                q, dq, setpoint.q_desired, setpoint.dq_desired, gains, coriolis, gravity
             )
         if setpoint.mode != "cartesian" or setpoint.X_WG_desired is None:
-            raise ValueError(f"setpoint mode {setpoint.mode!r} needs X_WG_desired for 'cartesian' or 'joint'")
+            raise ValueError(
+                f"setpoint mode {setpoint.mode!r}: use 'joint', 'damp', or 'cartesian' with X_WG_desired"
+            )
         world = self._plant.world_frame()
         X_WG = self._tcp.CalcPoseInWorld(plant_context).GetAsMatrix4()
         J_WG = self._plant.CalcJacobianSpatialVelocity(

@@ -9,6 +9,7 @@ from pydrake.systems.framework import BasicVector, Context, LeafSystem
 from pydrake.systems.sensors import ImageDepth32F
 
 from ram_drake import panda
+from ram_drake.control.grasp import HAND_REACH
 from ram_drake.control.grasp_planner import (
     GraspPlannerConfig,
     GraspPlanningError,
@@ -20,7 +21,7 @@ from ram_drake.geometry import CameraIntrinsics, depth_to_point_cloud, transform
 
 
 class GraspPlannerSystem(LeafSystem):
-    """Samples antipodal grasps on the cloud around the affordance's contact and solves IK.
+    """Samples grasps (antipodal and single-view enclosing) around the affordance's contact, solves IK.
 
     .. pydrake_system::
 
@@ -33,8 +34,9 @@ class GraspPlannerSystem(LeafSystem):
         - grasp_plan
 
     The camera's intrinsics and X_WC come from the scenario. The cloud is cropped to crop_radius
-    around the contact. The sampler's random seed is a numeric parameter (set it per episode).
-    Only evaluated on demand (the sequencer asks once per episode).
+    around the contact (default: the sampler's contact radius plus the hand's reach). The sampler's
+    random seed is a numeric parameter (set it per episode). Only evaluated on demand (the
+    sequencer asks once per episode).
     """
 
     def __init__(
@@ -43,7 +45,7 @@ class GraspPlannerSystem(LeafSystem):
         intrinsics: CameraIntrinsics,
         X_WC: np.ndarray,
         config: GraspPlannerConfig | None = None,
-        crop_radius: float = 0.2,
+        crop_radius: float | None = None,
         random_seed: int = 0,
     ):
         super().__init__()
@@ -51,7 +53,8 @@ class GraspPlannerSystem(LeafSystem):
         self._intrinsics = intrinsics
         self._X_WC = np.asarray(X_WC, dtype=float)
         self._config = config or GraspPlannerConfig()
-        self._crop_radius = crop_radius
+        # The sampler checks the hand against points up to HAND_REACH beyond its contact radius.
+        self._crop_radius = crop_radius or self._config.sampler.contact_radius + HAND_REACH
         self._affordance = self.DeclareAbstractInputPort(
             "affordance", AbstractValue.Make(WorldAffordance(np.zeros(3), np.array([1.0, 0.0, 0.0])))
         )

@@ -27,6 +27,7 @@ from ram_drake.control.trajectory import (
     CartesianLimits,
     JointLimits,
     JointState,
+    TrajectoryError,
     plan_cartesian_line,
     plan_joint_motion,
 )
@@ -60,6 +61,7 @@ class SequencerConfig:
     pull_stiffness_across: float = 100.0  # N/m: soft, so the object's joint guides the hand
     direction_window: float = 0.05  # s, the pull direction is re-estimated this often
     min_direction_motion: float = 0.003  # m of motion in a window needed to re-estimate
+    max_direction_change: float = np.deg2rad(45.0)  # rad, the most one re-estimate may turn it
     follow_wrist: bool = True  # turn the hand about world z with the pull direction's heading
     max_wrist_step: float = 0.05  # rad per update
     stall_time: float = 1.5  # s without stall_distance of progress ends the post-contact motion
@@ -103,7 +105,7 @@ class Shared:
 class SequencerState:
     phase: Phase
     phase_start: float
-    q_hold: np.ndarray
+    q_hold: np.ndarray | None  # the posture held while planning; None until a valid state arrives
     X_WG_hold: np.ndarray | None = None
     plan: GraspPlan | None = None
     affordance: WorldAffordance | None = None
@@ -203,10 +205,17 @@ class Sequencer(LeafSystem):
         return context.get_abstract_state(self._state_index).get_value()
 
     def _Initialize(self, context: Context, state: State) -> None:
-        q = self._arm_state.Eval(context)[: panda.NUM_JOINTS].copy()
+        t = context.get_time()
         self._store(
-            state, SequencerState(Phase.PLAN, context.get_time(), q, history=((context.get_time(), "plan"),))
+            state, SequencerState(Phase.PLAN, t, self._measured_posture(context), history=((t, "plan"),))
         )
+
+    def _measured_posture(self, context: Context) -> np.ndarray | None:
+        """The measured joint angles, or None while they are not a real state (a hardware driver
+        reports zeros until the robot's first status arrives; zeros lie outside joint 4's limits)."""
+        q = self._arm_state.Eval(context)[: panda.NUM_JOINTS].copy()
+        inside = np.all(q >= panda.Q_MIN) and np.all(q <= panda.Q_MAX)
+        return q if inside and np.any(q != 0.0) else None
 
     def _store(self, state: State, value: SequencerState) -> None:
         state.get_mutable_abstract_state(self._state_index).set_value(value)
@@ -236,6 +245,8 @@ class Sequencer(LeafSystem):
         return self._enter(s, Phase.FAILED, t, reason=reason, X_WG_hold=X_WG, joint_motion=None, line=None)
 
     def _update_plan(self, context: Context, s: SequencerState, t: float) -> SequencerState:
+        if s.q_hold is None:  # no valid measured state yet: wait, commanding no motion
+            return replace(s, q_hold=self._measured_posture(context))
         try:
             affordance = self._affordance.Eval(context)
         except Exception as error:  # noqa: BLE001 -- any perception failure ends the episode
@@ -253,12 +264,15 @@ class Sequencer(LeafSystem):
         if t - s.phase_start < s.joint_motion.value.duration + self._config.settle_time:
             return s
         plan = s.plan
-        line = plan_cartesian_line(
-            plan.X_WG_pregrasp,
-            plan.X_WG_grasp[:3, 3] - plan.X_WG_pregrasp[:3, 3],
-            float(np.linalg.norm(plan.X_WG_grasp[:3, 3] - plan.X_WG_pregrasp[:3, 3])),
-            self._cartesian_limits,
-        )
+        try:
+            line = plan_cartesian_line(
+                plan.X_WG_pregrasp,
+                plan.X_WG_grasp[:3, 3] - plan.X_WG_pregrasp[:3, 3],
+                float(np.linalg.norm(plan.X_WG_grasp[:3, 3] - plan.X_WG_pregrasp[:3, 3])),
+                self._cartesian_limits,
+            )
+        except TrajectoryError as error:
+            return self._fail(s, t, f"approach: {error}", plan.X_WG_pregrasp)
         return self._enter(s, Phase.APPROACH, t, line=Shared(line), joint_motion=None)
 
     def _update_approach(self, context: Context, s: SequencerState, t: float) -> SequencerState:
@@ -286,12 +300,18 @@ class Sequencer(LeafSystem):
         c = self._config
         pull = s.pull
         p = self._tcp_pose(context)[:3, 3]
-        travelled = pull.travelled + float(np.linalg.norm(p - pull.p_last))
+        # Progress is motion along the current direction (jitter across it is not progress).
+        travelled = pull.travelled + max(0.0, float((p - pull.p_last) @ pull.direction_W))
         direction, p_window, t_window = pull.direction_W, pull.p_window_start, pull.t_window_start
         if t - t_window >= c.direction_window:
+            # Re-estimate from the last window's motion when the hand really moved (slower motion is
+            # mostly the compliance's drift across the pull). A joint turns the hand's path gradually
+            # and never reverses it: a motion far off the current direction is not taken.
             motion = p - p_window
             if np.linalg.norm(motion) >= c.min_direction_motion:
-                direction = motion / np.linalg.norm(motion)
+                candidate = motion / np.linalg.norm(motion)
+                if candidate @ direction >= np.cos(c.max_direction_change):
+                    direction = candidate
             p_window, t_window = p, t
         yaw = pull.yaw
         if c.follow_wrist:
@@ -330,7 +350,7 @@ class Sequencer(LeafSystem):
         return self._enter(s, Phase.RELEASE, t, pull=pull, X_WG_hold=X_WG, reason=reason)
 
     def _update_release(self, context: Context, s: SequencerState, t: float) -> SequencerState:
-        width, rate = self._hand_state.Eval(context)
+        width, _ = self._hand_state.Eval(context)
         if t - s.phase_start < 0.3 or (width < 0.07 and t - s.phase_start < 1.0):
             return s
         X_WG = s.X_WG_hold
@@ -351,6 +371,8 @@ class Sequencer(LeafSystem):
     def setpoint(self, s: SequencerState, t: float) -> ImpedanceSetpoint:
         """The controller setpoint of state s at time t."""
         posture = s.plan.q_grasp if s.plan is not None else s.q_hold
+        if posture is None:
+            return ImpedanceSetpoint.damp()
         if s.phase == Phase.PREGRASP:
             q, dq, _ = s.joint_motion.value.sample(t - s.phase_start)
             return ImpedanceSetpoint("joint", q, dq)
@@ -368,6 +390,8 @@ class Sequencer(LeafSystem):
             return ImpedanceSetpoint("cartesian", posture, X_WG_desired=X_WG, cartesian_gains=gains)
         if s.X_WG_hold is not None:
             return ImpedanceSetpoint("cartesian", posture, X_WG_desired=s.X_WG_hold)
+        if s.q_hold is None:
+            return ImpedanceSetpoint.damp()  # no valid measured state yet: command no motion
         return ImpedanceSetpoint.hold(s.q_hold)
 
     def _hand_closed(self, s: SequencerState) -> bool:

@@ -1,7 +1,7 @@
 """Step and disturbance responses of the impedance controller on the simulated Panda (for tuning).
 
     response = simulate_response(scenario, ImpedanceSetpoint(...), duration=2.0)
-    response.overshoot(axis), response.settling_time(axis)
+    response.overshoot(start, goal), response.settling_time(start, goal)
 
 Used by notebooks/impedance_tuning.ipynb and the controller tests.
 """
