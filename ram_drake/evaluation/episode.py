@@ -36,6 +36,7 @@ from ram_drake.systems.oracle import OracleAffordanceSystem, OracleTarget
 from ram_drake.systems.sequencer import SequencerConfig
 from ram_drake.tasks.episode import Episode
 from ram_drake.tasks.registry import Task, TaskError, get_task, resolve_task
+from ram_drake.tasks.user_tasks import available_tasks
 
 DEFAULT_SCENARIO_FILE = Path(__file__).resolve().parents[2] / "diagrams" / "default.yaml"
 AFFORDANCES = ("oracle", "ram")
@@ -49,11 +50,13 @@ POST_CONTACT = {
 
 
 def find_task(name_or_instruction: str) -> Task:
-    """A task by its name, or the task a free instruction asks for."""
+    """A task (built-in, or the user's own from `ram-drake tasks add`) by its name, or the task a free
+    instruction asks for."""
+    tasks = available_tasks()
     try:
-        return get_task(name_or_instruction)
+        return get_task(name_or_instruction, tasks)
     except TaskError:
-        return resolve_task(name_or_instruction)
+        return resolve_task(name_or_instruction, tasks)
 
 
 def oracle_target(episode: Episode) -> OracleTarget:
