@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -130,3 +131,42 @@ def ingest_files(
         if on_outcome is not None:
             on_outcome(number, len(paths), outcome)
     return outcomes
+
+
+def load_npz_fields(
+    path: str | os.PathLike,
+    source: str,
+    noun: str,
+    required: tuple[str, ...],
+    optional: tuple[str, ...],
+    texts: tuple[str, ...],
+) -> dict[str, Any]:
+    """The named arrays of a source .npz (source "robot episode", noun "episode"; or "HOI sequence",
+    "sequence"), checked against its format: SourceDataError names a missing or unknown array;
+    `texts` come back as str."""
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"{source} {path} does not exist")
+    try:
+        arrays = np.load(path, allow_pickle=False)
+        if not isinstance(arrays, np.lib.npyio.NpzFile):
+            raise ValueError("it holds a single .npy array, not named arrays")
+        with arrays:
+            data = {name: arrays[name] for name in arrays.files}
+    except (ValueError, OSError, EOFError) as error:
+        raise SourceDataError(f"{path} is not a readable {noun} .npz ({error})") from None
+    missing = [name for name in required if name not in data]
+    if missing:
+        article = "an" if noun[0] in "aeiou" else "a"
+        raise SourceDataError(f"{path} lacks {missing}; {article} {noun} needs {list(required)}")
+    unknown = sorted(set(data) - set(required) - set(optional))
+    if unknown:
+        raise SourceDataError(f"{path} has unknown arrays {unknown}; known: {list(required + optional)}")
+    return {name: str(value) if name in texts else value for name, value in data.items()}
+
+
+def save_npz_fields(path: str | os.PathLike, source: Any, names: tuple[str, ...]) -> None:
+    """Write a source's fields (those not None) as a compressed .npz."""
+    arrays = {name: np.asarray(getattr(source, name)) for name in names if getattr(source, name) is not None}
+    with open(path, "wb") as file:
+        np.savez_compressed(file, **arrays)

@@ -27,7 +27,6 @@ from __future__ import annotations
 
 import os
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 
@@ -37,8 +36,10 @@ from ram_drake.memory.sources.extraction import (
     ExtractedRecord,
     SourceDataError,
     intrinsics_from_K,
+    load_npz_fields,
     nearest_mask_pixel,
     pixel_in_mask,
+    save_npz_fields,
     waypoints_until_image_exit,
 )
 
@@ -87,39 +88,18 @@ class HoiSequence:
 
 def load_hoi_sequence(path: str | os.PathLike) -> HoiSequence:
     """Read a sequence .npz (format in the module docstring); SourceDataError names what is wrong."""
-    path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"HOI sequence {path} does not exist")
+    data = load_npz_fields(
+        path, "HOI sequence", "sequence", _REQUIRED_KEYS, _OPTIONAL_KEYS, ("task", "object_name")
+    )
     try:
-        arrays = np.load(path, allow_pickle=False)
-        if not isinstance(arrays, np.lib.npyio.NpzFile):
-            raise ValueError("it holds a single .npy array, not named arrays")
-        with arrays:
-            data = {name: arrays[name] for name in arrays.files}
-    except (ValueError, OSError, EOFError) as error:
-        raise SourceDataError(f"{path} is not a readable sequence .npz ({error})") from None
-    missing = [name for name in _REQUIRED_KEYS if name not in data]
-    if missing:
-        raise SourceDataError(f"{path} lacks {missing}; a sequence needs {list(_REQUIRED_KEYS)}")
-    unknown = sorted(set(data) - set(_REQUIRED_KEYS) - set(_OPTIONAL_KEYS))
-    if unknown:
-        raise SourceDataError(f"{path} has unknown arrays {unknown}")
-    texts = {name: str(data.pop(name)) for name in ("task", "object_name") if name in data}
-    try:
-        return HoiSequence(**data, **texts)
+        return HoiSequence(**data)
     except SourceDataError as error:
         raise SourceDataError(f"{path}: {error}") from None
 
 
 def save_hoi_sequence(path: str | os.PathLike, sequence: HoiSequence) -> None:
     """Write a sequence in the format of the module docstring."""
-    arrays = {
-        name: np.asarray(getattr(sequence, name))
-        for name in _REQUIRED_KEYS + _OPTIONAL_KEYS
-        if getattr(sequence, name) is not None
-    }
-    with open(path, "wb") as file:
-        np.savez_compressed(file, **arrays)
+    save_npz_fields(path, sequence, _REQUIRED_KEYS + _OPTIONAL_KEYS)
 
 
 def hand_waypoints(

@@ -42,7 +42,6 @@ from __future__ import annotations
 
 import os
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 
@@ -53,11 +52,14 @@ from ram_drake.memory.sources.extraction import (
     ExtractedRecord,
     SourceDataError,
     intrinsics_from_K,
+    load_npz_fields,
+    save_npz_fields,
     waypoints_until_image_exit,
 )
 
 _REQUIRED_KEYS = ("rgb", "K", "X_WC", "p_WE", "gripper", "object_mask", "instruction")
 _OPTIONAL_KEYS = ("task", "object_name", "robot_mask")
+_TEXT_KEYS = ("instruction", "task", "object_name")
 
 
 @dataclass(frozen=True)
@@ -125,41 +127,16 @@ class RobotExtractionSettings:
 
 def load_robot_episode(path: str | os.PathLike) -> RobotEpisode:
     """Read an episode .npz (format in the module docstring); SourceDataError names what is wrong."""
-    path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"robot episode {path} does not exist")
+    data = load_npz_fields(path, "robot episode", "episode", _REQUIRED_KEYS, _OPTIONAL_KEYS, _TEXT_KEYS)
     try:
-        arrays = np.load(path, allow_pickle=False)
-        if not isinstance(arrays, np.lib.npyio.NpzFile):
-            raise ValueError("it holds a single .npy array, not named arrays")
-        with arrays:
-            data = {name: arrays[name] for name in arrays.files}
-    except (ValueError, OSError, EOFError) as error:
-        raise SourceDataError(f"{path} is not a readable episode .npz ({error})") from None
-    missing = [name for name in _REQUIRED_KEYS if name not in data]
-    if missing:
-        raise SourceDataError(f"{path} lacks {missing}; an episode needs {list(_REQUIRED_KEYS)}")
-    unknown = sorted(set(data) - set(_REQUIRED_KEYS) - set(_OPTIONAL_KEYS))
-    if unknown:
-        raise SourceDataError(
-            f"{path} has unknown arrays {unknown}; known: {list(_REQUIRED_KEYS + _OPTIONAL_KEYS)}"
-        )
-    texts = {name: str(data.pop(name)) for name in ("instruction", "task", "object_name") if name in data}
-    try:
-        return RobotEpisode(**data, **texts)
+        return RobotEpisode(**data)
     except SourceDataError as error:
         raise SourceDataError(f"{path}: {error}") from None
 
 
 def save_robot_episode(path: str | os.PathLike, episode: RobotEpisode) -> None:
     """Write an episode in the format of the module docstring (e.g. from a simulated expert)."""
-    arrays = {
-        name: np.asarray(getattr(episode, name))
-        for name in _REQUIRED_KEYS + _OPTIONAL_KEYS
-        if getattr(episode, name) is not None
-    }
-    with open(path, "wb") as file:
-        np.savez_compressed(file, **arrays)
+    save_npz_fields(path, episode, _REQUIRED_KEYS + _OPTIONAL_KEYS)
 
 
 def contact_step(gripper: np.ndarray, close_threshold: float) -> int:
