@@ -65,6 +65,18 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     collect.set_defaults(handler=run_collect)
 
+    benchmark = subparsers.add_parser(
+        "benchmark", help="success rates per task over evaluation episodes (resumable), with a plot"
+    )
+    benchmark.add_argument("--task", action="append", dest="tasks", help="a task (repeat; default: all 13)")
+    benchmark.add_argument("--seeds", type=int, default=3, help="episodes per task (seeds 0..N-1)")
+    benchmark.add_argument("--affordance", default="oracle", choices=("oracle", "ram"))
+    benchmark.add_argument("--memory", type=Path, help="affordance memory directory (for --affordance ram)")
+    benchmark.add_argument("--backend", default="default", help="feature backend for --affordance ram")
+    benchmark.add_argument("--out", type=Path, required=True, help="output directory (resumes if present)")
+    benchmark.add_argument("--json", action="store_true", help="print the summary as one JSON object")
+    benchmark.set_defaults(handler=run_benchmark_command)
+
 
 def run_simulate(args: argparse.Namespace) -> None:
     from ram_drake.station.scenario import load_scenario
@@ -148,3 +160,27 @@ def run_collect(args: argparse.Namespace) -> int:
         f"{recorded} of {len(outcomes)} episodes are records in {args.memory} ({len(store)} records in all)"
     )
     return 0 if recorded else 1
+
+
+def run_benchmark_command(args: argparse.Namespace) -> None:
+    import sys
+
+    from ram_drake.evaluation.benchmark import format_table, run_benchmark
+
+    if args.seeds < 1:
+        raise ValueError(f"--seeds must be at least 1, got {args.seeds}")
+    perception = load_perception(args.memory, args.backend) if args.affordance == "ram" else None
+    summary = run_benchmark(
+        args.out,
+        args.tasks,
+        args.seeds,
+        args.affordance,
+        perception,
+        progress=lambda line: print(line, file=sys.stderr if args.json else sys.stdout, flush=True),
+    )
+    if args.json:
+        print(json.dumps(summary))
+        return
+    print(format_table(summary))
+    for name in ("episodes.jsonl", "summary.json", "success.png"):
+        print(f"{name}: {args.out / name}")

@@ -1,0 +1,47 @@
+"""The benchmark command: per-task success rates from real episodes, resumable, with a plot."""
+
+import json
+
+import pytest
+
+from ram_drake.cli import main
+from ram_drake.evaluation.benchmark import format_table, read_episodes, summarise
+
+pytestmark = pytest.mark.slow
+
+
+def test_benchmark_runs_resumes_and_summarises(tmp_path, capsys):
+    out = tmp_path / "bench"
+    assert (
+        main(["benchmark", "--task", "pickup the bottle", "--seeds", "1", "--out", str(out), "--json"]) == 0
+    )
+    summary = json.loads(capsys.readouterr().out)
+    rows = read_episodes(out)
+    assert [(row["task"], row["seed"], row["affordance"]) for row in rows] == [
+        ("pickup the bottle", 0, "oracle")
+    ]
+    assert summary["success_rate_percent"]["pickup the bottle"] == 100.0 * rows[0]["success"]
+    assert (out / "success.png").stat().st_size > 1000
+    # A second run finds the episode already recorded and runs nothing new.
+    assert main(["benchmark", "--task", "pickup the bottle", "--seeds", "1", "--out", str(out)]) == 0
+    assert len(read_episodes(out)) == 1
+    assert "average" in capsys.readouterr().out
+
+
+def test_summary_averages_over_tasks():
+    rows = [
+        {"task": "a", "success": True},
+        {"task": "a", "success": False},
+        {"task": "b", "success": True},
+    ]
+    summary = summarise(rows, "oracle")
+    assert summary["success_rate_percent"] == {"a": 50.0, "b": 100.0}
+    assert summary["average_success_rate_percent"] == 75.0
+    assert "75.0%" in format_table(summary)
+
+
+def test_torn_last_line_is_ignored(tmp_path):
+    (tmp_path / "episodes.jsonl").write_text(
+        '{"task": "a", "seed": 0, "affordance": "oracle", "success": true}\n{"ta'
+    )
+    assert len(read_episodes(tmp_path)) == 1
