@@ -214,13 +214,9 @@ class ImageCrop:
         resample = Image.Resampling.NEAREST if nearest else Image.Resampling.BILINEAR
         if dtype == np.bool_:
             box = box.astype(np.uint8)
-        if box.ndim == 3 and box.dtype == np.uint8:
-            resized = np.asarray(Image.fromarray(box).resize((self.width, self.height), resample))
-        elif box.ndim == 2:
-            resized = np.asarray(Image.fromarray(box).resize((self.width, self.height), resample))
-        else:
+        if not (box.ndim == 2 or (box.ndim == 3 and box.dtype == np.uint8)):
             raise GeometryError(f"cannot crop an image of shape {box.shape} and type {dtype}")
-        return resized.astype(dtype)
+        return np.asarray(Image.fromarray(box).resize((self.width, self.height), resample)).astype(dtype)
 
 
 def object_crop(mask: np.ndarray, margin: float = 0.5, long_side: int = 384) -> ImageCrop:

@@ -42,3 +42,28 @@ def test_depth_of_the_wrong_dimension_is_a_geometry_error(shape):
         GeometryError, match=r"depth image has shape \(.*\) but the intrinsics describe a 64x48"
     ):
         depth_to_point_cloud(intrinsics, np.ones(shape, np.float32))
+
+
+def test_object_crop_keeps_the_camera_consistent():
+    from ram_drake.geometry import object_crop, project_points
+
+    intrinsics = CameraIntrinsics.from_fov(640, 480, 0.87)
+    mask = np.zeros((480, 640), dtype=bool)
+    mask[200:260, 300:380] = True
+    crop = object_crop(mask, margin=0.5, long_side=384)
+    assert max(crop.width, crop.height) == 384 and (crop.u0, crop.v0) == (260, 170)
+    p_C = np.array([[0.05, 0.02, 1.1], [-0.03, 0.01, 0.9]])
+    uv = project_points(intrinsics, p_C)
+    # The crop's camera sees each point where the crop puts the full image's pixel.
+    np.testing.assert_allclose(project_points(crop.intrinsics(intrinsics), p_C), crop.to_crop(uv), atol=1e-9)
+    np.testing.assert_allclose(crop.from_crop(crop.to_crop(uv)), uv, atol=1e-9)
+    cropped = crop.apply(mask, nearest=True)
+    assert cropped.dtype == bool and cropped.shape == (crop.height, crop.width)
+    assert cropped[tuple(np.round(crop.to_crop(np.array([340.0, 230.0]))).astype(int)[::-1])]
+
+
+def test_object_crop_of_an_empty_mask_is_a_typed_error():
+    from ram_drake.geometry import object_crop
+
+    with pytest.raises(GeometryError, match="empty"):
+        object_crop(np.zeros((10, 10), dtype=bool))
