@@ -16,7 +16,7 @@ from ram_drake.station.joint_friction import add_joint_friction
 from ram_drake.station.models import make_parser
 from ram_drake.station.scenario import JointFriction
 from ram_drake.tasks.objects.library import ARTICULATED, generate_object, sample_parameters
-from ram_drake.tasks.objects.spec import ObjectSpec
+from ram_drake.tasks.objects.spec import ObjectDescription, ObjectSpec, ObjectSpecError
 from ram_drake.tasks.registry import get_task
 
 PLANT_CONFIG = dict(
@@ -114,6 +114,26 @@ def test_generated_joint_matches_its_description(category, tmp_path):
     assert axis_W == pytest.approx(np.array(description.joint.axis_O), abs=1e-9)
     handle_body = plant.GetBodyByName(description.handle.body)
     assert handle_body is joint.child_body()
+
+
+
+def test_the_other_drawers_are_described_as_alternatives_and_survive_a_round_trip(tmp_path):
+    seed = next(s for s in range(20) if sample_parameters("drawer", s)["num_drawers"] > 1)
+    description = generate_object("drawer", sample_parameters("drawer", seed), tmp_path)
+    _, plant, _, _ = object_plant(description, RigidTransform())
+    assert len(description.alternatives) == description.parameters["num_drawers"] - 1
+    for alternative in description.alternatives:
+        joint = plant.GetJointByName(alternative.joint.name)
+        assert joint.child_body() is plant.GetBodyByName(alternative.handle.body)
+        assert joint.position_upper_limits()[0] == pytest.approx(description.joint.upper, abs=1e-6)
+        assert alternative.joint.friction == description.joint.friction > 0
+    loaded = ObjectDescription.from_dict(description.to_dict())
+    assert (loaded.joint, loaded.handle, loaded.alternatives) == (
+        description.joint, description.handle, description.alternatives)
+    bad = description.to_dict()
+    bad["alternatives"][0]["joint"]["upper"] *= 2
+    with pytest.raises(ObjectSpecError, match=r"alternatives\[0\].joint: an alternative needs"):
+        ObjectDescription.from_dict(bad)
 
 
 def pull_handle(episode, tmp_path, force, duration):

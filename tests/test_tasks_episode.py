@@ -128,6 +128,30 @@ def test_articulated_success_predicate_on_constructed_states(name, cache_dir):
         assert monitor.summary()["success"] is expected
 
 
+def test_any_drawer_of_a_chest_opens_it_but_only_the_open_one_closes_it(cache_dir):
+    task = get_task("open the drawer")
+    seed = next(s for s in range(20) if task.make_episode(s, cache_dir=cache_dir).target.alternatives)
+    episode = task.make_episode(seed, cache_dir=cache_dir)
+    targets = episode.acceptable_targets()
+    assert targets[0].joint == episode.target.joint and len(targets) == 1 + len(episode.target.alternatives)
+    names = {target.joint.name for target in targets}
+    assert len(names) == episode.target.description.parameters["num_drawers"]
+    # Every drawer resists with the same Coulomb friction (no drawer is easier to pull than the target).
+    assert {joint for _, joint, _ in episode.joint_frictions()} == names
+    _, plant, context = episode_plant(episode)
+    instance = plant.GetModelInstanceByName(episode.target.model_instance)
+    other = targets[1].joint.name
+    q = plant.GetPositions(context)
+    q[plant.GetJointByName(other, instance).position_start()] = episode.success_predicate().limit + 0.01
+    plant.SetPositions(context, q)
+    monitor = episode.make_success_monitor()
+    assert monitor.update(0.0, plant, context)
+    assert monitor.summary()["joint"] == other
+    # A drawer pulled out is not "the drawer closed": Close tasks judge the drawer that starts open.
+    close = get_task("close the drawer").make_episode(seed, cache_dir=cache_dir)
+    assert close.acceptable_targets() == [close.acceptable_targets()[0]]
+
+
 def test_pickup_success_needs_the_lift_held_for_one_second(cache_dir):
     episode = get_task("pickup the bowl").make_episode(2, cache_dir=cache_dir)
     _, plant, context = episode_plant(episode)

@@ -27,7 +27,7 @@ from pydrake.multibody.plant import MultibodyPlant
 from pydrake.systems.framework import Context
 
 from ram_drake.tasks.objects.library import PICKABLE
-from ram_drake.tasks.objects.spec import ObjectSpec
+from ram_drake.tasks.objects.spec import Alternative, ObjectSpec, PartSpec
 from ram_drake.tasks.registry import (
     SHORT_DRAWER_FRACTION,
     SPLITS,
@@ -103,11 +103,22 @@ class Episode:
             q[joint.position_start()] = self.initial_dof
             plant.SetPositions(plant_context, q)
 
-    def handle_pose(self, plant: MultibodyPlant, plant_context: Context) -> np.ndarray:
-        """X_WP (4x4): the target's handle box in world as simulated now (for ram_drake.tasks.part_mask)."""
+    def acceptable_targets(self) -> list[Alternative]:
+        """The target's DoFs (with their handles) that do the task, the main one first: for an Open task
+        also the object's alternatives (any drawer of a chest of drawers); for Close only the one that
+        starts open; for Pickup the object's graspable part (joint None)."""
+        main = Alternative(self.target.joint, self.target.handle)
+        return [main, *self.target.alternatives] if self.task.kind == "open" else [main]
+
+    def handle_pose(
+        self, plant: MultibodyPlant, plant_context: Context, handle: PartSpec | None = None
+    ) -> np.ndarray:
+        """X_WP (4x4): the target's handle box (or another of its parts, e.g. an acceptable target's
+        handle) in world as simulated now (for ram_drake.tasks.part_mask)."""
+        handle = handle or self.target.handle
         instance = plant.GetModelInstanceByName(self.target.model_instance)
-        body = plant.GetBodyByName(self.target.handle.body, instance)
-        return (plant.EvalBodyPoseInWorld(plant_context, body) @ self.target.handle.X_BP()).GetAsMatrix4()
+        body = plant.GetBodyByName(handle.body, instance)
+        return (plant.EvalBodyPoseInWorld(plant_context, body) @ handle.X_BP()).GetAsMatrix4()
 
     def success_predicate(self) -> SuccessPredicate:
         """The task's threshold turned into a limit on the DoF of interest (m or rad)."""
@@ -140,15 +151,18 @@ class Episode:
         if self.task.kind == "pickup":
             return SuccessMonitor(self.success_predicate(), self.target.model_instance, None, "m")
         unit = "m" if joint.type == "prismatic" else "rad"
-        return SuccessMonitor(self.success_predicate(), self.target.model_instance, joint.name, unit)
+        alternatives = tuple(target.joint.name for target in self.acceptable_targets()[1:])
+        return SuccessMonitor(self.success_predicate(), self.target.model_instance, joint.name, unit, alternatives)
 
     def joint_frictions(self) -> list[tuple[str, str, float]]:
         """(model instance, joint name, Coulomb friction N or N m) for scenario.joint_frictions
         (ram_drake.station.scenario.JointFriction(*triple))."""
         return [
-            (obj.model_instance, obj.joint.name, obj.joint.friction)
+            (obj.model_instance, joint.name, joint.friction)
             for obj in self.objects
-            if obj.joint is not None and obj.joint.friction > 0
+            if obj.joint is not None
+            for joint in (obj.joint, *(alternative.joint for alternative in obj.alternatives))
+            if joint.friction > 0
         ]
 
     def to_dict(self) -> dict[str, Any]:

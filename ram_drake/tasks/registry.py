@@ -7,6 +7,7 @@
 
 Thresholds (REFERENCE.md section 2; at least as strict as public benchmarks):
 - open, prismatic: the drawer is out by >= 0.15 m, or by >= 75% of its travel if that is shorter;
+  in a chest of several drawers any drawer counts (the instruction names none: "open the drawer");
 - open, revolute: >= 45 deg (a trashcan lid >= 30 deg);
 - close: within 5% of the joint's range of closed (threshold unit "fraction" of the range);
 - pickup: the object's centre of mass >= 0.10 m above its rest height, held for 1 s.

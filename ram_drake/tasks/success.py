@@ -54,10 +54,22 @@ class SuccessMonitor:
     t = 0, before the robot touches the object.
     """
 
-    def __init__(self, predicate: SuccessPredicate, model_instance: str, joint_name: str | None, unit: str):
+    def __init__(
+        self,
+        predicate: SuccessPredicate,
+        model_instance: str,
+        joint_name: str | None,
+        unit: str,
+        alternative_joints: tuple[str, ...] = (),
+    ):
+        """joint_name: the DoF of interest (None: the lift height of the object); alternative_joints:
+        joints of the same instance, kind and range that count as well (any drawer opened), the
+        DoF's value is then the one furthest towards the predicate's limit."""
         self.predicate = predicate
         self.model_instance = model_instance
         self.joint_name = joint_name
+        self.joint_names = () if joint_name is None else (joint_name, *alternative_joints)
+        self.joint = joint_name  # the joint whose value dof_value is (main or alternative)
         self.unit = unit
         self.success = False
         self.failed = False
@@ -80,10 +92,13 @@ class SuccessMonitor:
         self._last_time = t
         self._check_robot(plant, plant_context, arm_torque)
         instance = plant.GetModelInstanceByName(self.model_instance)
-        if self.joint_name is not None:
-            self.dof_value = float(
-                plant.GetJointByName(self.joint_name, instance).GetOnePosition(plant_context)
-            )
+        if self.joint_names:
+            values = [
+                float(plant.GetJointByName(name, instance).GetOnePosition(plant_context))
+                for name in self.joint_names
+            ]
+            best = int(np.argmax(values) if self.predicate.at_least else np.argmin(values))
+            self.joint, self.dof_value = self.joint_names[best], values[best]
         else:
             height = float(plant.CalcCenterOfMassPositionInWorld(plant_context, [instance])[2])
             if self._rest_height is None:
@@ -145,6 +160,7 @@ class SuccessMonitor:
             "dof_value": self.dof_value,
             "best_dof_value": self.best_dof_value,
             "dof_unit": self.unit,
+            "joint": self.joint,
             "success_time_s": self.success_time,
             "last_update_s": self._last_time,
             "criterion": self.predicate.describe(self.unit),

@@ -19,7 +19,7 @@ import numpy as np
 
 from ram_drake.tasks.objects.handles import handle_parts
 from ram_drake.tasks.objects.sdf_model import Box, Joint, Link, Part, link_mass_properties
-from ram_drake.tasks.objects.spec import JointSpec, PartSpec
+from ram_drake.tasks.objects.spec import Alternative, JointSpec, PartSpec
 
 PANEL = 0.015  # m, carcass panel thickness
 WOOD = 600.0  # kg/m^3
@@ -49,8 +49,13 @@ def carcass_parts(width: float, depth: float, height: float, rgba, open_side: st
     return parts
 
 
-def drawer_cabinet(p: dict[str, Any]) -> tuple[list[Link], list[Joint], JointSpec, PartSpec]:
+def drawer_cabinet(
+    p: dict[str, Any],
+) -> tuple[list[Link], list[Joint], JointSpec, PartSpec, tuple[Alternative, ...]]:
     """A cabinet with p["num_drawers"] drawers stacked in equal slots; the target drawer is the DoF.
+
+    The other drawers are returned as alternatives: "open the drawer" is done by opening any of them.
+    Every drawer has the same travel, damping and Coulomb friction.
 
     Parameters: width, depth, height (m), num_drawers, target_drawer (0 = bottom), handle ("bar" |
     "knob"), handle_length (m), travel_fraction (of the drawer's depth), damping (N s/m), friction
@@ -68,6 +73,7 @@ def drawer_cabinet(p: dict[str, Any]) -> tuple[list[Link], list[Joint], JointSpe
     inner_d = D - t - 0.02
     travel = p["travel_fraction"] * inner_d
     target_spec = handle_spec = None
+    alternatives: list[Alternative] = []
     for i in range(n):
         z0 = i * pitch + t  # top of the panel below the slot
         slot = pitch - t
@@ -115,25 +121,22 @@ def drawer_cabinet(p: dict[str, Any]) -> tuple[list[Link], list[Joint], JointSpe
         joints.append(
             Joint(f"{name}_slide", "prismatic", "body", name, (-1, 0, 0), 0.0, travel, p["damping"])
         )
+        joint_spec = JointSpec(
+            f"{name}_slide", "prismatic", (-1.0, 0.0, 0.0), (0.0, 0.0, z0), 0.0, travel, p["damping"], p["friction"]
+        )
         if i == p["target_drawer"]:
-            target_spec = JointSpec(
-                f"{name}_slide",
-                "prismatic",
-                (-1.0, 0.0, 0.0),
-                (0.0, 0.0, z0),
-                0.0,
-                travel,
-                p["damping"],
-                p["friction"],
-            )
-            handle_spec = spec
-    return links, joints, target_spec, handle_spec
+            target_spec, handle_spec = joint_spec, spec
+        else:
+            alternatives.append(Alternative(joint_spec, spec))
+    return links, joints, target_spec, handle_spec, tuple(alternatives)
 
 
 HINGES = ("left", "right", "bottom", "back")
 
 
-def hinged_box(p: dict[str, Any]) -> tuple[list[Link], list[Joint], JointSpec, PartSpec]:
+def hinged_box(
+    p: dict[str, Any],
+) -> tuple[list[Link], list[Joint], JointSpec, PartSpec, tuple[Alternative, ...]]:
     """A box with one hinged door: side-hinged (cabinet, microwave, refrigerator), bottom-hinged
     (dishwasher) or a lid hinged at the back (trashcan).
 
@@ -214,4 +217,4 @@ def hinged_box(p: dict[str, Any]) -> tuple[list[Link], list[Joint], JointSpec, P
         )
     ]
     spec = JointSpec("door_hinge", "revolute", axis, hinge_O, 0.0, p["range"], p["damping"], p["friction"])
-    return links, joints, spec, handle_spec
+    return links, joints, spec, handle_spec, ()

@@ -69,6 +69,15 @@ class PartSpec:
 
 
 @dc.dataclass(frozen=True)
+class Alternative:
+    """Another DoF of the object whose opening also does the task, with its handle: the other drawers
+    of a chest of drawers for "open the drawer". It has the same kind and range as the main joint."""
+
+    joint: JointSpec
+    handle: PartSpec
+
+
+@dc.dataclass(frozen=True)
 class ObjectDescription:
     """One object model: where its file is and what the task suite needs to know about it."""
 
@@ -80,6 +89,7 @@ class ObjectDescription:
     handle: PartSpec  # the handle or graspable part
     footprint_radius: float  # m, radius of a circle around the object's footprint about O
     parameters: dict[str, Any] = dc.field(default_factory=dict)  # generator parameters, if generated
+    alternatives: tuple[Alternative, ...] = ()  # other DoFs that count for Open tasks (see Alternative)
 
     def to_dict(self) -> dict[str, Any]:
         return _plain(dc.asdict(self))
@@ -99,21 +109,14 @@ class ObjectDescription:
             raise ObjectSpecError(f"{where}: unknown field(s) {unknown}; known fields are {sorted(known)}")
         joint = data.get("joint")
         if joint is not None:
-            joint = _build(JointSpec, joint, f"{where}.joint")
-            if joint.type not in JOINT_TYPES:
-                raise ObjectSpecError(f"{where}.joint.type: {joint.type!r} is not one of {JOINT_TYPES}")
-            if not joint.upper > joint.lower:
-                raise ObjectSpecError(
-                    f"{where}.joint: upper ({joint.upper}) must exceed lower ({joint.lower})"
-                )
-            for name in ("damping", "friction"):
-                if getattr(joint, name) < 0:
-                    raise ObjectSpecError(f"{where}.joint.{name}: {getattr(joint, name)} is negative")
-            joint = dc.replace(joint, axis_O=_unit(joint.axis_O, f"{where}.joint.axis_O"))
-        handle = _build(PartSpec, data["handle"], f"{where}.handle")
-        if min(handle.size) <= 0:
-            raise ObjectSpecError(f"{where}.handle.size: {list(handle.size)} must be positive")
-        handle = dc.replace(handle, closing_axis=_unit(handle.closing_axis, f"{where}.handle.closing_axis"))
+            joint = _joint(joint, f"{where}.joint")
+        handle = _handle(data["handle"], f"{where}.handle")
+        alternatives = data.get("alternatives", [])
+        if not isinstance(alternatives, (list, tuple)):
+            raise ObjectSpecError(f"{where}.alternatives: expected a list, got {alternatives!r}")
+        if alternatives and joint is None:
+            raise ObjectSpecError(f"{where}.alternatives: an object without a joint has no alternatives")
+        alternatives = tuple(_alternative(a, joint, f"{where}.alternatives[{k}]") for k, a in enumerate(alternatives))
         fixed = data.get("fixed", joint is not None)
         if not isinstance(fixed, bool):
             raise ObjectSpecError(f"{where}.fixed: {fixed!r} is not true or false")
@@ -132,7 +135,39 @@ class ObjectDescription:
             handle=handle,
             footprint_radius=footprint_radius,
             parameters=dict(parameters),
+            alternatives=alternatives,
         )
+
+
+def _joint(data: Any, where: str) -> JointSpec:
+    joint = _build(JointSpec, data, where)
+    if joint.type not in JOINT_TYPES:
+        raise ObjectSpecError(f"{where}.type: {joint.type!r} is not one of {JOINT_TYPES}")
+    if not joint.upper > joint.lower:
+        raise ObjectSpecError(f"{where}: upper ({joint.upper}) must exceed lower ({joint.lower})")
+    for name in ("damping", "friction"):
+        if getattr(joint, name) < 0:
+            raise ObjectSpecError(f"{where}.{name}: {getattr(joint, name)} is negative")
+    return dc.replace(joint, axis_O=_unit(joint.axis_O, f"{where}.axis_O"))
+
+
+def _handle(data: Any, where: str) -> PartSpec:
+    handle = _build(PartSpec, data, where)
+    if min(handle.size) <= 0:
+        raise ObjectSpecError(f"{where}.size: {list(handle.size)} must be positive")
+    return dc.replace(handle, closing_axis=_unit(handle.closing_axis, f"{where}.closing_axis"))
+
+
+def _alternative(data: Any, main: JointSpec, where: str) -> Alternative:
+    if not isinstance(data, dict) or sorted(data) != ["handle", "joint"]:
+        raise ObjectSpecError(f"{where}: expected a mapping with exactly 'joint' and 'handle', got {data!r}")
+    joint = _joint(data["joint"], f"{where}.joint")
+    if (joint.type, joint.lower, joint.upper) != (main.type, main.lower, main.upper):
+        raise ObjectSpecError(
+            f"{where}.joint: an alternative needs the main joint's type and range "
+            f"({main.type}, {main.lower}..{main.upper}), got ({joint.type}, {joint.lower}..{joint.upper})"
+        )
+    return Alternative(joint, _handle(data["handle"], f"{where}.handle"))
 
 
 @dc.dataclass(frozen=True)
@@ -154,6 +189,10 @@ class ObjectSpec:
     @property
     def handle(self) -> PartSpec:
         return self.description.handle
+
+    @property
+    def alternatives(self) -> tuple[Alternative, ...]:
+        return self.description.alternatives
 
     @property
     def joint_axis_W(self) -> np.ndarray | None:
