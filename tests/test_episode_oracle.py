@@ -81,7 +81,7 @@ def test_planning_failure_ends_the_episode_with_its_reason(monkeypatch):
     def no_grasps(*args, **kwargs):
         raise grasp_planner.GraspError("no candidate (forced by the test)")
 
-    monkeypatch.setattr(grasp_planner, "sample_grasps", no_grasps)
+    monkeypatch.setattr(grasp_planner, "sample_grasp_cloud", no_grasps)
     result = run_task_episode("open the drawer", seed=0, time_limit=1.0)
     assert not result["success"]
     assert result["sequencer"]["phase"] == "failed"

@@ -82,8 +82,11 @@ def test_a_block_is_grasped_only_across_its_narrow_side():
 
 def test_a_block_wider_than_the_hand_has_no_grasp():
     block, normals = box_surface([0.10, 0.12, 0.10], spacing=0.003)
-    with pytest.raises(GraspError, match=r"no antipodal grasp survived from 300 seeds: \d+ seeds found no "
-                                         r"opposite surface within the 0\.080 m opening"):
+    with pytest.raises(
+        GraspError,
+        match=r"no antipodal grasp survived from 300 seeds: \d+ seeds found no "
+        r"opposite surface within the 0\.080 m opening",
+    ):
         sample_antipodal_grasps(block, np.random.default_rng(0), normals_W=normals)
 
 
@@ -91,12 +94,17 @@ def test_grasps_into_a_wall_are_rejected():
     bar, bar_normals = box_surface([0.2, 0.02, 0.02])
     wall, wall_normals = wall_behind_bar()
     p_WC = np.array([0.0, -0.01, 0.0])  # on the handle's front face
-    free = sample_antipodal_grasps(bar, np.random.default_rng(2), normals_W=bar_normals, p_WC=p_WC)
+    every = GraspSamplerConfig(enough_candidates=0)  # all seeds, not only the nearest
+    free = sample_antipodal_grasps(
+        bar, np.random.default_rng(2), normals_W=bar_normals, p_WC=p_WC, config=every
+    )
     assert any(approach(c) @ Y_AXIS < -0.3 for c in free)  # without the wall: reached from behind too
     assert any(abs(closing_axis(c) @ Y_AXIS) > 0.9 for c in free)  # and pinched front to back
     cloud = np.concatenate([bar, wall])
     normals = np.concatenate([bar_normals, wall_normals])
-    blocked = sample_antipodal_grasps(cloud, np.random.default_rng(2), normals_W=normals, p_WC=p_WC)
+    blocked = sample_antipodal_grasps(
+        cloud, np.random.default_rng(2), normals_W=normals, p_WC=p_WC, config=every
+    )
     assert len(blocked) < len(free)
     for c in blocked:
         assert approach(c) @ Y_AXIS > 0.3  # only from the front, towards the wall
@@ -118,8 +126,9 @@ def test_a_single_view_handle_has_no_antipodal_grasp_but_enclosing_ones():
     with pytest.raises(GraspError, match="no antipodal grasp survived"):
         sample_antipodal_grasps(cloud, np.random.default_rng(0), normals_W=normals, p_WC=p_WC)
     viewpoint = np.array([0.0, -0.5, 0.3])
-    candidates = sample_enclosing_grasps(cloud, np.random.default_rng(0), normals_W=normals, p_WC=p_WC,
-                                         viewpoint_W=viewpoint)
+    candidates = sample_enclosing_grasps(
+        cloud, np.random.default_rng(0), normals_W=normals, p_WC=p_WC, viewpoint_W=viewpoint
+    )
     assert {c.kind for c in candidates} == {"enclosing"}
     for c in candidates:
         # Across the bar, within one rotation step (180 / 8 deg) at its edges, never along it.
@@ -139,16 +148,20 @@ def test_a_single_view_handle_has_no_antipodal_grasp_but_enclosing_ones():
 def test_sample_grasps_merges_both_kinds_and_reports_both_failures():
     bar, normals = box_surface([0.2, 0.02, 0.02])
     config = GraspSamplerConfig(num_seeds=60)
-    merged = sample_grasps(bar, np.random.default_rng(4), normals_W=normals, p_WC=[0.0, -0.01, 0.0],
-                           config=config)
+    merged = sample_grasps(
+        bar, np.random.default_rng(4), normals_W=normals, p_WC=[0.0, -0.01, 0.0], config=config
+    )
     assert {c.kind for c in merged} == {"antipodal", "enclosing"}
     bins = np.array([c.distance_to_contact // config.distance_resolution for c in merged])
     assert np.all(np.diff(bins) >= 0)
     table, table_normals = wall_behind_bar(y=0.0)  # a flat expanse, grasped far from its edges
-    with pytest.raises(GraspError, match="no antipodal grasp survived.* / no enclosing grasp survived.* "
-                                         "collided with the cloud"):
-        sample_grasps(table, np.random.default_rng(0), normals_W=table_normals, p_WC=np.zeros(3),
-                      config=config)
+    with pytest.raises(
+        GraspError,
+        match="no antipodal grasp survived.* / no enclosing grasp survived.* collided with the cloud",
+    ):
+        sample_grasps(
+            table, np.random.default_rng(0), normals_W=table_normals, p_WC=np.zeros(3), config=config
+        )
 
 
 def test_candidates_are_ranked_by_distance_to_the_contact_point():
@@ -156,8 +169,9 @@ def test_candidates_are_ranked_by_distance_to_the_contact_point():
     config = GraspSamplerConfig(contact_radius=0.05, distance_resolution=0.005)
     for x_contact in (0.06, -0.03):
         p_WC = np.array([x_contact, -0.01, 0.0])
-        candidates = sample_antipodal_grasps(bar, np.random.default_rng(3), normals_W=normals, p_WC=p_WC,
-                                             config=config)
+        candidates = sample_antipodal_grasps(
+            bar, np.random.default_rng(3), normals_W=normals, p_WC=p_WC, config=config
+        )
         distances = np.array([c.distance_to_contact for c in candidates])
         assert np.all(distances <= 0.05)
         np.testing.assert_allclose(distances, [np.linalg.norm(c.X_WG[:3, 3] - p_WC) for c in candidates])
@@ -204,10 +218,12 @@ def test_estimated_normals_point_towards_the_viewpoint():
     x, y = (g.ravel() for g in np.meshgrid(grid, grid))
     plane = np.stack([x, y, 0.01 * x], axis=1)  # slightly tilted about y
     expected = np.array([-0.01, 0.0, 1.0]) / np.linalg.norm([-0.01, 0.0, 1.0])
-    np.testing.assert_allclose(estimate_normals(plane, [0.0, 0.0, 1.0]), np.tile(expected, (len(plane), 1)),
-                               atol=1e-6)
-    np.testing.assert_allclose(estimate_normals(plane, [0.0, 0.0, -1.0]), -np.tile(expected, (len(plane), 1)),
-                               atol=1e-6)
+    np.testing.assert_allclose(
+        estimate_normals(plane, [0.0, 0.0, 1.0]), np.tile(expected, (len(plane), 1)), atol=1e-6
+    )
+    np.testing.assert_allclose(
+        estimate_normals(plane, [0.0, 0.0, -1.0]), -np.tile(expected, (len(plane), 1)), atol=1e-6
+    )
 
 
 def test_grasps_exist_on_a_real_tabletop_frame(real_rgbd_dir):

@@ -116,7 +116,6 @@ def test_generated_joint_matches_its_description(category, tmp_path):
     assert handle_body is joint.child_body()
 
 
-
 def test_the_other_drawers_are_described_as_alternatives_and_survive_a_round_trip(tmp_path):
     seed = next(s for s in range(20) if sample_parameters("drawer", s)["num_drawers"] > 1)
     description = generate_object("drawer", sample_parameters("drawer", seed), tmp_path)
@@ -129,7 +128,10 @@ def test_the_other_drawers_are_described_as_alternatives_and_survive_a_round_tri
         assert alternative.joint.friction == description.joint.friction > 0
     loaded = ObjectDescription.from_dict(description.to_dict())
     assert (loaded.joint, loaded.handle, loaded.alternatives) == (
-        description.joint, description.handle, description.alternatives)
+        description.joint,
+        description.handle,
+        description.alternatives,
+    )
     bad = description.to_dict()
     bad["alternatives"][0]["joint"]["upper"] *= 2
     with pytest.raises(ObjectSpecError, match=r"alternatives\[0\].joint: an alternative needs"):

@@ -1,10 +1,11 @@
 """Grasp candidates for the Franka Panda hand, sampled on a point cloud.
 
 RAM executes an affordance by grasping near the lifted contact point c3D (the authors: among dense
-grasp proposals, the one closest by position, within 0.05 m) and then moving along tau3D. This
-module proposes those grasps. Seed points are drawn with a caller-seeded numpy Generator,
-optionally within `contact_radius` of a requested contact point p_WC; each seed gives hand poses
-in one of two ways:
+grasp proposals, the one closest by position) and then moving along tau3D. This module proposes
+those grasps. Seed points are drawn with a caller-seeded numpy Generator, optionally within
+`contact_radius` of a requested contact point p_WC (or within a shell about it, see
+`sample_grasp_cloud`) and tried nearest first until `enough_candidates` exist; each seed gives
+hand poses in one of two ways:
 
 - antipodal (`sample_antipodal_grasps`): the opposite surface is searched along the seed's inward
   normal -n within the hand's opening (within `line_radius` of the normal line); the outermost such
@@ -17,8 +18,9 @@ in one of two ways:
   between the pads along y_G and the TCP is centred on it. Nothing checks the unseen far side.
 
 Every pose is rejected when cloud points fall inside the open fingers or the hand body (swept back
-along the approach by `approach_distance`), or in the fingers' closing path beyond the contacts,
-or when fewer than `min_points_between_pads` points lie between the pads. Survivors are scored
+along the approach by `approach_distance`; checked on a `collision_voxel_size` grid), or in the
+fingers' closing path beyond the contacts, or when fewer than `min_points_between_pads` points lie
+between the pads. All poses of a seed are checked in one batch of array operations. Survivors are scored
 (antipodality, pad coverage, approach alignment) and ranked: by distance of the TCP to p_WC (in
 bins of `distance_resolution`), then by score.
 
@@ -30,7 +32,7 @@ frame W.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -48,8 +50,15 @@ HAND_FRONT_Z = FINGERTIP_Z - FINGER_LENGTH  # the hand body's front face (the fi
 HAND_BODY_SIZE = (0.06, 0.20, 0.07)  # along x_G, y_G, z_G: the box behind the fingers
 MAX_APPROACH_DISTANCE = 0.1  # the longest approach sweep the collision check supports
 # Everything the hand occupies, swept along the longest approach, lies within this distance of the TCP.
-HAND_REACH = float(np.linalg.norm([HAND_BODY_SIZE[0] / 2, HAND_BODY_SIZE[1] / 2,
-                                   FINGER_LENGTH + HAND_BODY_SIZE[2] + MAX_APPROACH_DISTANCE]))
+HAND_REACH = float(
+    np.linalg.norm(
+        [
+            HAND_BODY_SIZE[0] / 2,
+            HAND_BODY_SIZE[1] / 2,
+            FINGER_LENGTH + HAND_BODY_SIZE[2] + MAX_APPROACH_DISTANCE,
+        ]
+    )
+)
 PAD_COVERAGE_CELLS = 5  # the pad footprint is split into 5 x 5 cells to measure contact coverage
 
 
@@ -75,7 +84,14 @@ class GraspSamplerConfig:
     approach_distance: float = 0.05  # the hand travels this far along z_G into the grasp
     contact_radius: float = 0.05  # with p_WC: seeds and grasp centres within this distance
     distance_resolution: float = 0.005  # ranking: TCP distances to p_WC in bins this wide
+    # With a contact point, seeds are tried nearest it first, until this many distinct candidates exist
+    # (0: all seeds). Distinct: no other candidate lies within similar_distance with an approach within
+    # similar_angle (the hand's roll about the approach does not count).
+    enough_candidates: int = 20
+    similar_distance: float = 0.01  # m
+    similar_angle: float = np.deg2rad(10.0)  # rad
     voxel_size: float = 0.003  # downsample the cloud to this voxel size first (0: keep all)
+    collision_voxel_size: float = 0.006  # the hand body's collision check runs on this coarser grid
     normal_radius: float = 0.015  # open3d normal estimation: neighbourhood radius
     normal_max_nn: int = 30  # and at most this many neighbours
     antipodal_weight: float = 1.0
@@ -84,11 +100,13 @@ class GraspSamplerConfig:
 
     def __post_init__(self) -> None:
         if not 0 < self.approach_opening <= HAND_OPENING_MAX:
-            raise GraspError(f"approach_opening must be in (0, {HAND_OPENING_MAX}] m, "
-                             f"got {self.approach_opening}")
+            raise GraspError(
+                f"approach_opening must be in (0, {HAND_OPENING_MAX}] m, got {self.approach_opening}"
+            )
         if not 0 <= self.approach_distance <= MAX_APPROACH_DISTANCE:
-            raise GraspError(f"approach_distance must be in [0, {MAX_APPROACH_DISTANCE}] m, "
-                             f"got {self.approach_distance}")
+            raise GraspError(
+                f"approach_distance must be in [0, {MAX_APPROACH_DISTANCE}] m, got {self.approach_distance}"
+            )
         if self.num_seeds < 1 or self.num_rotations < 1 or self.friction_coefficient <= 0:
             raise GraspError("num_seeds and num_rotations must be >= 1 and friction_coefficient > 0")
 
@@ -119,8 +137,9 @@ class GraspCandidate:
         return X_WG
 
 
-def estimate_normals(cloud_W: np.ndarray, viewpoint_W: np.ndarray, radius: float = 0.015,
-                     max_nn: int = 30) -> np.ndarray:
+def estimate_normals(
+    cloud_W: np.ndarray, viewpoint_W: np.ndarray, radius: float = 0.015, max_nn: int = 30
+) -> np.ndarray:
     """Unit normals (N, 3) by open3d's local plane fit, oriented towards the viewpoint (the camera)."""
     import open3d as o3d
 
@@ -130,8 +149,9 @@ def estimate_normals(cloud_W: np.ndarray, viewpoint_W: np.ndarray, radius: float
     return np.asarray(cloud.normals)
 
 
-def voxel_downsample(cloud_W: np.ndarray, normals_W: np.ndarray | None,
-                     voxel_size: float) -> tuple[np.ndarray, np.ndarray | None]:
+def voxel_downsample(
+    cloud_W: np.ndarray, normals_W: np.ndarray | None, voxel_size: float
+) -> tuple[np.ndarray, np.ndarray | None]:
     """One point per occupied voxel (the mean of its points); normals averaged and renormalised."""
     keys = np.floor(cloud_W / voxel_size).astype(np.int64)
     _, voxel_of, counts = np.unique(keys, axis=0, return_inverse=True, return_counts=True)
@@ -148,8 +168,9 @@ def voxel_downsample(cloud_W: np.ndarray, normals_W: np.ndarray | None,
     return points[keep], normal_sums[keep] / norms[keep, None]
 
 
-def _validated_cloud(cloud_W: np.ndarray,
-                     normals_W: np.ndarray | None) -> tuple[np.ndarray, np.ndarray | None]:
+def _validated_cloud(
+    cloud_W: np.ndarray, normals_W: np.ndarray | None
+) -> tuple[np.ndarray, np.ndarray | None]:
     cloud_W = np.asarray(cloud_W, dtype=float)
     if cloud_W.ndim != 2 or cloud_W.shape[1] != 3:
         raise GraspError(f"cloud_W must be (N, 3) points, got shape {cloud_W.shape}")
@@ -157,8 +178,10 @@ def _validated_cloud(cloud_W: np.ndarray,
         raise GraspError("cloud_W is empty: there is nothing to grasp (check the crop and the depth image)")
     bad = ~np.all(np.isfinite(cloud_W), axis=1)
     if np.any(bad):
-        raise GraspError(f"cloud_W has {bad.sum()} non-finite points; drop invalid depth pixels first "
-                         "(ram_drake.geometry.valid_depth_mask)")
+        raise GraspError(
+            f"cloud_W has {bad.sum()} non-finite points; drop invalid depth pixels first "
+            "(ram_drake.geometry.valid_depth_mask)"
+        )
     if normals_W is None:
         return cloud_W, None
     normals_W = np.asarray(normals_W, dtype=float)
@@ -168,6 +191,89 @@ def _validated_cloud(cloud_W: np.ndarray,
     if not np.all(np.isfinite(norms) & (norms > 1e-9)):
         raise GraspError("normals_W has zero or non-finite normals; pass unit outward normals or None")
     return cloud_W, normals_W / norms[:, None]
+
+
+class GraspCloud:
+    """A cloud prepared for sampling: validated, cropped, voxelised, with KD-trees and normals.
+
+    Build it once and sample from it several times (e.g. in widening shells around a contact).
+    Normals are given, or estimated only where the samplers need them (seeds and opposite contacts):
+    a local plane fit over at most normal_max_nn neighbours within normal_radius (open3d's hybrid
+    search), oriented towards viewpoint_W. The hand body's collision check runs on a coarser copy of
+    the cloud (collision_voxel_size); fingers, pads and contacts use the fine one.
+    """
+
+    def __init__(
+        self,
+        cloud_W: np.ndarray,
+        normals_W: np.ndarray | None = None,
+        viewpoint_W: np.ndarray | None = None,
+        config: GraspSamplerConfig | None = None,
+        p_WC: np.ndarray | None = None,
+        radius: float | None = None,
+    ):
+        """p_WC, radius: keep only points within radius (m) of p_WC (radius default: the sampler's
+        contact_radius plus the hand's reach)."""
+        self.config = config = config or GraspSamplerConfig()
+        cloud_W, normals_W = _validated_cloud(cloud_W, normals_W)
+        if normals_W is None and viewpoint_W is None:
+            raise GraspError(
+                "pass normals_W, or viewpoint_W (the camera position in W) so that normals can "
+                "be estimated and oriented outwards"
+            )
+        if p_WC is not None:
+            p_WC = np.asarray(p_WC, dtype=float).reshape(3)
+            reach = radius if radius is not None else config.contact_radius + HAND_REACH
+            near = np.linalg.norm(cloud_W - p_WC, axis=1) <= reach
+            if not np.any(near):
+                raise GraspError(
+                    f"no cloud point lies within {reach:.3f} m of the contact point "
+                    f"{np.round(p_WC, 3)}; is the contact in the cloud's frame?"
+                )
+            cloud_W = cloud_W[near]
+            normals_W = None if normals_W is None else normals_W[near]
+        if config.voxel_size > 0:
+            cloud_W, normals_W = voxel_downsample(cloud_W, normals_W, config.voxel_size)
+        self.points = cloud_W
+        self.tree = cKDTree(cloud_W)
+        self.viewpoint_W = None if viewpoint_W is None else np.asarray(viewpoint_W, dtype=float)
+        self._normals = normals_W if normals_W is not None else np.full_like(cloud_W, np.nan)
+        coarse = config.collision_voxel_size
+        self.collision_points = voxel_downsample(cloud_W, None, coarse)[0] if coarse > 0 else cloud_W
+        self.collision_tree = cKDTree(self.collision_points)
+
+    def __len__(self) -> int:
+        return len(self.points)
+
+    def normals(self, indices: np.ndarray) -> np.ndarray:
+        """Unit outward normals (len(indices), 3) of the points at `indices`, estimated once each."""
+        indices = np.asarray(indices, dtype=int)
+        missing = np.unique(indices[np.isnan(self._normals[indices, 0])])
+        if len(missing):
+            self._normals[missing] = self._estimate(missing)
+        return self._normals[indices]
+
+    def _estimate(self, indices: np.ndarray) -> np.ndarray:
+        config = self.config
+        k = min(config.normal_max_nn, len(self.points))
+        distances, neighbours = self.tree.query(
+            self.points[indices], k=k, distance_upper_bound=config.normal_radius
+        )
+        distances, neighbours = distances.reshape(len(indices), k), neighbours.reshape(len(indices), k)
+        valid = np.isfinite(distances)
+        points = self.points[np.where(valid, neighbours, 0)]
+        counts = valid.sum(axis=1, keepdims=True)
+        centred = np.where(
+            valid[:, :, None],
+            points - (points * valid[:, :, None]).sum(1, keepdims=True) / counts[:, :, None],
+            0.0,
+        )
+        covariance = np.einsum("nki,nkj->nij", centred, centred)
+        normals = np.linalg.eigh(covariance)[1][:, :, 0]  # the least-variance direction
+        normals[counts[:, 0] < 3] = [0.0, 0.0, 1.0]  # too few neighbours for a plane
+        flip = np.sum(normals * (self.viewpoint_W - self.points[indices]), axis=1) < 0
+        normals[flip] *= -1
+        return normals
 
 
 def _directions_about(axis: np.ndarray, preferred: np.ndarray, span: float, count: int) -> np.ndarray:
@@ -181,12 +287,13 @@ def _directions_about(axis: np.ndarray, preferred: np.ndarray, span: float, coun
     return np.cos(angles)[:, None] * v0 + np.sin(angles)[:, None] * v1
 
 
-def _pad_coverage(x: np.ndarray, z: np.ndarray) -> float:
-    """Fraction of the pad footprint's cells (x_G, z_G) that hold at least one point."""
-    last = PAD_COVERAGE_CELLS - 1
-    cell_x = np.clip(((x / FINGER_PAD_WIDTH + 0.5) * PAD_COVERAGE_CELLS).astype(int), 0, last)
-    cell_z = np.clip(((z / FINGER_PAD_LENGTH + 0.5) * PAD_COVERAGE_CELLS).astype(int), 0, last)
-    return len(set(zip(cell_x.tolist(), cell_z.tolist(), strict=True))) / PAD_COVERAGE_CELLS**2
+def similar_grasps(X_a: np.ndarray, X_b: np.ndarray, config: GraspSamplerConfig) -> bool:
+    """Whether two hand poses (4x4) are nearly the same grasp: TCPs within config.similar_distance and
+    approaches within config.similar_angle (whatever the roll about the approach)."""
+    return bool(
+        np.linalg.norm(X_a[:3, 3] - X_b[:3, 3]) <= config.similar_distance
+        and X_a[:3, 2] @ X_b[:3, 2] >= np.cos(config.similar_angle)
+    )
 
 
 def rank_grasps(candidates: list[GraspCandidate], distance_resolution: float) -> list[GraspCandidate]:
@@ -201,54 +308,60 @@ def rank_grasps(candidates: list[GraspCandidate], distance_resolution: float) ->
 
 
 @dataclass(frozen=True)
-class _HandPose:
-    """A proposed pose before the collision check: rotation, TCP, width, antipodality, contacts."""
+class _HandPoses:
+    """Poses proposed from one seed, before the collision check: rotations (P, 3, 3), TCPs (P, 3),
+    widths (P,), antipodality (P,), contacts (P, 3) each."""
 
     R_WG: np.ndarray
     p_WG: np.ndarray
-    width: float
-    antipodality: float
+    width: np.ndarray
+    antipodality: np.ndarray
     p_WA: np.ndarray
     p_WB: np.ndarray
 
 
-def _antipodal_poses(i: int, cloud_W: np.ndarray, normals_W: np.ndarray, tree: cKDTree,
-                     preferred_at: Callable[[np.ndarray], np.ndarray], config: GraspSamplerConfig,
-                     ) -> Iterator[_HandPose | str]:
+def _antipodal_poses(
+    i: int, cloud: GraspCloud, preferred_at: Callable[[np.ndarray], np.ndarray], config: GraspSamplerConfig
+) -> _HandPoses | str:
     """Poses closing along seed i's normal onto an opposite surface in its friction cone, or why none.
 
     The fingers close along the seed's normal line, so only the opposite contact's normal is tested
     against the cone.
     """
-    p_A, n_A = cloud_W[i], normals_W[i]
+    p_A, n_A = cloud.points[i], cloud.normals([i])[0]
     opening = config.approach_opening
-    neighbours = np.array(tree.query_ball_point(p_A, opening + config.line_radius), dtype=int)
-    offsets = cloud_W[neighbours] - p_A
+    neighbours = np.array(cloud.tree.query_ball_point(p_A, opening + config.line_radius), dtype=int)
+    offsets = cloud.points[neighbours] - p_A
     along = offsets @ -n_A
     across = np.linalg.norm(offsets + along[:, None] * n_A, axis=1)
     on_line = np.flatnonzero((along > config.min_width) & (along <= opening) & (across <= config.line_radius))
     if len(on_line) == 0:
-        yield "width"
-        return
+        return "width"
     cos_cone = np.cos(np.arctan(config.friction_coefficient))
-    cos_B = normals_W[neighbours[on_line]] @ -n_A
+    cos_B = cloud.normals(neighbours[on_line]) @ -n_A
     antipodal = np.flatnonzero(cos_B >= cos_cone)
     if len(antipodal) == 0:
-        yield "antipodal"
-        return
+        return "antipodal"
     best = antipodal[np.argmax(along[on_line[antipodal]])]  # the outermost surface
     width = float(along[on_line[best]])
     y_G = -n_A
     p_WG = p_A + 0.5 * width * y_G
-    antipodality = float((cos_B[best] - cos_cone) / (1.0 - cos_cone))
-    for z_G in _directions_about(y_G, preferred_at(p_WG), 2 * np.pi, config.num_rotations):
-        yield _HandPose(np.column_stack([np.cross(y_G, z_G), y_G, z_G]), p_WG, width, antipodality, p_A,
-                        cloud_W[neighbours[on_line[best]]])
+    z_G = _directions_about(y_G, preferred_at(p_WG), 2 * np.pi, config.num_rotations)
+    R_WG = np.stack([np.cross(y_G, z_G), np.broadcast_to(y_G, z_G.shape), z_G], axis=2)
+    count = len(z_G)
+    return _HandPoses(
+        R_WG,
+        np.tile(p_WG, (count, 1)),
+        np.full(count, width),
+        np.full(count, (cos_B[best] - cos_cone) / (1.0 - cos_cone)),
+        np.tile(p_A, (count, 1)),
+        np.tile(cloud.points[neighbours[on_line[best]]], (count, 1)),
+    )
 
 
-def _enclosing_poses(i: int, cloud_W: np.ndarray, normals_W: np.ndarray, tree: cKDTree,
-                     preferred_at: Callable[[np.ndarray], np.ndarray], config: GraspSamplerConfig,
-                     ) -> Iterator[_HandPose | str]:
+def _enclosing_poses(
+    i: int, cloud: GraspCloud, preferred_at: Callable[[np.ndarray], np.ndarray], config: GraspSamplerConfig
+) -> _HandPoses | str:
     """Poses approaching seed i along -n, closing across whatever lies between the pads.
 
     The closing directions start across the local surface's long axis (the principal axis of the
@@ -256,152 +369,299 @@ def _enclosing_poses(i: int, cloud_W: np.ndarray, normals_W: np.ndarray, tree: c
     collision-free poses across the part's narrowest extent. (preferred_at is unused: the approach
     is fixed by the normal.)
     """
-    z_G = -normals_W[i]
-    p_entry = cloud_W[i] + 0.5 * FINGER_PAD_LENGTH * z_G
-    nearby = cloud_W[tree.query_ball_point(p_entry, config.approach_opening)]
+    z_G = -cloud.normals([i])[0]
+    p_entry = cloud.points[i] + 0.5 * FINGER_PAD_LENGTH * z_G
+    nearby = cloud.points[cloud.tree.query_ball_point(p_entry, config.approach_opening)]
     offsets = nearby - p_entry
     band = offsets[np.abs(offsets @ z_G) <= FINGER_PAD_LENGTH / 2]
     if len(band) < config.min_points_between_pads:
-        yield "support"  # too little surface in the pads' depth band to close on
-        return
+        return "support"  # too little surface in the pads' depth band to close on
     in_plane = band - np.outer(band @ z_G, z_G)
     in_plane -= in_plane.mean(axis=0)
     long_axis = np.linalg.eigh(in_plane.T @ in_plane)[1][:, -1]
     half_span = np.pi  # the hand is symmetric: y_G and -y_G give the same grasp
-    for y_G in _directions_about(z_G, np.cross(z_G, long_axis), half_span, config.num_rotations):
-        R_WG = np.column_stack([np.cross(y_G, z_G), y_G, z_G])
-        p_G = (nearby - p_entry) @ R_WG
-        between = ((np.abs(p_G[:, 0]) <= FINGER_PAD_WIDTH / 2) & (np.abs(p_G[:, 2]) <= FINGER_PAD_LENGTH / 2)
-                   & (np.abs(p_G[:, 1]) < config.approach_opening / 2))
-        if np.count_nonzero(between) < config.min_points_between_pads:
-            yield "support"
-            continue
-        y_between = np.where(between, p_G[:, 1], np.nan)
-        low, high = np.nanargmin(y_between), np.nanargmax(y_between)
-        width = float(p_G[high, 1] - p_G[low, 1])
-        p_WG = p_entry + 0.5 * (p_G[high, 1] + p_G[low, 1]) * y_G
-        yield _HandPose(R_WG, p_WG, width, 0.0, nearby[low], nearby[high])
+    y_G = _directions_about(z_G, np.cross(z_G, long_axis), half_span, config.num_rotations)
+    R_WG = np.stack([np.cross(y_G, z_G), y_G, np.broadcast_to(z_G, y_G.shape)], axis=2)  # (P, 3, 3)
+    p_G = _in_hand_frames(nearby, _HandPoses(R_WG, np.tile(p_entry, (len(R_WG), 1)), *[None] * 4))
+    between = (
+        (np.abs(p_G[..., 0]) <= FINGER_PAD_WIDTH / 2)
+        & (np.abs(p_G[..., 2]) <= FINGER_PAD_LENGTH / 2)
+        & (np.abs(p_G[..., 1]) < config.approach_opening / 2)
+    )
+    supported = between.sum(axis=1) >= config.min_points_between_pads
+    if not supported.any():
+        return "support"
+    y_between = np.where(between, p_G[..., 1], np.nan)
+    y_between[~supported] = 0.0
+    low, high = np.nanargmin(y_between, axis=1), np.nanargmax(y_between, axis=1)
+    rows = np.arange(len(low))
+    y_low, y_high = y_between[rows, low], y_between[rows, high]
+    # A quick, exact part of the collision check: nothing may lie where the open fingertips land
+    # (a flat front fails here, before the whole hand is checked).
+    y_tip = np.abs(p_G[..., 1] - 0.5 * (y_high + y_low)[:, None])
+    tips = (
+        (np.abs(p_G[..., 0]) <= FINGER_PAD_WIDTH / 2)
+        & (np.abs(p_G[..., 2]) <= FINGER_PAD_LENGTH / 2)
+        & (y_tip >= config.approach_opening / 2)
+        & (y_tip <= config.approach_opening / 2 + FINGER_PAD_THICKNESS)
+    )
+    keep = supported & (tips.sum(axis=1) <= config.max_collision_points)
+    if not keep.any():
+        return "collision"
+    return _HandPoses(
+        R_WG[keep],
+        p_entry + 0.5 * (y_high + y_low)[keep, None] * y_G[keep],
+        (y_high - y_low)[keep],
+        np.zeros(int(keep.sum())),
+        nearby[low[keep]],
+        nearby[high[keep]],
+    )
 
 
-def _hand_pose_coverage(p_G: np.ndarray, width: float, config: GraspSamplerConfig) -> float | str:
-    """Pad coverage in [0, 1] of a hand pose, given the nearby cloud in G (M, 3); or why it fails.
+# A seed's TCP lies within SEED_TO_TCP of the seed (half the opening, plus half a pad length for
+# enclosing grasps).
+SEED_TO_TCP = float(np.hypot(HAND_OPENING_MAX / 2, FINGER_PAD_LENGTH / 2))
 
+
+def _pad_reach(config: GraspSamplerConfig) -> float:
+    """How far from the TCP the pads and the fingers' closing path reach."""
+    return float(
+        np.linalg.norm([FINGER_PAD_WIDTH / 2, config.approach_opening / 2, FINGER_LENGTH - FINGERTIP_Z])
+    )
+
+
+def _hand_body_reach(config: GraspSamplerConfig) -> float:
+    """How far from the TCP the hand body and the fingers, swept along the approach, reach."""
+    return float(
+        np.linalg.norm(
+            [
+                HAND_BODY_SIZE[0] / 2,
+                HAND_BODY_SIZE[1] / 2,
+                FINGER_LENGTH - FINGERTIP_Z + HAND_BODY_SIZE[2] + config.approach_distance,
+            ]
+        )
+    )
+
+
+def _in_hand_frames(points_W: np.ndarray, poses: _HandPoses) -> np.ndarray:
+    """(P, M, 3): the points (M, 3) in each pose's gripper frame G, by one matrix product."""
+    count = len(poses.R_WG)
+    rotated = points_W @ poses.R_WG.transpose(1, 0, 2).reshape(3, 3 * count)  # (M, 3P): p_W @ R_WG
+    offsets = np.einsum("pj,pjk->pk", poses.p_WG, poses.R_WG)  # p_WG @ R_WG per pose
+    return rotated.reshape(len(points_W), count, 3).transpose(1, 0, 2) - offsets[:, None]
+
+
+def _pose_coverage(
+    poses: _HandPoses, near: np.ndarray, coarse: np.ndarray, config: GraspSamplerConfig
+) -> tuple[np.ndarray, np.ndarray]:
+    """Pad coverage in [0, 1] of each pose, and why a pose fails ("" if it does not).
+
+    near: the fine cloud's points near the seed (M, 3), for the pads and the closing path; coarse:
+    the collision cloud's (M', 3), for the fingers and the hand body swept along the approach.
     Fails ("collision") when more than max_collision_points lie inside the open fingers or the hand
     body (both swept back along z_G by approach_distance), or in the fingers' closing path beyond
     the contacts; fails ("support") when too few points lie between the pads.
     """
-    x, y, z = np.abs(p_G[:, 0]), np.abs(p_G[:, 1]), p_G[:, 2]
     half_opening = config.approach_opening / 2
+    c_G = _in_hand_frames(coarse, poses)
+    x, y, z = np.abs(c_G[..., 0]), np.abs(c_G[..., 1]), c_G[..., 2]
+    fingers = (
+        (x <= FINGER_PAD_WIDTH / 2)
+        & (y >= half_opening)
+        & (y <= half_opening + FINGER_PAD_THICKNESS)
+        & (z >= HAND_FRONT_Z - config.approach_distance)
+        & (z <= FINGERTIP_Z)
+    )
+    hand = (
+        (x <= HAND_BODY_SIZE[0] / 2)
+        & (y <= HAND_BODY_SIZE[1] / 2)
+        & (z <= HAND_FRONT_Z)
+        & (z >= HAND_FRONT_Z - HAND_BODY_SIZE[2] - config.approach_distance)
+    )
+    collisions = (fingers | hand).sum(axis=1)
+    reason = np.where(collisions > config.max_collision_points, "collision", "")
+    coverage = np.zeros(len(reason))
+    free = np.flatnonzero(reason == "")
+    if len(free) == 0:
+        return coverage, reason
+    poses = _HandPoses(poses.R_WG[free], poses.p_WG[free], poses.width[free], *[None] * 3)
+    p_G = _in_hand_frames(near, poses)
+    x, y, z = np.abs(p_G[..., 0]), np.abs(p_G[..., 1]), p_G[..., 2]
     in_finger_x = x <= FINGER_PAD_WIDTH / 2
-    fingers = (in_finger_x & (y >= half_opening) & (y <= half_opening + FINGER_PAD_THICKNESS)
-               & (z >= HAND_FRONT_Z - config.approach_distance) & (z <= FINGERTIP_Z))
-    hand = ((x <= HAND_BODY_SIZE[0] / 2) & (y <= HAND_BODY_SIZE[1] / 2) & (z <= HAND_FRONT_Z)
-            & (z >= HAND_FRONT_Z - HAND_BODY_SIZE[2] - config.approach_distance))
-    beyond_contacts = y > width / 2 + config.closing_tolerance
-    closing_path = (in_finger_x & beyond_contacts & (y < half_opening)
-                    & (z >= HAND_FRONT_Z) & (z <= FINGERTIP_Z))
-    if np.count_nonzero(fingers | hand | closing_path) > config.max_collision_points:
-        return "collision"
+    beyond_contacts = y > poses.width[:, None] / 2 + config.closing_tolerance
+    closing_path = (
+        in_finger_x & beyond_contacts & (y < half_opening) & (z >= HAND_FRONT_Z) & (z <= FINGERTIP_Z)
+    )
     between = in_finger_x & ~beyond_contacts & (np.abs(z) <= FINGER_PAD_LENGTH / 2)
-    if np.count_nonzero(between) < config.min_points_between_pads:
-        return "support"
-    return _pad_coverage(p_G[between, 0], z[between])
+    last = PAD_COVERAGE_CELLS - 1
+    cell_x = np.clip(((p_G[..., 0] / FINGER_PAD_WIDTH + 0.5) * PAD_COVERAGE_CELLS).astype(int), 0, last)
+    cell_z = np.clip(((z / FINGER_PAD_LENGTH + 0.5) * PAD_COVERAGE_CELLS).astype(int), 0, last)
+    cells = np.zeros((len(free), PAD_COVERAGE_CELLS**2), dtype=bool)
+    pose_index, point_index = np.nonzero(between)
+    cells[pose_index, (cell_x * PAD_COVERAGE_CELLS + cell_z)[pose_index, point_index]] = True
+    coverage[free] = cells.sum(axis=1) / PAD_COVERAGE_CELLS**2
+    reason[free] = np.where(
+        closing_path.sum(axis=1) > config.max_collision_points,
+        "collision",
+        np.where(between.sum(axis=1) < config.min_points_between_pads, "support", ""),
+    )
+    return coverage, reason
 
 
-def _prepared_cloud(cloud_W: np.ndarray, normals_W: np.ndarray | None, viewpoint_W: np.ndarray | None,
-                    p_WC: np.ndarray | None, config: GraspSamplerConfig) -> tuple[np.ndarray, np.ndarray]:
-    """Validated, cropped around p_WC, downsampled, with unit outward normals."""
-    cloud_W, normals_W = _validated_cloud(cloud_W, normals_W)
-    if normals_W is None and viewpoint_W is None:
-        raise GraspError("pass normals_W, or viewpoint_W (the camera position in W) so that normals can be "
-                         "estimated and oriented outwards")
+REJECTIONS = ("width", "antipodal", "far", "wider", "collision", "support")
+
+
+def _sample(
+    kinds: tuple[str, ...],
+    cloud: GraspCloud,
+    rng: np.random.Generator,
+    p_WC: np.ndarray | None,
+    preferred_approach_W: np.ndarray | None,
+    config: GraspSamplerConfig,
+    shell: tuple[float, float] | None,
+) -> dict[str, list[GraspCandidate] | str]:
+    """Candidates of each kind (or why none survived), from seeds in `shell` (inner, outer radius
+    about p_WC; default (0, contact_radius)), nearest seeds first, until enough_candidates."""
+    seed_pool = np.arange(len(cloud))
     if p_WC is not None:
-        reach = config.contact_radius + HAND_REACH
-        near = np.linalg.norm(cloud_W - p_WC, axis=1) <= reach
-        if not np.any(near):
-            raise GraspError(f"no cloud point lies within {reach:.3f} m of the contact point "
-                             f"{np.round(p_WC, 3)}; is the contact in the cloud's frame?")
-        cloud_W = cloud_W[near]
-        normals_W = None if normals_W is None else normals_W[near]
-    if config.voxel_size > 0:
-        cloud_W, normals_W = voxel_downsample(cloud_W, normals_W, config.voxel_size)
-    if normals_W is None:
-        normals_W = estimate_normals(cloud_W, viewpoint_W, config.normal_radius, config.normal_max_nn)
-    return cloud_W, normals_W
-
-
-def _sample_grasps(kind: str, cloud_W: np.ndarray, rng: np.random.Generator, normals_W: np.ndarray | None,
-                   viewpoint_W: np.ndarray | None, p_WC: np.ndarray | None,
-                   preferred_approach_W: np.ndarray | None, config: GraspSamplerConfig | None,
-                   ) -> list[GraspCandidate]:
-    config = config or GraspSamplerConfig()
-    if p_WC is not None:
-        p_WC = np.asarray(p_WC, dtype=float).reshape(3)
-    cloud_W, normals_W = _prepared_cloud(cloud_W, normals_W, viewpoint_W, p_WC, config)
-    seed_pool = np.arange(len(cloud_W))
-    if p_WC is not None:
-        seed_pool = seed_pool[np.linalg.norm(cloud_W - p_WC, axis=1) <= config.contact_radius]
+        inner, outer = shell or (0.0, config.contact_radius)
+        distance = np.linalg.norm(cloud.points - p_WC, axis=1)
+        seed_pool = seed_pool[(distance >= inner) & (distance <= outer)]
         if len(seed_pool) == 0:
-            raise GraspError(f"no cloud point lies within contact_radius {config.contact_radius} m of the "
-                             f"contact point {np.round(p_WC, 3)}")
+            raise GraspError(
+                f"no cloud point lies between {inner:.3f} and {outer:.3f} m of the contact "
+                f"point {np.round(p_WC, 3)}"
+            )
     seeds = rng.choice(seed_pool, size=min(config.num_seeds, len(seed_pool)), replace=False)
+    if p_WC is not None:
+        seeds = seeds[np.argsort(distance[seeds], kind="stable")]
+        max_distance = outer
+    cloud.normals(seeds)  # estimated in one batch
 
     def preferred_at(p_WG: np.ndarray) -> np.ndarray:
         if preferred_approach_W is not None:
             preferred = np.asarray(preferred_approach_W, dtype=float)
-        elif viewpoint_W is not None:
-            preferred = p_WG - np.asarray(viewpoint_W, dtype=float)  # the camera ray
+        elif cloud.viewpoint_W is not None:
+            preferred = p_WG - cloud.viewpoint_W  # the camera ray
         else:
             preferred = np.array([0.0, 0.0, -1.0])
         return preferred / np.linalg.norm(preferred)
 
-    propose = _antipodal_poses if kind == "antipodal" else _enclosing_poses
-    tree = cKDTree(cloud_W)
-    rejected = dict.fromkeys(("width", "antipodal", "far", "wider", "collision", "support"), 0)
+    propose = {"antipodal": _antipodal_poses, "enclosing": _enclosing_poses}
+    rejected = {kind: dict.fromkeys(REJECTIONS, 0) for kind in kinds}
+    candidates: dict[str, list[GraspCandidate]] = {kind: [] for kind in kinds}
     weights = config.antipodal_weight + config.coverage_weight + config.alignment_weight
-    candidates = []
+    pad_reach = SEED_TO_TCP + _pad_reach(config)
+    body_reach = SEED_TO_TCP + _hand_body_reach(config)
+    used = 0
+    distinct: list[np.ndarray] = []  # poses of mutually distinct candidates
     for i in seeds:
-        # Every hand point of every pose of this seed lies within this ball.
-        local = cloud_W[tree.query_ball_point(cloud_W[i], HAND_REACH + config.approach_opening)]
-        survivors = []
-        for pose in propose(i, cloud_W, normals_W, tree, preferred_at, config):
-            if isinstance(pose, str):
-                rejected[pose] += 1
+        if p_WC is not None and 0 < config.enough_candidates <= len(distinct):
+            break  # the rest of the seeds lie further from the contact
+        used += 1
+        near = coarse = None
+        for kind in kinds:
+            poses = propose[kind](i, cloud, preferred_at, config)
+            if isinstance(poses, str):
+                rejected[kind][poses] += 1
                 continue
-            coverage = _hand_pose_coverage((local - pose.p_WG) @ pose.R_WG, pose.width, config)
-            if isinstance(coverage, str):
-                rejected[coverage] += 1
-                continue
-            survivors.append((pose, coverage))
-        if kind == "enclosing" and survivors:
-            # Close across the part's narrowest extent: a handle across the bar, not obliquely along it.
-            widest = min(pose.width for pose, _ in survivors) + config.closing_tolerance
-            rejected["wider"] += sum(pose.width > widest for pose, _ in survivors)
-            survivors = [(pose, coverage) for pose, coverage in survivors if pose.width <= widest]
-        for pose, coverage in survivors:
-            distance = None if p_WC is None else float(np.linalg.norm(pose.p_WG - p_WC))
-            if distance is not None and distance > config.contact_radius:
-                rejected["far"] += 1
-                continue
-            alignment = 0.5 * (1.0 + float(pose.R_WG[:, 2] @ preferred_at(pose.p_WG)))
-            score = (config.antipodal_weight * pose.antipodality + config.coverage_weight * coverage
-                     + config.alignment_weight * alignment) / weights
-            X_WG = np.eye(4)
-            X_WG[:3, :3], X_WG[:3, 3] = pose.R_WG, pose.p_WG
-            candidates.append(GraspCandidate(X_WG, pose.width, float(score), distance, pose.p_WA.copy(),
-                                             pose.p_WB.copy(), kind))
+            if near is None:
+                near = cloud.points[cloud.tree.query_ball_point(cloud.points[i], pad_reach)]
+                coarse = cloud.collision_points[
+                    cloud.collision_tree.query_ball_point(cloud.points[i], body_reach)
+                ]
+            coverage, reason = _pose_coverage(poses, near, coarse, config)
+            for why in ("collision", "support"):
+                rejected[kind][why] += int(np.sum(reason == why))
+            keep = reason == ""
+            if kind == "enclosing" and keep.any():
+                # Close across the part's narrowest extent: a handle across the bar, not obliquely along it.
+                wider = keep & (poses.width > poses.width[keep].min() + config.closing_tolerance)
+                rejected[kind]["wider"] += int(wider.sum())
+                keep &= ~wider
+            for k in np.flatnonzero(keep):
+                R_WG, p_WG = poses.R_WG[k], poses.p_WG[k]
+                distance_to_contact = None if p_WC is None else float(np.linalg.norm(p_WG - p_WC))
+                if distance_to_contact is not None and distance_to_contact > max_distance:
+                    rejected[kind]["far"] += 1
+                    continue
+                alignment = 0.5 * (1.0 + float(R_WG[:, 2] @ preferred_at(p_WG)))
+                score = (
+                    config.antipodal_weight * poses.antipodality[k]
+                    + config.coverage_weight * coverage[k]
+                    + config.alignment_weight * alignment
+                ) / weights
+                X_WG = np.eye(4)
+                X_WG[:3, :3], X_WG[:3, 3] = R_WG, p_WG
+                if not any(similar_grasps(X_WG, X, config) for X in distinct):
+                    distinct.append(X_WG)
+                candidates[kind].append(
+                    GraspCandidate(
+                        X_WG,
+                        float(poses.width[k]),
+                        float(score),
+                        distance_to_contact,
+                        poses.p_WA[k].copy(),
+                        poses.p_WB[k].copy(),
+                        kind,
+                    )
+                )
+    reasons = {
+        "width": f"seeds found no opposite surface within the {config.approach_opening:.3f} m opening",
+        "antipodal": f"seeds found none inside the friction cone (mu {config.friction_coefficient})",
+        "far": "hand poses were centred too far from the contact point",
+        "wider": "collision-free hand poses closed wider than their seed's narrowest one",
+        "collision": "hand poses collided with the cloud",
+        "support": f"hand poses held fewer than {config.min_points_between_pads} points between the pads",
+    }
+    results: dict[str, list[GraspCandidate] | str] = {}
+    for kind in kinds:
+        if candidates[kind]:
+            results[kind] = candidates[kind]
+            continue
+        counted = "; ".join(
+            f"{rejected[kind][key]} {text}" for key, text in reasons.items() if rejected[kind][key]
+        )
+        results[kind] = f"no {kind} grasp survived from {used} seeds: {counted}"
+    return results
+
+
+def sample_grasp_cloud(
+    cloud: GraspCloud,
+    rng: np.random.Generator,
+    p_WC: np.ndarray | None = None,
+    preferred_approach_W: np.ndarray | None = None,
+    kinds: tuple[str, ...] = ("antipodal", "enclosing"),
+    shell: tuple[float, float] | None = None,
+) -> list[GraspCandidate]:
+    """Candidates of the given kinds on a prepared cloud, ranked as one list (see sample_grasps).
+
+    shell: (inner, outer) radius (m) about p_WC that seeds are drawn from; default
+    (0, config.contact_radius). Candidates' TCPs lie within the outer radius of p_WC.
+    Raises GraspError, with every kind's reasons, only when no kind finds a candidate.
+    """
+    if p_WC is not None:
+        p_WC = np.asarray(p_WC, dtype=float).reshape(3)
+    results = _sample(kinds, cloud, rng, p_WC, preferred_approach_W, cloud.config, shell)
+    candidates = [c for result in results.values() if not isinstance(result, str) for c in result]
     if not candidates:
-        reasons = {
-            "width": f"seeds found no opposite surface within the {config.approach_opening:.3f} m opening",
-            "antipodal": f"seeds found none inside the friction cone (mu {config.friction_coefficient})",
-            "far": f"hand poses were centred more than {config.contact_radius} m from the contact point",
-            "wider": "collision-free hand poses closed wider than their seed's narrowest one",
-            "collision": "hand poses collided with the cloud",
-            "support": f"hand poses held fewer than {config.min_points_between_pads} points between the pads",
-        }
-        counted = "; ".join(f"{rejected[key]} {text}" for key, text in reasons.items() if rejected[key])
-        raise GraspError(f"no {kind} grasp survived from {len(seeds)} seeds: {counted}")
-    return rank_grasps(candidates, config.distance_resolution)
+        raise GraspError(" / ".join(results.values()))
+    return rank_grasps(candidates, cloud.config.distance_resolution)
+
+
+def _sample_grasps(
+    kind: str,
+    cloud_W: np.ndarray,
+    rng: np.random.Generator,
+    normals_W: np.ndarray | None,
+    viewpoint_W: np.ndarray | None,
+    p_WC: np.ndarray | None,
+    preferred_approach_W: np.ndarray | None,
+    config: GraspSamplerConfig | None,
+) -> list[GraspCandidate]:
+    kinds = ("antipodal", "enclosing") if kind == "both" else (kind,)
+    cloud = GraspCloud(cloud_W, normals_W, viewpoint_W, config, p_WC)
+    return sample_grasp_cloud(cloud, rng, p_WC, preferred_approach_W, kinds)
 
 
 def sample_antipodal_grasps(
@@ -422,8 +682,9 @@ def sample_antipodal_grasps(
     when viewpoint_W is given, else straight down (-z_W).
     Raises GraspError for an unusable cloud or when no candidate survives, counting the reasons.
     """
-    return _sample_grasps("antipodal", cloud_W, rng, normals_W, viewpoint_W, p_WC, preferred_approach_W,
-                          config)
+    return _sample_grasps(
+        "antipodal", cloud_W, rng, normals_W, viewpoint_W, p_WC, preferred_approach_W, config
+    )
 
 
 def sample_enclosing_grasps(
@@ -441,8 +702,9 @@ def sample_enclosing_grasps(
     assumed free (nothing there can be checked). Arguments, ranking and errors as for
     sample_antipodal_grasps; the antipodality term of the score is 0 (unknown).
     """
-    return _sample_grasps("enclosing", cloud_W, rng, normals_W, viewpoint_W, p_WC, preferred_approach_W,
-                          config)
+    return _sample_grasps(
+        "enclosing", cloud_W, rng, normals_W, viewpoint_W, p_WC, preferred_approach_W, config
+    )
 
 
 def sample_grasps(
@@ -456,15 +718,8 @@ def sample_grasps(
 ) -> list[GraspCandidate]:
     """Antipodal and enclosing candidates together, ranked as one list (arguments as for either).
 
-    At equal distance to p_WC an antipodal grasp usually ranks first: its score adds antipodality.
-    Raises GraspError, with both samplers' reasons, only when neither finds a candidate.
+    Both kinds are proposed from the same seeds. At equal distance to p_WC an antipodal grasp usually
+    ranks first: its score adds antipodality. Raises GraspError, with both samplers' reasons, only
+    when neither finds a candidate.
     """
-    candidates, failures = [], []
-    for sampler in (sample_antipodal_grasps, sample_enclosing_grasps):
-        try:
-            candidates += sampler(cloud_W, rng, normals_W, viewpoint_W, p_WC, preferred_approach_W, config)
-        except GraspError as error:
-            failures.append(str(error))
-    if not candidates:
-        raise GraspError(" / ".join(dict.fromkeys(failures)))  # a bad cloud fails both the same way
-    return rank_grasps(candidates, (config or GraspSamplerConfig()).distance_resolution)
+    return _sample_grasps("both", cloud_W, rng, normals_W, viewpoint_W, p_WC, preferred_approach_W, config)

@@ -1,20 +1,29 @@
 """From a 3D affordance to joint goals: antipodal grasps near the contact, then IK, falling through.
 
 RAM's execution step (paper section 3.4, authors' code): among dense grasp proposals on the cropped
-cloud, take the one closest to c3D (within 0.05 m), grasp, then move along tau3D. Here proposals
-come from ram_drake.control.grasp, are ranked by distance to the contact, and the first whose
-pre-grasp and grasp poses both have IK solutions within the joint limits wins.
+cloud, take the one closest to c3D (preferably within 0.05 m, else the closest anywhere), grasp, then
+move along tau3D. Here proposals come from ram_drake.control.grasp in shells widening around the
+contact, are ranked by distance to it, and the first whose pre-grasp and grasp poses both have IK
+solutions within the joint limits wins: a contact that lands a few cm off a handle still grasps it.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from pydrake.multibody.plant import MultibodyPlant
 
 from ram_drake import panda
-from ram_drake.control.grasp import GraspCandidate, GraspError, GraspSamplerConfig, sample_grasps
+from ram_drake.control.grasp import (
+    HAND_REACH,
+    GraspCandidate,
+    GraspCloud,
+    GraspError,
+    GraspSamplerConfig,
+    sample_grasp_cloud,
+    similar_grasps,
+)
 from ram_drake.control.ik import IKError, IKSettings, solve_tcp_ik
 
 
@@ -63,14 +72,17 @@ def empty_grasp_plan() -> GraspPlan:
 @dataclass(frozen=True)
 class GraspPlannerConfig:
     pregrasp_distance: float = 0.10  # m, back along the approach axis from the grasp
+    # A contact that misses the graspable part still gets executed, as in the paper (section 3.4):
+    # grasps are sought within the sampler's contact_radius of c3D first, then in shells that widen by
+    # contact_radius up to this distance, and the closest reachable one is taken.
+    max_contact_distance: float = 0.15  # m
     # Candidates approaching within this angle of the preferred approach go first (closest to the
     # contact among them); the rest follow, so an awkward grasp is tried only when no aligned one works.
     max_approach_angle: float = np.deg2rad(35.0)  # rad
-    max_candidates: int = 20  # IK is tried on at most this many of the best-ranked candidates
-    # A candidate whose approach is within this angle of one that just failed IK, at a TCP this close,
-    # is skipped, so the attempts spread over different approaches.
-    similar_approach_angle: float = np.deg2rad(10.0)  # rad
-    similar_distance: float = 0.01  # m
+    # IK is tried on at most this many of a shell's best-ranked candidates; a candidate similar to one
+    # that just failed IK (GraspSamplerConfig.similar_distance and similar_angle) is skipped, so the
+    # attempts spread over different approaches.
+    max_candidates: int = 20
     sampler: GraspSamplerConfig = GraspSamplerConfig()
     ik: IKSettings = IKSettings()
 
@@ -85,26 +97,69 @@ def plan_grasp(
     config: GraspPlannerConfig | None = None,
     preferred_approach_W: np.ndarray | None = None,
 ) -> GraspPlan:
-    """The best reachable grasp near affordance.p_WC on cloud_W (N, 3, world frame).
+    """The reachable grasp closest to affordance.p_WC on cloud_W (N, 3, world frame).
 
-    viewpoint_W: the camera position (orients the estimated normals). preferred_approach_W: the
-    approach to favour (default: default_approach, against a pull, along a push); candidates
-    within config.max_approach_angle of it are tried first, each group closest-to-contact first.
+    Grasps are sampled in shells about the contact (within the sampler's contact_radius, then wider
+    by as much each time, up to config.max_contact_distance); the first shell with a reachable grasp
+    gives the plan. viewpoint_W: the camera position (orients the estimated normals).
+    preferred_approach_W: the approach to favour (default: default_approach, against a pull, along a
+    push); within a shell, candidates within config.max_approach_angle of it are tried first, each
+    group closest-to-contact first.
     """
     config = config or GraspPlannerConfig()
     if preferred_approach_W is None:
         preferred_approach_W = default_approach(affordance, viewpoint_W)
+    step = config.sampler.contact_radius
     try:
-        candidates = sample_grasps(
+        cloud = GraspCloud(
             cloud_W,
-            rng,
             viewpoint_W=viewpoint_W,
-            p_WC=affordance.p_WC,
-            preferred_approach_W=preferred_approach_W,
             config=config.sampler,
+            p_WC=affordance.p_WC,
+            radius=max(config.max_contact_distance, step) + HAND_REACH,
         )
     except GraspError as error:
         raise GraspPlanningError(f"no grasp candidate near the contact: {error}") from None
+    sampled: list[str] = []
+    unreachable: list[str] = []
+    tried = 0
+    inner = 0.0
+    while inner < max(config.max_contact_distance, step) - 1e-9:
+        outer = min(inner + step, max(config.max_contact_distance, step))
+        try:
+            candidates = sample_grasp_cloud(
+                cloud, rng, affordance.p_WC, preferred_approach_W, shell=(inner, outer)
+            )
+        except GraspError as error:
+            sampled.append(f"within {inner:.2f}-{outer:.2f} m: {error}")
+            inner = outer
+            continue
+        plan, shell_tried, failures = _first_reachable(
+            plant, candidates, q_current, preferred_approach_W, config
+        )
+        tried += shell_tried
+        if plan is not None:
+            return replace(plan, candidates_tried=tried)
+        unreachable.append(
+            f"none of the {shell_tried} grasps tried within {inner:.2f}-{outer:.2f} m (of {len(candidates)} "
+            f"candidates, varied in approach) is reachable; first failure: {(failures or ['none'])[0]}"
+        )
+        inner = outer
+    where = f"within {config.max_contact_distance:.2f} m of {np.round(affordance.p_WC, 3).tolist()}"
+    if not unreachable:
+        raise GraspPlanningError(f"no grasp candidate {where}: " + "; ".join(sampled))
+    raise GraspPlanningError(f"no reachable grasp {where}: " + "; ".join(unreachable))
+
+
+def _first_reachable(
+    plant: MultibodyPlant,
+    candidates: list[GraspCandidate],
+    q_current: np.ndarray,
+    preferred_approach_W: np.ndarray,
+    config: GraspPlannerConfig,
+) -> tuple[GraspPlan | None, int, list[str]]:
+    """The first candidate with IK solutions for pre-grasp and grasp, aligned approaches first
+    (at most config.max_candidates tried, spread over approaches); (plan or None, tried, failures)."""
     preferred = np.asarray(preferred_approach_W, dtype=float) / np.linalg.norm(preferred_approach_W)
     aligned = [c for c in candidates if c.X_WG[:3, 2] @ preferred >= np.cos(config.max_approach_angle)]
     candidates = aligned + [
@@ -116,7 +171,7 @@ def plan_grasp(
     for k, candidate in enumerate(candidates):
         if tried == config.max_candidates:
             break
-        if any(_similar(candidate.X_WG, X, config) for X in failed_poses):
+        if any(similar_grasps(candidate.X_WG, X, config.sampler) for X in failed_poses):
             continue  # IK just failed on nearly this pose: try a different approach instead
         tried += 1
         failed_poses.append(candidate.X_WG)
@@ -129,12 +184,12 @@ def plan_grasp(
             except IKError as error:
                 failures.append(f"candidate {k}: {error}")
                 continue
-            return GraspPlan(X_WG_pregrasp, X_WG, q_pregrasp, q_grasp, candidate.width, candidate, tried)
-    raise GraspPlanningError(
-        f"none of the {tried} grasps tried (of {len(candidates)} candidates, varied in approach) near "
-        f"{np.round(affordance.p_WC, 3).tolist()} "
-        f"is reachable; first failure: {failures[0] if failures else 'none'}"
-    )
+            return (
+                GraspPlan(X_WG_pregrasp, X_WG, q_pregrasp, q_grasp, candidate.width, candidate, tried),
+                tried,
+                [],
+            )
+    return None, tried, failures
 
 
 def default_approach(affordance: WorldAffordance, viewpoint_W: np.ndarray) -> np.ndarray:
@@ -145,13 +200,6 @@ def default_approach(affordance: WorldAffordance, viewpoint_W: np.ndarray) -> np
     """
     towards_camera = affordance.direction_W @ (np.asarray(viewpoint_W, dtype=float) - affordance.p_WC) >= 0
     return -affordance.direction_W if towards_camera else affordance.direction_W
-
-
-def _similar(X_a: np.ndarray, X_b: np.ndarray, config: GraspPlannerConfig) -> bool:
-    return bool(
-        np.linalg.norm(X_a[:3, 3] - X_b[:3, 3]) <= config.similar_distance
-        and X_a[:3, 2] @ X_b[:3, 2] >= np.cos(config.similar_approach_angle)
-    )
 
 
 def _symmetric_variants(X_WG: np.ndarray) -> list[np.ndarray]:

@@ -34,8 +34,8 @@ class GraspPlannerSystem(LeafSystem):
         - grasp_plan
 
     The camera's intrinsics and X_WC come from the scenario. The cloud is cropped to crop_radius
-    around the contact (default: the sampler's contact radius plus the hand's reach). The sampler's
-    random seed is a numeric parameter (set it per episode). Only evaluated on demand (the
+    around the contact (default: the farthest grasp the planner considers plus the hand's reach).
+    The sampler's random seed is a numeric parameter (set it per episode). Only evaluated on demand (the
     sequencer asks once per episode).
     """
 
@@ -53,8 +53,9 @@ class GraspPlannerSystem(LeafSystem):
         self._intrinsics = intrinsics
         self._X_WC = np.asarray(X_WC, dtype=float)
         self._config = config or GraspPlannerConfig()
-        # The sampler checks the hand against points up to HAND_REACH beyond its contact radius.
-        self._crop_radius = crop_radius or self._config.sampler.contact_radius + HAND_REACH
+        # The sampler checks the hand against points up to HAND_REACH beyond the farthest grasp.
+        farthest = max(self._config.max_contact_distance, self._config.sampler.contact_radius)
+        self._crop_radius = crop_radius or farthest + HAND_REACH
         self._affordance = self.DeclareAbstractInputPort(
             "affordance", AbstractValue.Make(WorldAffordance(np.zeros(3), np.array([1.0, 0.0, 0.0])))
         )

@@ -152,7 +152,9 @@ class Episode:
             return SuccessMonitor(self.success_predicate(), self.target.model_instance, None, "m")
         unit = "m" if joint.type == "prismatic" else "rad"
         alternatives = tuple(target.joint.name for target in self.acceptable_targets()[1:])
-        return SuccessMonitor(self.success_predicate(), self.target.model_instance, joint.name, unit, alternatives)
+        return SuccessMonitor(
+            self.success_predicate(), self.target.model_instance, joint.name, unit, alternatives
+        )
 
     def joint_frictions(self) -> list[tuple[str, str, float]]:
         """(model instance, joint name, Coulomb friction N or N m) for scenario.joint_frictions

@@ -122,7 +122,14 @@ def drawer_cabinet(
             Joint(f"{name}_slide", "prismatic", "body", name, (-1, 0, 0), 0.0, travel, p["damping"])
         )
         joint_spec = JointSpec(
-            f"{name}_slide", "prismatic", (-1.0, 0.0, 0.0), (0.0, 0.0, z0), 0.0, travel, p["damping"], p["friction"]
+            f"{name}_slide",
+            "prismatic",
+            (-1.0, 0.0, 0.0),
+            (0.0, 0.0, z0),
+            0.0,
+            travel,
+            p["damping"],
+            p["friction"],
         )
         if i == p["target_drawer"]:
             target_spec, handle_spec = joint_spec, spec

@@ -116,7 +116,9 @@ class ObjectDescription:
             raise ObjectSpecError(f"{where}.alternatives: expected a list, got {alternatives!r}")
         if alternatives and joint is None:
             raise ObjectSpecError(f"{where}.alternatives: an object without a joint has no alternatives")
-        alternatives = tuple(_alternative(a, joint, f"{where}.alternatives[{k}]") for k, a in enumerate(alternatives))
+        alternatives = tuple(
+            _alternative(a, joint, f"{where}.alternatives[{k}]") for k, a in enumerate(alternatives)
+        )
         fixed = data.get("fixed", joint is not None)
         if not isinstance(fixed, bool):
             raise ObjectSpecError(f"{where}.fixed: {fixed!r} is not true or false")

@@ -1,0 +1,57 @@
+"""The grasp planner tolerates a near miss: a contact a few cm off a handle still grasps the handle."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from ram_drake import panda
+from ram_drake.control.grasp_planner import (
+    GraspPlannerConfig,
+    GraspPlanningError,
+    WorldAffordance,
+    plan_grasp,
+)
+from ram_drake.station.scenario import load_scenario
+from ram_drake.station.station import MakeArmControllerPlant
+from tests.test_grasp_sampling import single_view_handle
+
+DEFAULT_FILE = Path(__file__).resolve().parents[1] / "diagrams" / "default.yaml"
+# The handle scene (a bar along x in front of a wall facing -y) turned to face the robot: its x
+# becomes the world's y, its -y the world's -x; the bar's centre line sits at (0.6, 0, 0.3).
+R_WS = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
+p_WS = np.array([0.6, 0.0, 0.3])
+VIEWPOINT_W = np.array([0.1, 0.0, 0.6])
+
+
+@pytest.fixture(scope="module")
+def plant():
+    return MakeArmControllerPlant(load_scenario(DEFAULT_FILE))
+
+
+@pytest.fixture(scope="module")
+def cloud_W():
+    cloud, _ = single_view_handle()
+    return cloud @ R_WS.T + p_WS
+
+
+def test_a_contact_on_the_front_below_the_handle_grasps_the_handle(plant, cloud_W):
+    # 8 cm below the bar, on the wall: nothing there can be grasped.
+    contact = WorldAffordance(np.array([0.645, 0.0, 0.22]), np.array([-1.0, 0.0, 0.0]))
+    plan = plan_grasp(plant, cloud_W, contact, panda.Q_HOME, VIEWPOINT_W, np.random.default_rng(0))
+    p_WG = plan.X_WG_grasp[:3, 3]
+    assert np.hypot(p_WG[0] - 0.6, p_WG[2] - 0.3) < 0.015  # on the bar's centre line
+    assert plan.candidate.distance_to_contact == pytest.approx(np.linalg.norm(p_WG - contact.p_WC))
+    assert plan.X_WG_grasp[:3, 2] @ [1.0, 0.0, 0.0] > 0.8  # approached from the front, against the pull
+    near_only = GraspPlannerConfig(max_contact_distance=0.05)
+    with pytest.raises(
+        GraspPlanningError, match=r"no grasp candidate within 0\.05 m of .* no enclosing grasp survived"
+    ):
+        plan_grasp(plant, cloud_W, contact, panda.Q_HOME, VIEWPOINT_W, np.random.default_rng(0), near_only)
+
+
+def test_the_closest_graspable_part_wins(plant, cloud_W):
+    on_bar = WorldAffordance(np.array([0.59, 0.05, 0.3]), np.array([-1.0, 0.0, 0.0]))
+    plan = plan_grasp(plant, cloud_W, on_bar, panda.Q_HOME, VIEWPOINT_W, np.random.default_rng(1))
+    assert plan.candidate.distance_to_contact < 0.02
+    assert plan.X_WG_grasp[1, 3] == pytest.approx(0.05, abs=0.01)  # at the contact, not the bar's middle
