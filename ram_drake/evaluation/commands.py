@@ -2,6 +2,7 @@
 
 import argparse
 import json
+import sys
 from pathlib import Path
 
 from ram_drake.station.commands import add_scenario_arguments
@@ -48,11 +49,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     collect.add_argument(
         "--task",
         action="append",
-        required=True,
         dest="tasks",
-        help="task name or instruction (repeat for several)",
+        help="task name or instruction (repeat for several; default: the suite's 13 tasks)",
     )
-    collect.add_argument("--episodes", type=int, default=3, help="episodes per task")
+    collect.add_argument("--episodes", type=int, default=5, help="expert episodes per task")
     collect.add_argument(
         "--split",
         default="memory",
@@ -125,8 +125,6 @@ def run_simulate(args: argparse.Namespace) -> None:
 
 def load_perception(memory: Path | None, backend: str):
     """RAM's perception over a memory store (feature caches filled on first use, with progress)."""
-    import sys
-
     from ram_drake.cli import CommandError
 
     if memory is None:
@@ -142,13 +140,17 @@ def load_perception(memory: Path | None, backend: str):
 
 
 def run_collect(args: argparse.Namespace) -> int:
+    from ram_drake.cli import CommandError
     from ram_drake.evaluation.collect import collect_demonstrations
     from ram_drake.memory.store import MemoryStore
+    from ram_drake.tasks.registry import TASKS
 
+    if args.episodes < 1:
+        raise CommandError(f"--episodes must be at least 1, got {args.episodes}")
     store = MemoryStore.open(args.memory, create=True)
     outcomes = collect_demonstrations(
         store,
-        args.tasks,
+        args.tasks or list(TASKS),
         args.episodes,
         split=args.split,
         first_seed=args.first_seed,
@@ -156,15 +158,37 @@ def run_collect(args: argparse.Namespace) -> int:
         progress=print,
     )
     recorded = sum(outcome.record_id is not None for outcome in outcomes)
+    print(collection_table(outcomes, store))
     print(
         f"{recorded} of {len(outcomes)} episodes are records in {args.memory} ({len(store)} records in all)"
     )
+    for task in dict.fromkeys(outcome.task for outcome in outcomes):
+        if not any(record.task == task for record in store.records()):
+            print(
+                f"warning: no record of {task!r} in {args.memory}: RAM will transfer from other tasks for it",
+                file=sys.stderr,
+            )
     return 0 if recorded else 1
 
 
-def run_benchmark_command(args: argparse.Namespace) -> None:
-    import sys
+def collection_table(outcomes, store) -> str:
+    """Per task: expert episodes run, how many became records, and the task's records in the store."""
+    in_store: dict[str, int] = {}
+    for record in store.records():
+        in_store[record.task] = in_store.get(record.task, 0) + 1
+    rows: dict[str, list[int]] = {}
+    for outcome in outcomes:
+        row = rows.setdefault(outcome.task, [0, 0])
+        row[0] += 1
+        row[1] += outcome.record_id is not None
+    width = max(len(task) for task in rows)
+    lines = [f"{'task':<{width}}  episodes  records  in memory"]
+    for task, (episodes, records) in rows.items():
+        lines.append(f"{task:<{width}}  {episodes:8d}  {records:7d}  {in_store.get(task, 0):9d}")
+    return "\n".join(lines)
 
+
+def run_benchmark_command(args: argparse.Namespace) -> None:
     from ram_drake.evaluation.benchmark import format_table, run_benchmark
 
     if args.seeds < 1:
