@@ -45,3 +45,33 @@ def test_torn_last_line_is_ignored(tmp_path):
         '{"task": "a", "seed": 0, "affordance": "oracle", "success": true}\n{"ta'
     )
     assert len(read_episodes(tmp_path)) == 1
+
+
+def test_a_validation_run_uses_the_memory_split_from_the_first_seed(tmp_path, capsys, monkeypatch):
+    from ram_drake.evaluation import benchmark
+
+    calls = []
+
+    def episode(task, seed, split, affordance, perception):
+        calls.append((task, seed, split))
+        monitor = {"dof_value": 0.0, "criterion": ">= 0.1 m"}
+        return {
+            "task": task,
+            "seed": seed,
+            "split": split,
+            "affordance": affordance,
+            "success": seed == 6,
+            "monitor": monitor,
+            "sequencer": {"phase": "done", "reason": ""},
+            "sim_time_s": 1.0,
+            "wall_time_s": 1.0,
+        }
+
+    monkeypatch.setattr(benchmark, "run_task_episode", episode)
+    argv = ["benchmark", "--task", "pickup the mug", "--split", "memory", "--first-seed", "5", "--seeds", "2"]
+    assert main([*argv, "--out", str(tmp_path)]) == 0
+    assert calls == [("pickup the mug", 5, "memory"), ("pickup the mug", 6, "memory")]
+    assert [(row["seed"], row["split"]) for row in read_episodes(tmp_path)] == [(5, "memory"), (6, "memory")]
+    assert "50.0%" in capsys.readouterr().out
+    assert main([*argv, "--out", str(tmp_path)]) == 0 and len(calls) == 2  # resumed: nothing new ran
+    assert main(["benchmark", "--seeds", "0", "--out", str(tmp_path)]) == 2

@@ -27,26 +27,36 @@ def run_benchmark(
     affordance: str = "oracle",
     perception=None,
     progress: Callable[[str], None] | None = None,
+    split: str = "evaluation",
+    first_seed: int = 0,
 ) -> dict[str, Any]:
-    """Run `seeds` evaluation episodes of each task (default: all 13) and summarise them.
+    """Run `seeds` episodes of each task (default: all 13) and summarise them.
 
-    A task's episodes use seeds 0 .. seeds-1 on evaluation objects. Episodes already in
-    out_dir/episodes.jsonl (same task, seed and affordance) are not run again.
+    A task's episodes use seeds first_seed .. first_seed + seeds - 1 on the split's objects: the
+    evaluation split for reported figures; for tuning, memory-split seeds whose objects a memory
+    collected from seeds 0-4 has not seen (seeds 5-9 use the memory split's instances 5-9).
+    Episodes already in out_dir/episodes.jsonl (same task, seed, split and affordance) are not run again.
     """
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     names = [find_task(task).name for task in (tasks or TASKS)]
-    done = {(row["task"], row["seed"], row["affordance"]): row for row in read_episodes(out_dir)}
+    done = {
+        (row["task"], row["seed"], row.get("split", "evaluation"), row["affordance"]): row
+        for row in read_episodes(out_dir)
+    }
+    seed_range = range(first_seed, first_seed + seeds)
     total = len(names) * seeds
     count = 0
     for name in names:
-        for seed in range(seeds):
+        for seed in seed_range:
             count += 1
-            key = (name, seed, affordance)
+            key = (name, seed, split, affordance)
             if key in done:
                 row = done[key]
             else:
-                result = run_task_episode(name, seed=seed, affordance=affordance, perception=perception)
+                result = run_task_episode(
+                    name, seed=seed, split=split, affordance=affordance, perception=perception
+                )
                 row = episode_row(result)
                 with open(out_dir / EPISODES_FILE, "a") as file:
                     file.write(json.dumps(row) + "\n")
@@ -54,7 +64,7 @@ def run_benchmark(
             if progress is not None:
                 verdict = "success" if row["success"] else f"failure ({row['reason'] or row['criterion']})"
                 progress(f"[{count}/{total}] {name} seed {seed}: {verdict}")
-    rows = [done[(name, seed, affordance)] for name in names for seed in range(seeds)]
+    rows = [done[(name, seed, split, affordance)] for name in names for seed in seed_range]
     summary = summarise(rows, affordance)
     (out_dir / "summary.json").write_text(json.dumps(summary, indent=2))
     plot_success(summary, out_dir / "success.png")
@@ -80,6 +90,7 @@ def episode_row(result: dict[str, Any]) -> dict[str, Any]:
     return {
         "task": result["task"],
         "seed": result["seed"],
+        "split": result["split"],
         "affordance": result["affordance"],
         "success": result["success"],
         "dof_value": result["monitor"]["dof_value"],

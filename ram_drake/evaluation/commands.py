@@ -69,7 +69,14 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "benchmark", help="success rates per task over evaluation episodes (resumable), with a plot"
     )
     benchmark.add_argument("--task", action="append", dest="tasks", help="a task (repeat; default: all 13)")
-    benchmark.add_argument("--seeds", type=int, default=3, help="episodes per task (seeds 0..N-1)")
+    benchmark.add_argument("--seeds", type=int, default=3, help="episodes per task (seeds FIRST..FIRST+N-1)")
+    benchmark.add_argument("--first-seed", type=int, default=0, help="the first episode seed")
+    benchmark.add_argument(
+        "--split",
+        default="evaluation",
+        choices=("evaluation", "memory"),
+        help="object instances: evaluation (reported figures) or memory (tuning on unseen memory seeds 5-9)",
+    )
     benchmark.add_argument("--affordance", default="oracle", choices=("oracle", "ram"))
     benchmark.add_argument("--memory", type=Path, help="affordance memory directory (for --affordance ram)")
     benchmark.add_argument("--backend", default="default", help="feature backend for --affordance ram")
@@ -189,10 +196,13 @@ def collection_table(outcomes, store) -> str:
 
 
 def run_benchmark_command(args: argparse.Namespace) -> None:
+    from ram_drake.cli import CommandError
     from ram_drake.evaluation.benchmark import format_table, run_benchmark
 
     if args.seeds < 1:
-        raise ValueError(f"--seeds must be at least 1, got {args.seeds}")
+        raise CommandError(f"--seeds must be at least 1, got {args.seeds}")
+    if args.first_seed < 0:
+        raise CommandError(f"--first-seed must be at least 0, got {args.first_seed}")
     perception = load_perception(args.memory, args.backend) if args.affordance == "ram" else None
     summary = run_benchmark(
         args.out,
@@ -201,6 +211,8 @@ def run_benchmark_command(args: argparse.Namespace) -> None:
         args.affordance,
         perception,
         progress=lambda line: print(line, file=sys.stderr if args.json else sys.stdout, flush=True),
+        split=args.split,
+        first_seed=args.first_seed,
     )
     if args.json:
         print(json.dumps(summary))
