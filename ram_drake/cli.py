@@ -16,6 +16,7 @@ from ram_drake import __version__
 COMMAND_MODULES = (
     "ram_drake.station.commands",
     "ram_drake.evaluation.commands",
+    "ram_drake.evaluation.diagnose_commands",
     "ram_drake.memory.commands",
     "ram_drake.perception.commands",
     "ram_drake.tasks.commands",

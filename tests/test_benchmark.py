@@ -45,3 +45,19 @@ def test_torn_last_line_is_ignored(tmp_path):
         '{"task": "a", "seed": 0, "affordance": "oracle", "success": true}\n{"ta'
     )
     assert len(read_episodes(tmp_path)) == 1
+
+
+def test_summary_and_table_carry_rams_stage_diagnostics():
+    def row(success, dtm, direction, stage):
+        diagnostics = {"dtm_crop_px": dtm, "direction_error_deg": direction, "failed_stage": stage}
+        return {"task": "a", "success": success, "diagnostics": diagnostics}
+
+    rows = [row(True, 0.0, 5.0, None), row(False, 30.0, 80.0, "transfer"), row(False, 2.0, 60.0, "lifting")]
+    summary = summarise(rows, "ram")
+    figures = summary["diagnostics"]["a"]
+    assert figures["median_dtm_crop_px"] == 2.0 and figures["median_direction_error_deg"] == 60.0
+    assert figures["failed_stages"] == {"transfer": 1, "lifting": 1}
+    table = format_table(summary)
+    assert "DTM px" in table and "transfer 1, lifting 1" in table
+    # Rows recorded before diagnostics existed still summarise, without the columns.
+    assert "DTM px" not in format_table(summarise([{"task": "a", "success": True}], "oracle"))

@@ -47,13 +47,19 @@ def test_the_saved_episode_extracts_to_the_same_record(collected):
     assert max(record.image_size) == 384  # the object-centric crop RAM perceives in
 
 
-def test_ram_perception_drives_an_episode_on_an_evaluation_object(collected):
+@pytest.fixture(scope="module")
+def perception(collected):
     from ram_drake.perception.features import make_backend
     from ram_drake.perception.pipeline import RamPerception
 
-    store, outcomes, _ = collected
-    perception = RamPerception(store, make_backend("default"))
-    result = run_task_episode("open the drawer", seed=1, affordance="ram", perception=perception)
+    return RamPerception(collected[0], make_backend("default"))
+
+
+def test_ram_perception_drives_an_episode_on_an_evaluation_object(collected, perception, tmp_path):
+    _, outcomes, _ = collected
+    result = run_task_episode(
+        "open the drawer", seed=1, affordance="ram", perception=perception, out_dir=tmp_path
+    )
     assert result["split"] == "evaluation"
     used = result["affordance_world"]
     assert used["retrieved_record"] == outcomes[0].record_id
@@ -62,3 +68,45 @@ def test_ram_perception_drives_an_episode_on_an_evaluation_object(collected):
     # Whatever the outcome, the episode ends with the task's verdict and the sequencer's account.
     assert result["sequencer"]["phase"] in ("done", "failed")
     assert isinstance(result["success"], bool)
+    # ... and every stage's diagnostics against the truth, naming the first wrong stage of a failure.
+    diagnostics = result["diagnostics"]
+    retrieval = diagnostics["perception"]["retrieval"]
+    assert retrieval["task_match"] and retrieval["object_match"]
+    assert diagnostics["perception"]["transfer"]["dtm_crop_px"] >= 0.0
+    assert 0.0 <= diagnostics["perception"]["lifting"]["direction_error_deg"] <= 180.0
+    assert (diagnostics["failed_stage"] is None) == result["success"]
+    assert diagnostics["execution"]["grasp"]["found"] == (
+        "pregrasp" in [p for _, p in result["sequencer"]["phases"]]
+    )
+    assert (tmp_path / "perception.png").stat().st_size > 10_000
+    assert result["outputs"]["perception panel"] == str(tmp_path / "perception.png")
+
+
+def test_the_perception_harness_measures_an_episodes_first_view(collected, perception, tmp_path):
+    from ram_drake.evaluation.perception_harness import diagnose_scene, load_scene, render_scene, save_scene
+
+    scene = render_scene("open the drawer", 0, "memory")
+    save_scene(tmp_path / "scene.npz", scene)
+    again = load_scene(tmp_path / "scene.npz")
+    assert np.array_equal(again.mask, scene.mask) and again.truth.parts[0].name == "drawer"
+    row = diagnose_scene(perception, again)
+    # The memory's only record is this very episode's: retrieval, contact and pull are right.
+    assert row["record"] == collected[1][0].record_id and row["retrieval_ok"]
+    assert row["contact_on_part"] and row["contact_to_part_m"] < 0.02
+    assert row["direction_error_deg"] < 30.0
+
+
+def test_diagnose_perception_prints_a_table_and_writes_json(collected, tmp_path, capsys):
+    import json
+
+    from ram_drake.cli import main
+
+    store = collected[0]
+    argv = ["diagnose", "perception", "--memory", str(store.root), "--task", "open the drawer"]
+    assert main([*argv, "--seeds", "0", "--out", str(tmp_path)]) == 0
+    output = capsys.readouterr()
+    assert "open the drawer" in output.out and "average" in output.out
+    assert "not held out" in output.err  # seed 0's drawer is the memory's own instance
+    report = json.loads((tmp_path / "perception.json").read_text())
+    assert [row["seed"] for row in report["rows"]] == [0]
+    assert report["summary"]["tasks"]["open the drawer"]["retrieval_ok_rate"] == 100.0

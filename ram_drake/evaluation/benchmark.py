@@ -14,6 +14,7 @@ from collections.abc import Callable, Iterable
 from pathlib import Path
 from typing import Any
 
+from ram_drake.evaluation.diagnostics import summarise_rows, summary_row
 from ram_drake.evaluation.episode import find_task, run_task_episode
 from ram_drake.tasks.registry import TASKS
 
@@ -88,6 +89,7 @@ def episode_row(result: dict[str, Any]) -> dict[str, Any]:
         "reason": result["sequencer"]["reason"],
         "sim_time_s": result["sim_time_s"],
         "wall_time_s": result["wall_time_s"],
+        "diagnostics": summary_row(result["diagnostics"]),
     }
 
 
@@ -97,22 +99,40 @@ def summarise(rows: list[dict[str, Any]], affordance: str) -> dict[str, Any]:
     for row in rows:
         per_task.setdefault(row["task"], []).append(bool(row["success"]))
     rates = {task: 100.0 * sum(wins) / len(wins) for task, wins in per_task.items()}
+    # Stage diagnostics per task (rows recorded before diagnostics existed have none).
+    diagnosed = [{"task": row["task"], **row["diagnostics"]} for row in rows if row.get("diagnostics")]
     return {
         "affordance": affordance,
         "episodes_per_task": {task: len(wins) for task, wins in per_task.items()},
         "success_rate_percent": rates,
         "average_success_rate_percent": sum(rates.values()) / len(rates) if rates else 0.0,
+        "diagnostics": summarise_rows(diagnosed),
     }
 
 
 def format_table(summary: dict[str, Any]) -> str:
+    """The success table; with RAM's diagnostics, also each task's median DTM (crop px), median 3D
+    direction error (deg) and the failed episodes' first wrong stages."""
     rates = summary["success_rate_percent"]
+    diagnostics = summary.get("diagnostics") or {}
+    perceived = any(row["median_dtm_crop_px"] is not None for row in diagnostics.values())
     width = max(len(task) for task in rates)
-    lines = [f"{'task':<{width}}  success  episodes"]
+    header = f"{'task':<{width}}  success  episodes"
+    lines = [header + ("  DTM px  dir deg  failed at" if perceived else "")]
     for task, rate in rates.items():
-        lines.append(f"{task:<{width}}  {rate:6.1f}%  {summary['episodes_per_task'][task]:8d}")
+        line = f"{task:<{width}}  {rate:6.1f}%  {summary['episodes_per_task'][task]:8d}"
+        row = diagnostics.get(task)
+        if perceived and row is not None:
+            stages = ", ".join(f"{stage} {count}" for stage, count in row["failed_stages"].items())
+            line += f"  {_figure(row['median_dtm_crop_px'])}  {_figure(row['median_direction_error_deg'], 7)}"
+            line += f"  {stages}".rstrip()
+        lines.append(line)
     lines.append(f"{'average':<{width}}  {summary['average_success_rate_percent']:6.1f}%")
     return "\n".join(lines)
+
+
+def _figure(value: float | None, width: int = 6) -> str:
+    return f"{'-':>{width}}" if value is None else f"{value:{width}.1f}"
 
 
 def plot_success(summary: dict[str, Any], path: Path) -> None:

@@ -23,6 +23,11 @@ from pydrake.multibody.plant import MultibodyPlant
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import Context, Diagram
 
+from ram_drake.evaluation.diagnostics import (
+    capture_scene_truth,
+    episode_diagnostics,
+    write_diagnostics_panel,
+)
 from ram_drake.station.scenario import (
     JointFriction,
     Scenario,
@@ -206,6 +211,8 @@ def run_task_episode(
     observers are called as observer(t, run) every 0.05 s of simulated time, t = 0 included.
     """
     run = prepare_task_episode(task, seed, split, affordance, scenario, perception, record_meshcat)
+    # Ground truth as RAM will see it, for the stage diagnostics after the episode (never fed to RAM).
+    truth = capture_scene_truth(run, render=affordance == "ram")
     monitor = run.episode.make_success_monitor()
     plant_context = run.plant.GetMyContextFromRoot(run.context)
 
@@ -237,16 +244,29 @@ def run_task_episode(
         "max_torque_rate_nm_s": result.max_torque_rate,
         "outputs": {},
     }
-    affordance_used = run.sequencer_status().affordance
+    status = run.sequencer_status()
+    affordance_used = status.affordance
     if affordance_used is not None:
         summary["affordance_world"] = {
             "contact": affordance_used.p_WC,
             "direction": affordance_used.direction_W,
             **affordance_used.info,
         }
+    summary["diagnostics"] = episode_diagnostics(
+        truth, status, bool(monitor.success), summary["monitor"]["dof_value"]
+    )
     if out_dir is not None:
         out_dir = Path(out_dir)
         out_dir.mkdir(parents=True, exist_ok=True)
+        if summary["diagnostics"]["perception"] and "error" not in summary["diagnostics"]["perception"]:
+            panel = write_diagnostics_panel(
+                out_dir / "perception.png",
+                perception.store,
+                affordance_used.info,
+                truth,
+                summary["diagnostics"]["perception"],
+            )
+            summary["outputs"]["perception panel"] = str(panel)
         save_scenario(run.scenario, out_dir / "scenario.yaml")
         summary["outputs"]["scenario"] = str(out_dir / "scenario.yaml")
         if run.meshcat is not None:

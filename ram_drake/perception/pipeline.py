@@ -11,13 +11,18 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ram_drake.geometry import CameraIntrinsics
+from ram_drake.geometry import CameraIntrinsics, ImageCrop, object_crop
 from ram_drake.perception.errors import PerceptionError
 from ram_drake.perception.features.base import FeatureBackend, check_image, check_mask
 from ram_drake.perception.lifting import Affordance3D, LiftingConfig, lift_affordance
 from ram_drake.perception.memory_features import IMD_GRID, MemoryFeatures, ensure_memory_features
 from ram_drake.perception.retrieval import RetrievalConfig, RetrievalResult, retrieve
 from ram_drake.perception.transfer import Affordance2D, TransferConfig, transfer_affordance
+
+# The object-centric view: the mask's box grown by half its size on every side (room for the hand's
+# path), resized to 384 pixels on its longer side. ram-drake collect crops its records the same way.
+OBJECT_CROP_MARGIN = 0.5
+OBJECT_CROP_SIZE = 384
 
 
 @dataclass
@@ -101,3 +106,25 @@ class RamPerception:
             )
             stage_ms["lifting"] = 1e3 * (time.perf_counter() - start)
         return PerceptionResult(retrieval, affordance_2d, affordance_3d, stage_ms)
+
+
+def perceive_object_centric(
+    perception: RamPerception,
+    rgb: np.ndarray,
+    depth: np.ndarray,
+    intrinsics: CameraIntrinsics,
+    instruction: str,
+    mask: np.ndarray,
+) -> tuple[ImageCrop, PerceptionResult]:
+    """RAM on a full camera image, as the robot runs it: perceive in the object-centric crop around
+    the mask (OBJECT_CROP_MARGIN, OBJECT_CROP_SIZE). The crop's camera keeps the frame C, so 3D
+    results need no conversion; 2D results are in the crop's pixels (ImageCrop.from_crop)."""
+    crop = object_crop(mask, OBJECT_CROP_MARGIN, OBJECT_CROP_SIZE)
+    result = perception(
+        crop.apply(rgb),
+        crop.apply(np.asarray(depth, dtype=np.float32), nearest=True),
+        crop.intrinsics(intrinsics),
+        instruction,
+        crop.apply(mask, nearest=True),
+    )
+    return crop, result

@@ -15,16 +15,21 @@ from pydrake.systems.framework import Context, LeafSystem, ValueProducer
 from pydrake.systems.sensors import ImageDepth32F, ImageLabel16I, ImageRgba8U
 
 from ram_drake.control.grasp_planner import WorldAffordance
-from ram_drake.geometry import CameraIntrinsics, object_crop, transform_points
-from ram_drake.perception.pipeline import RamPerception
+from ram_drake.geometry import CameraIntrinsics, transform_points
+from ram_drake.perception.pipeline import (
+    OBJECT_CROP_MARGIN,
+    OBJECT_CROP_SIZE,
+    RamPerception,
+    perceive_object_centric,
+)
 
 # image (H, W, 3) uint8 and label image (H, W) int -> object mask (H, W) bool
 Segmenter = Callable[[np.ndarray, np.ndarray], np.ndarray]
 
-# The object-centric view: the mask's box grown by half its size on every side (room for the hand's
-# path), resized to 384 pixels on its longer side. ram-drake collect crops its records the same way.
-OBJECT_CROP_MARGIN = 0.5
-OBJECT_CROP_SIZE = 384
+__all__ = ["OBJECT_CROP_MARGIN", "OBJECT_CROP_SIZE", "LabelSegmenter", "RamPerceptionSystem"]
+
+
+RANKING_KEPT = 5  # the affordance's info keeps this many of the geometric ranking's rows
 
 
 class LabelSegmenter:
@@ -59,7 +64,11 @@ class RamPerceptionSystem(LeafSystem):
 
     intrinsics and X_WC come from the scenario. perception_result carries the retrieval ranking,
     the 2D affordance (in the object-centric crop's pixels), the 3D affordance (camera frame) and
-    per-stage timings for inspection.
+    per-stage timings for inspection. The affordance's info (JSON-ready) says where it came from:
+    the retrieved record (id, task, object), the best of the geometric ranking (id, IMD, IoU, cost),
+    the crop (u0, v0, box width and height, crop width and height), the 2D affordance in the full
+    image's pixels (contact, direction, transferred waypoints and their RANSAC inliers), the 3D one in
+    the camera frame and the stage timings.
     """
 
     def __init__(
@@ -107,27 +116,27 @@ class RamPerceptionSystem(LeafSystem):
         depth = np.asarray(self._depth.Eval(context).data, dtype=np.float32)[:, :, 0].copy()
         label = np.asarray(self._label.Eval(context).data)[:, :, 0]
         mask = self._segmenter(rgb, label)
-        # RAM compares object-centric images: perceive in a crop around the object, scaled to a
-        # fixed size (the crop's camera keeps the frame C, so 3D results need no conversion).
-        crop = object_crop(mask, OBJECT_CROP_MARGIN, OBJECT_CROP_SIZE)
-        result = self._perception(
-            crop.apply(rgb),
-            crop.apply(depth, nearest=True),
-            crop.intrinsics(self._intrinsics),
-            self._instruction,
-            crop.apply(mask, nearest=True),
+        # RAM compares object-centric images: it perceives in a crop around the object.
+        value.set_value(
+            perceive_object_centric(self._perception, rgb, depth, self._intrinsics, self._instruction, mask)
         )
-        value.set_value((crop, result))
 
     def _CalcAffordance(self, context: Context, value: AbstractValue) -> None:
         crop, result = self._result.Eval(context)
         lifted = result.affordance_3d
         p_WC = transform_points(self._X_WC, lifted.contact_C)
         direction_W = self._X_WC[:3, :3] @ lifted.direction_C
+        record = result.retrieval.best
         info = {
-            "retrieved_record": result.retrieval.best.record_id,
+            "retrieved_record": record.record_id,
+            "retrieved_task": record.task,
+            "retrieved_object": record.object_name,
+            "ranking": [list(row) for row in result.retrieval.geometric[:RANKING_KEPT]],
+            "crop": [crop.u0, crop.v0, crop.box_width, crop.box_height, crop.width, crop.height],
             "contact_2d": crop.from_crop(result.affordance_2d.contact_uv).tolist(),
             "direction_2d": _unit(result.affordance_2d.direction_uv / np.array(crop.scale)).tolist(),
+            "waypoints_2d": crop.from_crop(result.affordance_2d.waypoints_uv).tolist(),
+            "inliers_2d": result.affordance_2d.inliers.tolist(),
             "contact_3d_camera": lifted.contact_C.tolist(),
             "direction_3d_camera": lifted.direction_C.tolist(),
             "stage_ms": dict(result.stage_ms),

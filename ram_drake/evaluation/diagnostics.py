@@ -1,0 +1,529 @@
+"""Stage diagnostics of an episode, from the simulator's ground truth, after the fact (never fed to RAM).
+
+For each stage of RAM, how far it was from the truth:
+- retrieval: the retrieved record's task and object category, and whether they match the episode's;
+- transfer: the 2D contact's distance to the target part's mask (the paper's DTM) in the
+  object-centric crop RAM perceives in (384 px on its longer side; `dtm_crop_px`) and in camera0's
+  full image (`dtm_image_px`), and the angle between tau2D and the image of the part's true motion;
+- lifting: the distance from c3D to the part's box (m) and the angle between tau3D and the part's true
+  motion at the contact (deg): the joint's motion at the part for open / close in the task's sense,
+  +z for a pickup;
+- execution: whether a grasp was found (and IK solved), the grasp's distance to c3D and to the part,
+  and the motion's outcome.
+A failed episode names the first stage that went wrong (FAILURE_STAGES, in pipeline order).
+
+Every function takes a LIST of acceptable parts (TargetPart) and reports the nearest one, so a task
+that accepts several parts (any drawer of a cabinet) needs no change here. Pixels are (u, v), u
+right, v down; poses are 4x4 in monogram notation (X_WC: camera C in world W).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from ram_drake.geometry import CameraIntrinsics, ImageCrop, invert_pose, project_points, transform_points
+from ram_drake.tasks.part_mask import PartNotVisibleError, distance_to_mask, part_mask
+
+# A contact within this many crop pixels of the part's mask is on the part (about 1 cm at camera0's
+# distance to the objects in the 384 px object-centric crop).
+CONTACT_TOLERANCE_PX = 5.0
+CONTACT_TOLERANCE_M = 0.02  # m: c3D this close to the part's box is on the part
+GRASP_TOLERANCE_M = 0.03  # m: a grasp (TCP) this close to the part's box holds the part
+DIRECTION_TOLERANCE_DEG = 30.0  # a direction within this angle of the true motion is right
+FAILURE_STAGES = ("perception", "retrieval", "transfer", "lifting", "grasp", "motion")
+PROBE_LENGTH_M = 0.05  # m: a direction's image is that of the segment from a point to point + this
+
+
+class DiagnosticsError(ValueError):
+    """Diagnostics were asked of inconsistent inputs (no acceptable part, a bad motion kind)."""
+
+
+@dataclass(frozen=True)
+class TargetPart:
+    """An acceptable target part: its box (pose X_WP, size in m) and how it truly moves.
+
+    motion: "prismatic" (along axis_W), "revolute" (about axis_W through origin_W) or "lift" (+z);
+    axis_W is the joint's opening sense, sign +1 for an open task, -1 for a close task.
+    """
+
+    name: str
+    X_WP: np.ndarray  # (4, 4)
+    size: tuple[float, float, float]  # m
+    motion: str
+    axis_W: np.ndarray  # (3,) unit
+    origin_W: np.ndarray  # (3,) a point on a revolute joint's axis (unused otherwise)
+    sign: float = 1.0
+
+    def __post_init__(self) -> None:
+        if self.motion not in ("prismatic", "revolute", "lift"):
+            raise DiagnosticsError(f"part {self.name!r}: unknown motion {self.motion!r}")
+
+    def nearest_point(self, p_W: np.ndarray) -> np.ndarray:
+        """The point of the part's box nearest to p_W (p_W itself when inside)."""
+        X_PW = invert_pose(self.X_WP)
+        half = 0.5 * np.asarray(self.size, dtype=float)
+        p_P = np.clip(transform_points(X_PW, np.asarray(p_W, dtype=float)), -half, half)
+        return transform_points(self.X_WP, p_P)
+
+    def distance(self, p_W: np.ndarray) -> float:
+        """m from p_W to the part's box (0 inside)."""
+        return float(np.linalg.norm(self.nearest_point(p_W) - np.asarray(p_W, dtype=float)))
+
+    def motion_at(self, p_W: np.ndarray) -> np.ndarray:
+        """The part's true unit motion (in the task's sense) at the box point nearest to p_W."""
+        if self.motion == "lift":
+            return np.array([0.0, 0.0, 1.0])
+        axis = np.asarray(self.axis_W, dtype=float)
+        if self.motion == "prismatic":
+            return self.sign * axis / np.linalg.norm(axis)
+        velocity = np.cross(axis, self.nearest_point(p_W) - np.asarray(self.origin_W, dtype=float))
+        norm = np.linalg.norm(velocity)
+        if norm < 1e-9:
+            raise DiagnosticsError(f"part {self.name!r} lies on its own hinge: its motion is undefined")
+        return self.sign * velocity / norm
+
+    def mask(self, intrinsics: CameraIntrinsics, X_WC: np.ndarray, depth: np.ndarray | None) -> np.ndarray:
+        """(H, W) bool: the pixels that see the part, occlusion from depth taken into account; the
+        unoccluded silhouette when something (the arm) hides it entirely."""
+        visible = part_mask(self.X_WP, self.size, intrinsics, X_WC, depth)
+        return (
+            visible if visible.any() or depth is None else part_mask(self.X_WP, self.size, intrinsics, X_WC)
+        )
+
+
+def target_part(obj, kind: str, X_WP: np.ndarray) -> TargetPart:
+    """The TargetPart of an episode object (a tasks.objects.spec.ObjectSpec) whose part is at X_WP,
+    for a task of `kind` ("open", "close" or "pickup")."""
+    handle = obj.description.handle
+    if kind == "pickup" or obj.joint is None:
+        up = np.array([0.0, 0.0, 1.0])
+        return TargetPart(obj.model_instance, np.asarray(X_WP), handle.size, "lift", up, np.zeros(3))
+    if kind not in ("open", "close"):
+        raise DiagnosticsError(f"unknown task kind {kind!r}: use open, close or pickup")
+    return TargetPart(
+        obj.model_instance,
+        np.asarray(X_WP),
+        handle.size,
+        obj.joint.type,
+        np.asarray(obj.joint_axis_W, dtype=float),
+        np.asarray(obj.joint_origin_W, dtype=float),
+        1.0 if kind == "open" else -1.0,
+    )
+
+
+def angle_deg(a: np.ndarray, b: np.ndarray) -> float:
+    """Angle (deg, 0..180) between two non-zero vectors of the same dimension."""
+    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    cosine = a @ b / (np.linalg.norm(a) * np.linalg.norm(b))
+    return math.degrees(math.acos(float(np.clip(cosine, -1.0, 1.0))))
+
+
+def image_direction(
+    intrinsics: CameraIntrinsics, X_WC: np.ndarray, p_W: np.ndarray, direction_W: np.ndarray
+) -> np.ndarray | None:
+    """Unit image direction (u, v) of a world direction at p_W: the perspective image of the segment
+    p_W -> p_W + PROBE_LENGTH_M direction (shortened to stay in front of the camera); None when that
+    image is shorter than a pixel (a motion along the camera's ray)."""
+    X_CW = invert_pose(X_WC)
+    p_C = transform_points(X_CW, p_W)
+    d_C = X_CW[:3, :3] @ np.asarray(direction_W, dtype=float)
+    s = PROBE_LENGTH_M
+    if p_C[2] + s * d_C[2] <= 1e-3:
+        s = 0.5 * (p_C[2] - 1e-3) / max(-d_C[2], 1e-9)
+    uv0, uv1 = project_points(intrinsics, np.stack([p_C, p_C + s * d_C]))
+    delta = uv1 - uv0
+    length = float(np.linalg.norm(delta))
+    return delta / length if length >= 1.0 else None
+
+
+@dataclass(frozen=True)
+class SceneTruth:
+    """What the simulator knows at the moment RAM perceives: camera0's view and the acceptable parts."""
+
+    task: str
+    category: str  # the episode's object category
+    kind: str  # "open" | "close" | "pickup"
+    parts: tuple[TargetPart, ...]
+    intrinsics: CameraIntrinsics
+    X_WC: np.ndarray
+    depth: np.ndarray | None = None  # (H, W) m, camera0 (needed to diagnose perception)
+    rgb: np.ndarray | None = None  # (H, W, 3) uint8, for the panel
+
+    def __post_init__(self) -> None:
+        if not self.parts:
+            raise DiagnosticsError("diagnostics need at least one acceptable target part")
+
+
+@dataclass(frozen=True)
+class PerceivedAffordance:
+    """What RAM perceived, in camera0's full-image pixels and its camera frame C."""
+
+    record_id: str
+    record_task: str
+    record_object: str
+    contact_uv: np.ndarray  # (2,) full image
+    direction_uv: np.ndarray  # (2,) unit, full image
+    waypoints_uv: np.ndarray  # (K, 2) transferred waypoints, full image
+    inliers: np.ndarray  # (K,) bool
+    contact_C: np.ndarray | None  # (3,) c3D
+    direction_C: np.ndarray | None  # (3,) tau3D
+    crop: ImageCrop
+
+    @staticmethod
+    def from_info(info: dict[str, Any]) -> PerceivedAffordance:
+        """From a RAM WorldAffordance's info (ram_drake.systems.perception)."""
+        crop = ImageCrop(*(int(value) for value in info["crop"]))
+        return PerceivedAffordance(
+            info["retrieved_record"],
+            info["retrieved_task"],
+            info["retrieved_object"],
+            np.asarray(info["contact_2d"], dtype=float),
+            np.asarray(info["direction_2d"], dtype=float),
+            np.asarray(info["waypoints_2d"], dtype=float).reshape(-1, 2),
+            np.asarray(info["inliers_2d"], dtype=bool),
+            np.asarray(info["contact_3d_camera"], dtype=float),
+            np.asarray(info["direction_3d_camera"], dtype=float),
+            crop,
+        )
+
+    @staticmethod
+    def from_result(crop: ImageCrop, result) -> PerceivedAffordance:
+        """From a perception.pipeline.PerceptionResult computed in `crop` of the full image."""
+        a2, a3, record = result.affordance_2d, result.affordance_3d, result.retrieval.best
+        direction = a2.direction_uv / np.array(crop.scale)
+        return PerceivedAffordance(
+            record.record_id,
+            record.task,
+            record.object_name,
+            crop.from_crop(a2.contact_uv),
+            direction / np.linalg.norm(direction),
+            crop.from_crop(a2.waypoints_uv),
+            np.asarray(a2.inliers, dtype=bool),
+            None if a3 is None else np.asarray(a3.contact_C, dtype=float),
+            None if a3 is None else np.asarray(a3.direction_C, dtype=float),
+            crop,
+        )
+
+
+def contact_distance_to_parts(
+    contact_uv: np.ndarray,
+    parts: Sequence[TargetPart],
+    intrinsics: CameraIntrinsics,
+    X_WC: np.ndarray,
+    depth: np.ndarray | None,
+) -> tuple[float, int]:
+    """(DTM in pixels of `intrinsics`' image, index of the nearest part) for a 2D contact: the
+    distance from the contact's pixel (uv rounded) to the nearest pixel of a part's mask."""
+    contact_uv = np.round(np.asarray(contact_uv, dtype=float))
+    distances = []
+    for part in parts:
+        try:
+            distances.append(distance_to_mask(contact_uv, part.mask(intrinsics, X_WC, depth)))
+        except PartNotVisibleError:
+            distances.append(math.inf)
+    index = int(np.argmin(distances))
+    return float(distances[index]), index
+
+
+def perception_diagnostics(perceived: PerceivedAffordance, truth: SceneTruth) -> dict[str, Any]:
+    """Retrieval, transfer and lifting against the truth (see the module docstring)."""
+    if truth.depth is None:
+        raise DiagnosticsError("diagnosing perception needs the scene's depth image (render=True)")
+    crop = perceived.crop
+    crop_intrinsics = crop.intrinsics(truth.intrinsics)
+    crop_depth = crop.apply(truth.depth.astype(np.float32), nearest=True)
+    dtm_crop, crop_index = contact_distance_to_parts(
+        crop.to_crop(perceived.contact_uv), truth.parts, crop_intrinsics, truth.X_WC, crop_depth
+    )
+    dtm_image, _ = contact_distance_to_parts(
+        perceived.contact_uv, truth.parts, truth.intrinsics, truth.X_WC, truth.depth
+    )
+    retrieval = {
+        "record": perceived.record_id,
+        "record_task": perceived.record_task,
+        "record_object": perceived.record_object,
+        "task_match": perceived.record_task == truth.task,
+        "object_match": perceived.record_object == truth.category,
+    }
+    if perceived.contact_C is not None:
+        p_W = transform_points(truth.X_WC, perceived.contact_C)
+        part_index = int(np.argmin([part.distance(p_W) for part in truth.parts]))
+    else:  # 2D only: the part nearest in the crop, at its point nearest the camera ray's centre
+        part_index = crop_index
+        p_W = truth.parts[part_index].X_WP[:3, 3]
+    part = truth.parts[part_index]
+    motion_W = part.motion_at(p_W)
+    on_part_W = part.nearest_point(p_W)
+    # The true motion's image (none for a motion along the camera's ray: then tau2D cannot be wrong).
+    true_uv = image_direction(truth.intrinsics, truth.X_WC, on_part_W, motion_W)
+    direction_2d_error = None if true_uv is None else angle_deg(perceived.direction_uv, true_uv)
+    transfer = {
+        "part": part.name,
+        "dtm_crop_px": dtm_crop,
+        "dtm_image_px": dtm_image,
+        "contact_on_part": bool(dtm_crop <= CONTACT_TOLERANCE_PX),
+        "direction_2d_error_deg": direction_2d_error,
+        "direction_2d_right": direction_2d_error is None or direction_2d_error <= DIRECTION_TOLERANCE_DEG,
+        "true_direction_2d": None if true_uv is None else true_uv.tolist(),
+    }
+    lifting: dict[str, Any] = {"part": part.name}
+    if perceived.contact_C is not None:
+        direction_W = truth.X_WC[:3, :3] @ perceived.direction_C
+        distance = part.distance(p_W)
+        error = angle_deg(direction_W, motion_W)
+        lifting.update(
+            {
+                "contact_to_part_m": distance,
+                "contact_on_part": bool(distance <= CONTACT_TOLERANCE_M),
+                "direction_error_deg": error,
+                "direction_right": bool(error <= DIRECTION_TOLERANCE_DEG),
+                "true_direction_world": motion_W.tolist(),
+            }
+        )
+    return {"retrieval": retrieval, "transfer": transfer, "lifting": lifting}
+
+
+def execution_diagnostics(
+    status, parts: Sequence[TargetPart], success: bool, dof_value: float | None = None
+) -> dict[str, Any]:
+    """Grasp and motion from the sequencer's final status (a systems.sequencer.SequencerStatus)."""
+    plan, affordance, reason = status.plan, status.affordance, status.reason
+    grasp: dict[str, Any] = {"found": plan is not None}
+    if plan is not None:
+        p_WG = np.asarray(plan.X_WG_grasp)[:3, 3]
+        grasp.update(
+            {
+                "ik": True,
+                "kind": plan.candidate.kind,
+                "candidates_tried": int(plan.candidates_tried),
+                "distance_to_contact_m": float(np.linalg.norm(p_WG - affordance.p_WC)),
+                "distance_to_part_m": min(part.distance(p_WG) for part in parts),
+            }
+        )
+        grasp["on_part"] = bool(grasp["distance_to_part_m"] <= GRASP_TOLERANCE_M)
+    else:
+        # The planner says whether it found no candidate or found some that IK could not reach.
+        grasp["ik"] = False if "reachable" in reason else None
+        grasp["reason"] = reason
+    phases = [phase for _, phase in status.history]
+    motion = {
+        "phase": status.phase.value,
+        "reason": reason,
+        "success": bool(success),
+        "reached_post_contact": "post_contact" in phases,
+        "dof_value": dof_value,
+    }
+    return {"grasp": grasp, "motion": motion}
+
+
+def first_failed_stage(
+    success: bool, perception: dict[str, Any] | None, execution: dict[str, Any] | None
+) -> str | None:
+    """The first stage (FAILURE_STAGES order) that went wrong in a failed episode; None on success.
+
+    perception: perception_diagnostics' dict, {"error": ...} when perception raised, or None (an
+    oracle episode). A stage is wrong when it is off the truth by more than the tolerances above.
+    """
+    if success:
+        return None
+    if perception is not None:
+        if "error" in perception:
+            return "perception"
+        retrieval, transfer, lifting = perception["retrieval"], perception["transfer"], perception["lifting"]
+        if not (retrieval["task_match"] and retrieval["object_match"]):
+            return "retrieval"
+        if not (transfer["contact_on_part"] and transfer["direction_2d_right"]):
+            return "transfer"
+        if "contact_on_part" in lifting and not (lifting["contact_on_part"] and lifting["direction_right"]):
+            return "lifting"
+    if execution is not None:
+        grasp, motion = execution["grasp"], execution["motion"]
+        if not grasp["found"] or not grasp.get("on_part", True):
+            return "grasp"
+        if motion["phase"] == "failed" and not motion["reached_post_contact"]:
+            return "grasp"  # the approach failed or the hand closed on nothing
+    return "motion"
+
+
+def summary_row(diagnostics: dict[str, Any]) -> dict[str, Any]:
+    """The flat figures a benchmark row keeps of an episode's diagnostics (None where absent)."""
+    perception = diagnostics.get("perception") or {}
+    retrieval = perception.get("retrieval", {})
+    transfer = perception.get("transfer", {})
+    lifting = perception.get("lifting", {})
+    grasp = (diagnostics.get("execution") or {}).get("grasp", {})
+    return {
+        "failed_stage": diagnostics.get("failed_stage"),
+        "perception_error": perception.get("error"),
+        "record": retrieval.get("record"),
+        "task_match": retrieval.get("task_match"),
+        "object_match": retrieval.get("object_match"),
+        "dtm_crop_px": transfer.get("dtm_crop_px"),
+        "direction_2d_error_deg": transfer.get("direction_2d_error_deg"),
+        "contact_to_part_m": lifting.get("contact_to_part_m"),
+        "direction_error_deg": lifting.get("direction_error_deg"),
+        "grasp_found": grasp.get("found"),
+        "grasp_to_contact_m": grasp.get("distance_to_contact_m"),
+        "grasp_to_part_m": grasp.get("distance_to_part_m"),
+    }
+
+
+def summarise_rows(rows: Sequence[dict[str, Any]]) -> dict[str, Any]:
+    """Per-task medians and rates over summary_row()s, each with the episode's "task" added.
+
+    Returns {task: {episodes, median_dtm_crop_px, median_contact_to_part_m, median_direction_error_deg,
+    contact_on_part_rate, direction_right_rate, failed_stages {stage: count}}} (rates in %, medians
+    over the episodes that have the figure; None when none has it).
+    """
+    tasks: dict[str, list[dict[str, Any]]] = {}
+    for row in rows:
+        tasks.setdefault(row["task"], []).append(row)
+    return {task: _summarise_task(task_rows) for task, task_rows in tasks.items()}
+
+
+def _summarise_task(rows: list[dict[str, Any]]) -> dict[str, Any]:
+    def values(key: str) -> list[float]:
+        return [float(row[key]) for row in rows if row.get(key) is not None and math.isfinite(row[key])]
+
+    def median(key: str) -> float | None:
+        found = values(key)
+        return float(np.median(found)) if found else None
+
+    def rate(key: str, limit: float) -> float | None:
+        found = [row[key] for row in rows if row.get(key) is not None]
+        return 100.0 * sum(value <= limit for value in found) / len(found) if found else None
+
+    stages: dict[str, int] = {}
+    for row in rows:
+        if row.get("failed_stage"):
+            stages[row["failed_stage"]] = stages.get(row["failed_stage"], 0) + 1
+    return {
+        "episodes": len(rows),
+        "median_dtm_crop_px": median("dtm_crop_px"),
+        "median_contact_to_part_m": median("contact_to_part_m"),
+        "median_direction_error_deg": median("direction_error_deg"),
+        "contact_on_part_rate": rate("dtm_crop_px", CONTACT_TOLERANCE_PX),
+        "direction_right_rate": rate("direction_error_deg", DIRECTION_TOLERANCE_DEG),
+        "failed_stages": stages,
+    }
+
+
+def episode_parts(episode, plant, plant_context) -> list[TargetPart]:
+    """The acceptable target parts of a tasks.episode.Episode as simulated now: its target's part."""
+    return [target_part(episode.target, episode.task.kind, episode.handle_pose(plant, plant_context))]
+
+
+def capture_scene_truth(run, camera: str = "camera0", render: bool = True) -> SceneTruth:
+    """The truth of a prepared episode (an evaluation.episode.TaskEpisodeRun) in its current state:
+    the acceptable parts, and with render=True camera0's depth and colour images."""
+    from ram_drake.station.scenario import camera_intrinsics, camera_pose_in_world
+
+    config = run.scenario.cameras[camera]
+    parts = episode_parts(run.episode, run.plant, run.plant.GetMyContextFromRoot(run.context))
+    depth = rgb = None
+    if render:
+        depth = np.asarray(run.station_output(f"{camera}.depth_image").data, dtype=np.float32)[:, :, 0].copy()
+        rgb = np.asarray(run.station_output(f"{camera}.rgb_image").data)[:, :, :3].copy()
+    return SceneTruth(
+        run.task.name,
+        run.task.category,
+        run.task.kind,
+        tuple(parts),
+        camera_intrinsics(config),
+        camera_pose_in_world(config),
+        depth,
+        rgb,
+    )
+
+
+def episode_diagnostics(truth: SceneTruth, status, success: bool, dof_value: float | None) -> dict[str, Any]:
+    """Every stage's diagnostics for a finished episode, and the first stage that went wrong.
+
+    truth: capture_scene_truth() from before the episode ran (with images for a RAM episode);
+    status: the sequencer's final SequencerStatus. Perception is diagnosed when the affordance came
+    from RAM (its info names a retrieved record) or RAM's perception raised.
+    """
+    perception = None
+    affordance = status.affordance
+    if affordance is not None and "retrieved_record" in affordance.info:
+        perception = perception_diagnostics(PerceivedAffordance.from_info(affordance.info), truth)
+    elif status.reason.startswith("perception:"):
+        perception = {"error": status.reason}
+    execution = execution_diagnostics(status, truth.parts, success, dof_value)
+    return {
+        "perception": perception,
+        "execution": execution,
+        "failed_stage": first_failed_stage(success, perception, execution),
+    }
+
+
+def panel_image(
+    record_image: np.ndarray,
+    record_waypoints: np.ndarray,
+    perceived: PerceivedAffordance,
+    truth: SceneTruth,
+    diagnostics: dict[str, Any],
+):
+    """The perception panel (a PIL image): the retrieved record with its waypoints beside the target
+    crop with the transferred waypoints, c2D, tau2D, and the true part's outline and motion."""
+    from ram_drake.perception.visualization import affordance_panel
+
+    if truth.rgb is None or truth.depth is None:
+        raise DiagnosticsError("the perception panel needs the scene's images (render=True)")
+    crop = perceived.crop
+    crop_intrinsics = crop.intrinsics(truth.intrinsics)
+    names = [part.name for part in truth.parts]
+    transfer, lifting = diagnostics["transfer"], diagnostics["lifting"]
+    part = truth.parts[names.index(transfer["part"])]
+    mask = part.mask(crop_intrinsics, truth.X_WC, crop.apply(truth.depth.astype(np.float32), nearest=True))
+    contact_uv = crop.to_crop(perceived.contact_uv)
+    true_uv = transfer["true_direction_2d"]
+    if true_uv is not None:
+        true_uv = np.asarray(true_uv) * np.array(crop.scale)
+        true_uv /= np.linalg.norm(true_uv)
+    direction_uv = perceived.direction_uv * np.array(crop.scale)
+    retrieval = diagnostics["retrieval"]
+    lines = [
+        f"record {retrieval['record']} ({retrieval['record_task']}, {retrieval['record_object']}): "
+        f"task {'ok' if retrieval['task_match'] else 'WRONG'}, object "
+        f"{'ok' if retrieval['object_match'] else 'WRONG'}",
+        f"DTM {transfer['dtm_crop_px']:.1f} px (crop), 2D direction off by "
+        f"{_degrees(transfer['direction_2d_error_deg'])}",
+    ]
+    if "contact_to_part_m" in lifting:
+        lines.append(
+            f"c3D {100 * lifting['contact_to_part_m']:.1f} cm from the part, tau3D off by "
+            f"{_degrees(lifting['direction_error_deg'])} (magenta: truth)"
+        )
+    return affordance_panel(
+        record_image,
+        record_waypoints,
+        crop.apply(truth.rgb),
+        crop.to_crop(perceived.waypoints_uv),
+        perceived.inliers,
+        contact_uv,
+        direction_uv / np.linalg.norm(direction_uv),
+        part_mask=mask,
+        true_direction_uv=true_uv,
+        caption="\n".join(lines),
+    )
+
+
+def write_diagnostics_panel(
+    path, store, info: dict[str, Any], truth: SceneTruth, diagnostics: dict[str, Any]
+):
+    """Write panel_image() of a RAM episode (its affordance's info and perception diagnostics) as
+    PNG to path; store: the MemoryStore holding the retrieved record. Returns the path."""
+    perceived = PerceivedAffordance.from_info(info)
+    record = store.get(perceived.record_id)
+    panel_image(store.load_image(record), record.waypoints, perceived, truth, diagnostics).save(path)
+    return path
+
+
+def _degrees(value: float | None) -> str:
+    return "-" if value is None else f"{value:.0f} deg"

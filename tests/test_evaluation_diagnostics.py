@@ -1,0 +1,218 @@
+"""Stage diagnostics against known truths: DTM, 3D distance, direction errors, the first failed stage."""
+
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from ram_drake.evaluation.diagnostics import (
+    DiagnosticsError,
+    PerceivedAffordance,
+    SceneTruth,
+    TargetPart,
+    angle_deg,
+    contact_distance_to_parts,
+    execution_diagnostics,
+    first_failed_stage,
+    image_direction,
+    perception_diagnostics,
+    summarise_rows,
+)
+from ram_drake.evaluation.perception_harness import format_perception_table, summarise_perception
+from ram_drake.geometry import CameraIntrinsics, ImageCrop, project_points
+
+CAMERA = CameraIntrinsics(200, 200, 100.0, 100.0, 99.5, 99.5)
+X_WC = np.eye(4)  # camera at the origin looking along +z: world = camera frame
+
+
+def pose(x, y, z):
+    X = np.eye(4)
+    X[:3, 3] = [x, y, z]
+    return X
+
+
+def drawer_handle(x=0.0, y=0.0, z=1.0, sign=1.0, name="drawer"):
+    """A 10 x 2 x 2 cm handle 1 m ahead, pulled towards the camera (-z) when opened."""
+    return TargetPart(
+        name, pose(x, y, z), (0.10, 0.02, 0.02), "prismatic", np.array([0, 0, -1.0]), np.zeros(3), sign
+    )
+
+
+def test_a_point_in_the_box_is_at_distance_zero_and_one_outside_at_its_gap():
+    part = drawer_handle()
+    assert part.distance(np.array([0.01, 0.0, 1.0])) == 0.0
+    assert part.distance(np.array([0.15, 0.0, 1.0])) == pytest.approx(0.10)  # 0.15 - half of 0.10
+    assert np.allclose(part.nearest_point(np.array([0.0, 0.5, 1.0])), [0.0, 0.01, 1.0])
+
+
+def test_true_motion_follows_the_joint_and_the_task_sense():
+    assert np.allclose(drawer_handle().motion_at(np.zeros(3)), [0, 0, -1])
+    assert np.allclose(drawer_handle(sign=-1.0).motion_at(np.zeros(3)), [0, 0, 1])
+    # A door hinged about +y through x = -0.3: its handle at x = 0 swings towards -z when opened.
+    door = TargetPart(
+        "door", pose(0, 0, 1.0), (0.02, 0.1, 0.02), "revolute", np.array([0, 1.0, 0]), [-0.3, 0, 1.0]
+    )
+    assert np.allclose(door.motion_at(np.array([0.0, 0, 1.0])), [0, 0, -1])
+    mug = TargetPart("mug", pose(0, 0, 1.0), (0.02, 0.02, 0.02), "lift", np.array([0, 0, 1.0]), np.zeros(3))
+    assert np.allclose(mug.motion_at(np.ones(3)), [0, 0, 1])
+    with pytest.raises(DiagnosticsError, match="motion"):
+        TargetPart("x", pose(0, 0, 1), (1, 1, 1), "twist", np.zeros(3), np.zeros(3))
+
+
+def test_dtm_is_zero_on_the_part_and_the_pixel_gap_off_it_for_the_nearest_part():
+    parts = [drawer_handle(x=0.3, name="other"), drawer_handle()]
+    (on_uv,) = project_points(CAMERA, np.array([[0.0, 0.0, 0.99]]))
+    assert contact_distance_to_parts(on_uv, parts, CAMERA, X_WC, None) == (0.0, 1)
+    # 11 px below the handle's centre: the handle (2 cm at 1 m, 2 px tall) ends 1 px below its centre.
+    dtm, index = contact_distance_to_parts(on_uv + [0.0, 11.0], parts, CAMERA, X_WC, None)
+    assert index == 1 and dtm == pytest.approx(10.0, abs=1.0)
+
+
+def scene_truth(parts):
+    depth = np.full((200, 200), 1.2, dtype=np.float32)  # a wall behind the handle
+    return SceneTruth("open the drawer", "drawer", "open", tuple(parts), CAMERA, X_WC, depth)
+
+
+def perceived(contact_C, direction_C, direction_uv, task="open the drawer", obj="drawer"):
+    (contact_uv,) = project_points(CAMERA, contact_C[None])
+    crop = ImageCrop(0, 0, 200, 200, 200, 200)  # the whole image: crop pixels = image pixels
+    return PerceivedAffordance(
+        "r0", task, obj, contact_uv, np.asarray(direction_uv, float), contact_uv[None], np.ones(1, bool),
+        np.asarray(contact_C, float), np.asarray(direction_C, float), crop,
+    )  # fmt: skip
+
+
+def test_perception_diagnostics_measure_a_known_contact_and_direction():
+    truth = scene_truth([drawer_handle(0.2, 0.1)])
+    on_handle = np.array([0.2, 0.1, 0.99])
+    true_uv = image_direction(CAMERA, X_WC, on_handle, np.array([0, 0, -1.0]))  # out from the centre
+    assert true_uv @ [2.0, 1.0] / np.sqrt(5) == pytest.approx(1.0)
+    # On the handle, tau3D 45 deg off the pull (towards the camera and left), tau2D on its image.
+    tilted = np.array([-np.sin(np.pi / 4), 0.0, -np.cos(np.pi / 4)])
+    result = perception_diagnostics(perceived(on_handle, tilted, true_uv), truth)
+    assert result["retrieval"]["task_match"] and result["retrieval"]["object_match"]
+    assert result["transfer"]["dtm_crop_px"] == 0.0 and result["transfer"]["contact_on_part"]
+    assert result["transfer"]["direction_2d_error_deg"] == pytest.approx(0.0, abs=1e-6)
+    assert result["lifting"]["contact_to_part_m"] == 0.0
+    assert result["lifting"]["direction_error_deg"] == pytest.approx(45.0)
+    assert not result["lifting"]["direction_right"]
+    # 9 cm below the handle, pulled right on, tau2D turned 90 deg: the contact is off, tau3D right.
+    below = np.array([0.2, 0.2, 0.99])
+    off = perception_diagnostics(perceived(below, [0, 0, -1.0], [-true_uv[1], true_uv[0]]), truth)
+    assert off["lifting"]["contact_to_part_m"] == pytest.approx(0.09)
+    assert off["lifting"]["direction_error_deg"] == pytest.approx(0.0, abs=1e-6)
+    assert not off["transfer"]["contact_on_part"] and off["transfer"]["dtm_crop_px"] > 5.0
+    assert off["transfer"]["direction_2d_error_deg"] == pytest.approx(90.0, abs=3.0)
+    assert not off["transfer"]["direction_2d_right"]
+
+
+def test_a_motion_along_the_cameras_ray_has_no_image_direction_to_miss():
+    truth = scene_truth([drawer_handle()])  # straight ahead, pulled straight at the camera
+    result = perception_diagnostics(perceived(np.array([0.0, 0.0, 0.99]), [0, 0, -1.0], [1.0, 0]), truth)
+    assert result["transfer"]["direction_2d_error_deg"] is None and result["transfer"]["direction_2d_right"]
+    assert result["lifting"]["direction_error_deg"] == pytest.approx(0.0, abs=1e-6)
+
+
+def test_the_nearest_acceptable_part_is_the_one_diagnosed():
+    truth = scene_truth([drawer_handle(y=-0.2, name="top"), drawer_handle(y=0.2, name="bottom")])
+    result = perception_diagnostics(perceived(np.array([0.0, 0.2, 0.99]), [0, 0, -1.0], [0, 1.0]), truth)
+    assert result["transfer"]["dtm_crop_px"] == 0.0
+    assert result["transfer"]["part"] == "bottom" and result["lifting"]["contact_to_part_m"] == 0.0
+
+
+def test_angles_and_image_directions():
+    assert angle_deg([1, 0], [0, 1]) == pytest.approx(90.0)
+    assert angle_deg([1, 0, 0], [-1, 0, 0]) == pytest.approx(180.0)
+    # +x in the world (camera) frame images as +u anywhere in front of the camera.
+    assert np.allclose(image_direction(CAMERA, X_WC, np.array([0.2, 0.1, 1.0]), [1.0, 0, 0]), [1, 0])
+
+
+def stage_inputs(task_match=True, dtm_ok=True, dir2d_ok=True, c3d_ok=True, dir3d_ok=True):
+    return {
+        "retrieval": {"task_match": task_match, "object_match": True},
+        "transfer": {"contact_on_part": dtm_ok, "direction_2d_right": dir2d_ok},
+        "lifting": {"contact_on_part": c3d_ok, "direction_right": dir3d_ok},
+    }
+
+
+def execution(found=True, on_part=True, phase="done", post_contact=True):
+    grasp = {"found": found, "on_part": on_part} if found else {"found": False}
+    return {"grasp": grasp, "motion": {"phase": phase, "reached_post_contact": post_contact}}
+
+
+def test_the_first_wrong_stage_is_named_in_pipeline_order():
+    assert first_failed_stage(True, stage_inputs(task_match=False), execution()) is None
+    assert first_failed_stage(False, stage_inputs(task_match=False, dtm_ok=False), execution()) == "retrieval"
+    assert first_failed_stage(False, stage_inputs(dtm_ok=False, dir3d_ok=False), execution()) == "transfer"
+    assert first_failed_stage(False, stage_inputs(dir2d_ok=False), execution()) == "transfer"
+    assert first_failed_stage(False, stage_inputs(dir3d_ok=False), execution(found=False)) == "lifting"
+    assert first_failed_stage(False, stage_inputs(), execution(found=False)) == "grasp"
+    assert first_failed_stage(False, stage_inputs(), execution(on_part=False)) == "grasp"
+    assert first_failed_stage(False, stage_inputs(), execution(phase="failed", post_contact=False)) == "grasp"
+    assert first_failed_stage(False, stage_inputs(), execution()) == "motion"
+    assert (
+        first_failed_stage(False, {"error": "perception: DepthError"}, execution(found=False)) == "perception"
+    )
+    assert first_failed_stage(False, None, execution(found=False)) == "grasp"  # an oracle episode
+
+
+def test_execution_diagnostics_measure_the_grasp_against_contact_and_part():
+    X_WG = pose(0.0, 0.03, 1.0)  # 3 cm below the handle's centre, 2 cm below the handle
+    plan = SimpleNamespace(X_WG_grasp=X_WG, candidate=SimpleNamespace(kind="antipodal"), candidates_tried=2)
+    status = SimpleNamespace(
+        plan=plan,
+        affordance=SimpleNamespace(p_WC=np.array([0.0, 0.0, 1.0])),
+        reason="",
+        phase=SimpleNamespace(value="done"),
+        history=((0.0, "plan"), (1.0, "post_contact"), (2.0, "done")),
+    )
+    result = execution_diagnostics(status, [drawer_handle()], True, 0.2)
+    assert result["grasp"]["distance_to_contact_m"] == pytest.approx(0.03)
+    assert result["grasp"]["distance_to_part_m"] == pytest.approx(0.02) and result["grasp"]["on_part"]
+    assert result["motion"]["reached_post_contact"] and result["motion"]["success"]
+    failed = SimpleNamespace(
+        plan=None,
+        affordance=status.affordance,
+        reason="GraspPlanningError: none of the 20 grasps tried ... is reachable",
+        phase=SimpleNamespace(value="failed"),
+        history=((0.0, "plan"), (0.1, "failed")),
+    )
+    result = execution_diagnostics(failed, [drawer_handle()], False)
+    assert result["grasp"] == {"found": False, "ik": False, "reason": failed.reason}
+
+
+def test_summaries_give_per_task_medians_and_rates():
+    rows = [
+        {"task": "a", "dtm_crop_px": 0.0, "direction_error_deg": 10.0, "failed_stage": None},
+        {"task": "a", "dtm_crop_px": 20.0, "direction_error_deg": 50.0, "failed_stage": "transfer"},
+        {"task": "a", "dtm_crop_px": 4.0, "direction_error_deg": 20.0, "failed_stage": "transfer"},
+    ]
+    summary = summarise_rows(rows)["a"]
+    assert summary["median_dtm_crop_px"] == 4.0 and summary["median_direction_error_deg"] == 20.0
+    assert summary["contact_on_part_rate"] == pytest.approx(200 / 3)
+    assert summary["failed_stages"] == {"transfer": 2}
+
+
+def test_the_harness_summary_counts_a_perception_error_as_wrong():
+    ok = {
+        "task": "a", "retrieval_ok": True, "dtm_crop_px": 0.0, "contact_to_part_m": 0.0,
+        "direction_2d_error_deg": 5.0, "direction_error_deg": 5.0, "wall_ms": 700.0,
+    }  # fmt: skip
+    summary = summarise_perception([ok, {"task": "a", "error": "DepthError: no depth"}])
+    figures = summary["tasks"]["a"]
+    assert figures["episodes"] == 2 and figures["errors"] == 1
+    assert figures["contact_on_part_rate"] == 50.0 and figures["direction_right_rate"] == 50.0
+    assert figures["median_dtm_crop_px"] == 0.0
+    assert summary["average"]["contact_on_part_rate"] == 50.0
+    assert "average" in format_perception_table(summary)
+
+
+def test_diagnose_arguments_parse_seed_ranges_and_stage_fields():
+    from ram_drake.evaluation.diagnose_commands import parse_seeds, stage_config
+
+    assert parse_seeds("5-9") == [5, 6, 7, 8, 9] and parse_seeds("1,3") == [1, 3]
+    with pytest.raises(ValueError, match="--seeds"):
+        parse_seeds("five")
+    assert stage_config("transfer", ["refine_radius_px=0"]).refine_radius_px == 0
+    with pytest.raises(ValueError, match="unknown field"):
+        stage_config("lifting", ["no_such_field=1"])
