@@ -65,6 +65,7 @@ def test_a_validation_run_uses_the_memory_split_from_the_first_seed(tmp_path, ca
             "sequencer": {"phase": "done", "reason": ""},
             "sim_time_s": 1.0,
             "wall_time_s": 1.0,
+            "diagnostics": {},
         }
 
     monkeypatch.setattr(benchmark, "run_task_episode", episode)
@@ -75,3 +76,19 @@ def test_a_validation_run_uses_the_memory_split_from_the_first_seed(tmp_path, ca
     assert "50.0%" in capsys.readouterr().out
     assert main([*argv, "--out", str(tmp_path)]) == 0 and len(calls) == 2  # resumed: nothing new ran
     assert main(["benchmark", "--seeds", "0", "--out", str(tmp_path)]) == 2
+
+
+def test_summary_and_table_carry_rams_stage_diagnostics():
+    def row(success, dtm, direction, stage):
+        diagnostics = {"dtm_crop_px": dtm, "direction_error_deg": direction, "failed_stage": stage}
+        return {"task": "a", "success": success, "diagnostics": diagnostics}
+
+    rows = [row(True, 0.0, 5.0, None), row(False, 30.0, 80.0, "transfer"), row(False, 2.0, 60.0, "lifting")]
+    summary = summarise(rows, "ram")
+    figures = summary["diagnostics"]["a"]
+    assert figures["median_dtm_crop_px"] == 2.0 and figures["median_direction_error_deg"] == 60.0
+    assert figures["failed_stages"] == {"transfer": 1, "lifting": 1}
+    table = format_table(summary)
+    assert "DTM px" in table and "transfer 1, lifting 1" in table
+    # Rows recorded before diagnostics existed still summarise, without the columns.
+    assert "DTM px" not in format_table(summarise([{"task": "a", "success": True}], "oracle"))
