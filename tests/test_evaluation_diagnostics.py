@@ -216,3 +216,20 @@ def test_diagnose_arguments_parse_seed_ranges_and_stage_fields():
     assert stage_config("transfer", ["refine_radius_px=0"]).refine_radius_px == 0
     with pytest.raises(ValueError, match="unknown field"):
         stage_config("lifting", ["no_such_field=1"])
+
+
+def test_every_drawer_of_a_chest_is_an_acceptable_part_for_open_the_drawer():
+    from ram_drake.evaluation.diagnostics import episode_parts
+    from ram_drake.evaluation.episode import prepare_task_episode
+    from ram_drake.tasks.registry import get_task
+
+    task = get_task("open the drawer")
+    seed = next(s for s in range(20) if task.make_episode(s).target.alternatives)
+    run = prepare_task_episode("open the drawer", seed=seed)
+    parts = episode_parts(run.episode, run.plant, run.plant.GetMyContextFromRoot(run.context))
+    assert len(parts) == run.episode.target.description.parameters["num_drawers"]
+    assert len({part.name for part in parts}) == len(parts)
+    heights = sorted(part.X_WP[2, 3] for part in parts)
+    assert np.all(np.diff(heights) > 0.05)  # one handle per drawer, stacked
+    for part in parts:  # each drawer slides out towards the robot
+        assert part.motion == "prismatic" and part.axis_W @ run.episode.target.joint_axis_W > 0.999

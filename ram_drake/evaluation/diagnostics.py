@@ -96,22 +96,25 @@ class TargetPart:
         )
 
 
-def target_part(obj, kind: str, X_WP: np.ndarray) -> TargetPart:
+def target_part(obj, kind: str, X_WP: np.ndarray, target=None) -> TargetPart:
     """The TargetPart of an episode object (a tasks.objects.spec.ObjectSpec) whose part is at X_WP,
-    for a task of `kind` ("open", "close" or "pickup")."""
-    handle = obj.description.handle
-    if kind == "pickup" or obj.joint is None:
+    for a task of `kind` ("open", "close" or "pickup"). target: which of the object's DoFs and handles
+    (a tasks.objects.spec.Alternative; default its main joint and handle)."""
+    joint = obj.joint if target is None else target.joint
+    handle = obj.description.handle if target is None else target.handle
+    if kind == "pickup" or joint is None:
         up = np.array([0.0, 0.0, 1.0])
         return TargetPart(obj.model_instance, np.asarray(X_WP), handle.size, "lift", up, np.zeros(3))
     if kind not in ("open", "close"):
         raise DiagnosticsError(f"unknown task kind {kind!r}: use open, close or pickup")
+    R_WO = obj.X_WO.rotation().matrix()
     return TargetPart(
-        obj.model_instance,
+        f"{obj.model_instance}::{joint.name}",
         np.asarray(X_WP),
         handle.size,
-        obj.joint.type,
-        np.asarray(obj.joint_axis_W, dtype=float),
-        np.asarray(obj.joint_origin_W, dtype=float),
+        joint.type,
+        R_WO @ np.asarray(joint.axis_O, dtype=float),
+        obj.X_WO.multiply(np.asarray(joint.origin_O, dtype=float)),
         1.0 if kind == "open" else -1.0,
     )
 
@@ -414,8 +417,17 @@ def _summarise_task(rows: list[dict[str, Any]]) -> dict[str, Any]:
 
 
 def episode_parts(episode, plant, plant_context) -> list[TargetPart]:
-    """The acceptable target parts of a tasks.episode.Episode as simulated now: its target's part."""
-    return [target_part(episode.target, episode.task.kind, episode.handle_pose(plant, plant_context))]
+    """The acceptable target parts of a tasks.episode.Episode as simulated now: its target's part, and
+    for an Open task of a chest of drawers every drawer's handle (Episode.acceptable_targets)."""
+    return [
+        target_part(
+            episode.target,
+            episode.task.kind,
+            episode.handle_pose(plant, plant_context, target.handle),
+            target,
+        )
+        for target in episode.acceptable_targets()
+    ]
 
 
 def capture_scene_truth(run, camera: str = "camera0", render: bool = True) -> SceneTruth:
