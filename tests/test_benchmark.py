@@ -48,7 +48,7 @@ def test_torn_last_line_is_ignored(tmp_path):
 
 
 def test_a_validation_run_uses_the_memory_split_from_the_first_seed(tmp_path, capsys, monkeypatch):
-    from ram_drake.evaluation import benchmark
+    from ram_drake.evaluation import episode as episodes
 
     calls = []
 
@@ -68,13 +68,13 @@ def test_a_validation_run_uses_the_memory_split_from_the_first_seed(tmp_path, ca
             "diagnostics": {},
         }
 
-    monkeypatch.setattr(benchmark, "run_task_episode", episode)
+    monkeypatch.setattr(episodes, "run_task_episode", episode)
     argv = ["benchmark", "--task", "pickup the mug", "--split", "memory", "--first-seed", "5", "--seeds", "2"]
-    assert main([*argv, "--out", str(tmp_path)]) == 0
+    assert main([*argv, "--workers", "1", "--out", str(tmp_path)]) == 0
     assert calls == [("pickup the mug", 5, "memory"), ("pickup the mug", 6, "memory")]
     assert [(row["seed"], row["split"]) for row in read_episodes(tmp_path)] == [(5, "memory"), (6, "memory")]
     assert "50.0%" in capsys.readouterr().out
-    assert main([*argv, "--out", str(tmp_path)]) == 0 and len(calls) == 2  # resumed: nothing new ran
+    assert main([*argv, "--workers", "1", "--out", str(tmp_path)]) == 0 and len(calls) == 2  # resumed
     assert main(["benchmark", "--seeds", "0", "--out", str(tmp_path)]) == 2
 
 

@@ -94,17 +94,12 @@ def test_grasps_into_a_wall_are_rejected():
     bar, bar_normals = box_surface([0.2, 0.02, 0.02])
     wall, wall_normals = wall_behind_bar()
     p_WC = np.array([0.0, -0.01, 0.0])  # on the handle's front face
-    every = GraspSamplerConfig(enough_candidates=0)  # all seeds, not only the nearest
-    free = sample_antipodal_grasps(
-        bar, np.random.default_rng(2), normals_W=bar_normals, p_WC=p_WC, config=every
-    )
+    free = sample_antipodal_grasps(bar, np.random.default_rng(2), normals_W=bar_normals, p_WC=p_WC)
     assert any(approach(c) @ Y_AXIS < -0.3 for c in free)  # without the wall: reached from behind too
     assert any(abs(closing_axis(c) @ Y_AXIS) > 0.9 for c in free)  # and pinched front to back
     cloud = np.concatenate([bar, wall])
     normals = np.concatenate([bar_normals, wall_normals])
-    blocked = sample_antipodal_grasps(
-        cloud, np.random.default_rng(2), normals_W=normals, p_WC=p_WC, config=every
-    )
+    blocked = sample_antipodal_grasps(cloud, np.random.default_rng(2), normals_W=normals, p_WC=p_WC)
     assert len(blocked) < len(free)
     for c in blocked:
         assert approach(c) @ Y_AXIS > 0.3  # only from the front, towards the wall

@@ -4,8 +4,7 @@ RAM executes an affordance by grasping near the lifted contact point c3D (the au
 grasp proposals, the one closest by position) and then moving along tau3D. This module proposes
 those grasps. Seed points are drawn with a caller-seeded numpy Generator, optionally within
 `contact_radius` of a requested contact point p_WC (or within a shell about it, see
-`sample_grasp_cloud`) and tried nearest first until `enough_candidates` exist; each seed gives
-hand poses in one of two ways:
+`sample_grasp_cloud`); each seed gives hand poses in one of two ways:
 
 - antipodal (`sample_antipodal_grasps`): the opposite surface is searched along the seed's inward
   normal -n within the hand's opening (within `line_radius` of the normal line); the outermost such
@@ -84,12 +83,6 @@ class GraspSamplerConfig:
     approach_distance: float = 0.05  # the hand travels this far along z_G into the grasp
     contact_radius: float = 0.05  # with p_WC: seeds and grasp centres within this distance
     distance_resolution: float = 0.005  # ranking: TCP distances to p_WC in bins this wide
-    # With a contact point, seeds are tried nearest it first, until this many distinct candidates exist
-    # (0: all seeds). Distinct: no other candidate lies within similar_distance with an approach within
-    # similar_angle (the hand's roll about the approach does not count).
-    enough_candidates: int = 20
-    similar_distance: float = 0.01  # m
-    similar_angle: float = np.deg2rad(10.0)  # rad
     voxel_size: float = 0.003  # downsample the cloud to this voxel size first (0: keep all)
     collision_voxel_size: float = 0.006  # the hand body's collision check runs on this coarser grid
     normal_radius: float = 0.015  # open3d normal estimation: neighbourhood radius
@@ -285,15 +278,6 @@ def _directions_about(axis: np.ndarray, preferred: np.ndarray, span: float, coun
     v1 = np.cross(axis, v0)
     angles = span * np.arange(count) / count
     return np.cos(angles)[:, None] * v0 + np.sin(angles)[:, None] * v1
-
-
-def similar_grasps(X_a: np.ndarray, X_b: np.ndarray, config: GraspSamplerConfig) -> bool:
-    """Whether two hand poses (4x4) are nearly the same grasp: TCPs within config.similar_distance and
-    approaches within config.similar_angle (whatever the roll about the approach)."""
-    return bool(
-        np.linalg.norm(X_a[:3, 3] - X_b[:3, 3]) <= config.similar_distance
-        and X_a[:3, 2] @ X_b[:3, 2] >= np.cos(config.similar_angle)
-    )
 
 
 def rank_grasps(candidates: list[GraspCandidate], distance_resolution: float) -> list[GraspCandidate]:
@@ -521,7 +505,7 @@ def _sample(
     shell: tuple[float, float] | None,
 ) -> dict[str, list[GraspCandidate] | str]:
     """Candidates of each kind (or why none survived), from seeds in `shell` (inner, outer radius
-    about p_WC; default (0, contact_radius)), nearest seeds first, until enough_candidates."""
+    about p_WC; default (0, contact_radius))."""
     seed_pool = np.arange(len(cloud))
     if p_WC is not None:
         inner, outer = shell or (0.0, config.contact_radius)
@@ -533,9 +517,7 @@ def _sample(
                 f"point {np.round(p_WC, 3)}"
             )
     seeds = rng.choice(seed_pool, size=min(config.num_seeds, len(seed_pool)), replace=False)
-    if p_WC is not None:
-        seeds = seeds[np.argsort(distance[seeds], kind="stable")]
-        max_distance = outer
+    max_distance = outer if p_WC is not None else None
     cloud.normals(seeds)  # estimated in one batch
 
     def preferred_at(p_WG: np.ndarray) -> np.ndarray:
@@ -553,12 +535,7 @@ def _sample(
     weights = config.antipodal_weight + config.coverage_weight + config.alignment_weight
     pad_reach = SEED_TO_TCP + _pad_reach(config)
     body_reach = SEED_TO_TCP + _hand_body_reach(config)
-    used = 0
-    distinct: list[np.ndarray] = []  # poses of mutually distinct candidates
     for i in seeds:
-        if p_WC is not None and 0 < config.enough_candidates <= len(distinct):
-            break  # the rest of the seeds lie further from the contact
-        used += 1
         near = coarse = None
         for kind in kinds:
             poses = propose[kind](i, cloud, preferred_at, config)
@@ -593,8 +570,6 @@ def _sample(
                 ) / weights
                 X_WG = np.eye(4)
                 X_WG[:3, :3], X_WG[:3, 3] = R_WG, p_WG
-                if not any(similar_grasps(X_WG, X, config) for X in distinct):
-                    distinct.append(X_WG)
                 candidates[kind].append(
                     GraspCandidate(
                         X_WG,
@@ -622,7 +597,7 @@ def _sample(
         counted = "; ".join(
             f"{rejected[kind][key]} {text}" for key, text in reasons.items() if rejected[kind][key]
         )
-        results[kind] = f"no {kind} grasp survived from {used} seeds: {counted}"
+        results[kind] = f"no {kind} grasp survived from {len(seeds)} seeds: {counted}"
     return results
 
 

@@ -22,7 +22,6 @@ from ram_drake.control.grasp import (
     GraspError,
     GraspSamplerConfig,
     sample_grasp_cloud,
-    similar_grasps,
 )
 from ram_drake.control.ik import IKError, IKSettings, solve_tcp_ik
 
@@ -79,10 +78,11 @@ class GraspPlannerConfig:
     # Candidates approaching within this angle of the preferred approach go first (closest to the
     # contact among them); the rest follow, so an awkward grasp is tried only when no aligned one works.
     max_approach_angle: float = np.deg2rad(35.0)  # rad
-    # IK is tried on at most this many of a shell's best-ranked candidates; a candidate similar to one
-    # that just failed IK (GraspSamplerConfig.similar_distance and similar_angle) is skipped, so the
-    # attempts spread over different approaches.
-    max_candidates: int = 20
+    max_candidates: int = 20  # IK is tried on at most this many of a shell's best-ranked candidates
+    # A candidate whose approach is within this angle of one that just failed IK, at a TCP this close,
+    # is skipped, so the attempts spread over different approaches.
+    similar_approach_angle: float = np.deg2rad(10.0)  # rad
+    similar_distance: float = 0.01  # m
     sampler: GraspSamplerConfig = GraspSamplerConfig()
     ik: IKSettings = IKSettings()
 
@@ -171,7 +171,7 @@ def _first_reachable(
     for k, candidate in enumerate(candidates):
         if tried == config.max_candidates:
             break
-        if any(similar_grasps(candidate.X_WG, X, config.sampler) for X in failed_poses):
+        if any(_similar(candidate.X_WG, X, config) for X in failed_poses):
             continue  # IK just failed on nearly this pose: try a different approach instead
         tried += 1
         failed_poses.append(candidate.X_WG)
@@ -200,6 +200,13 @@ def default_approach(affordance: WorldAffordance, viewpoint_W: np.ndarray) -> np
     """
     towards_camera = affordance.direction_W @ (np.asarray(viewpoint_W, dtype=float) - affordance.p_WC) >= 0
     return -affordance.direction_W if towards_camera else affordance.direction_W
+
+
+def _similar(X_a: np.ndarray, X_b: np.ndarray, config: GraspPlannerConfig) -> bool:
+    return bool(
+        np.linalg.norm(X_a[:3, 3] - X_b[:3, 3]) <= config.similar_distance
+        and X_a[:3, 2] @ X_b[:3, 2] >= np.cos(config.similar_approach_angle)
+    )
 
 
 def _symmetric_variants(X_WG: np.ndarray) -> list[np.ndarray]:

@@ -14,8 +14,11 @@ from collections.abc import Callable, Iterable
 from pathlib import Path
 from typing import Any
 
+from tqdm import tqdm
+
 from ram_drake.evaluation.diagnostics import summarise_rows, summary_row
-from ram_drake.evaluation.episode import find_task, run_task_episode
+from ram_drake.evaluation.episode import find_task
+from ram_drake.evaluation.executors import EpisodeJob, PerceptionSpec, run_jobs
 from ram_drake.tasks.registry import TASKS
 
 EPISODES_FILE = "episodes.jsonl"
@@ -26,46 +29,61 @@ def run_benchmark(
     tasks: Iterable[str] | None = None,
     seeds: int = 3,
     affordance: str = "oracle",
-    perception=None,
+    perception: PerceptionSpec | None = None,
     progress: Callable[[str], None] | None = None,
     split: str = "evaluation",
     first_seed: int = 0,
+    workers: int | None = 1,
+    executor: str = "process",
+    ray_address: str | None = None,
+    progress_bar: bool = False,
 ) -> dict[str, Any]:
     """Run `seeds` episodes of each task (default: all 13) and summarise them.
 
     A task's episodes use seeds first_seed .. first_seed + seeds - 1 on the split's objects: the
     evaluation split for reported figures; for tuning, memory-split seeds whose objects a memory
     collected from seeds 0-4 has not seen (seeds 5-9 use the memory split's instances 5-9).
-    Episodes already in out_dir/episodes.jsonl (same task, seed, split and affordance) are not run again.
+    Episodes already in out_dir/episodes.jsonl (same task, seed, split and affordance) are not run
+    again; each new one is appended as soon as it finishes, whichever worker ran it. perception: the
+    memory and backend for affordance "ram"; its feature caches are filled here, once, before any
+    worker starts. workers, executor, ray_address: see ram_drake.evaluation.executors (the rows do not
+    depend on them). progress(line) is called per episode; progress_bar shows rate and ETA on stderr.
     """
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
+    if affordance == "ram" and perception is None:
+        raise ValueError("the ram affordance needs a PerceptionSpec (a memory and a feature backend)")
     names = [find_task(task).name for task in (tasks or TASKS)]
     done = {
         (row["task"], row["seed"], row.get("split", "evaluation"), row["affordance"]): row
         for row in read_episodes(out_dir)
     }
+    spec = perception if affordance == "ram" else None
     seed_range = range(first_seed, first_seed + seeds)
-    total = len(names) * seeds
-    count = 0
-    for name in names:
-        for seed in seed_range:
+    jobs = [EpisodeJob(name, seed, split, affordance, spec) for name in names for seed in seed_range]
+    pending = [job for job in jobs if job.key not in done]
+    preloaded = {}
+    if spec is not None and pending:  # fill the memory's feature caches once, before any worker starts
+        with tqdm(unit="record", desc="memory features", disable=not progress_bar) as features:
+
+            def show(done: int, total: int) -> None:
+                features.total = total
+                features.update(done - features.n)
+
+            preloaded[spec] = spec.build(show)
+    count = len(jobs) - len(pending)
+    with tqdm(total=len(jobs), initial=count, unit="episode", disable=not progress_bar) as bar:
+        for job, row in run_jobs(pending, workers, executor, ray_address, preloaded):
+            with open(out_dir / EPISODES_FILE, "a") as file:
+                file.write(json.dumps(row) + "\n")
+            done[job.key] = row
             count += 1
-            key = (name, seed, split, affordance)
-            if key in done:
-                row = done[key]
-            else:
-                result = run_task_episode(
-                    name, seed=seed, split=split, affordance=affordance, perception=perception
-                )
-                row = episode_row(result)
-                with open(out_dir / EPISODES_FILE, "a") as file:
-                    file.write(json.dumps(row) + "\n")
-                done[key] = row
+            bar.update()
             if progress is not None:
                 verdict = "success" if row["success"] else f"failure ({row['reason'] or row['criterion']})"
-                progress(f"[{count}/{total}] {name} seed {seed}: {verdict}")
-    rows = [done[(name, seed, split, affordance)] for name in names for seed in seed_range]
+                with tqdm.external_write_mode():  # above the bar
+                    progress(f"[{count}/{len(jobs)}] {job.task} seed {job.seed}: {verdict}")
+    rows = [done[job.key] for job in jobs]
     summary = summarise(rows, affordance)
     (out_dir / "summary.json").write_text(json.dumps(summary, indent=2))
     plot_success(summary, out_dir / "success.png")

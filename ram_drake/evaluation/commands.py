@@ -82,6 +82,16 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     benchmark.add_argument("--backend", default="default", help="feature backend for --affordance ram")
     benchmark.add_argument("--out", type=Path, required=True, help="output directory (resumes if present)")
     benchmark.add_argument("--json", action="store_true", help="print the summary as one JSON object")
+    benchmark.add_argument(
+        "--workers", type=int, help="episodes run at once, in worker processes (default: the cores available)"
+    )
+    benchmark.add_argument(
+        "--executor",
+        default="process",
+        choices=("process", "ray"),
+        help="worker processes here, or Ray tasks",
+    )
+    benchmark.add_argument("--ray-address", help="a Ray cluster to run on (default: a local Ray instance)")
     benchmark.set_defaults(handler=run_benchmark_command)
 
 
@@ -130,20 +140,25 @@ def run_simulate(args: argparse.Namespace) -> None:
         print(f"{name}: {path}")
 
 
-def load_perception(memory: Path | None, backend: str):
-    """RAM's perception over a memory store (feature caches filled on first use, with progress)."""
+def perception_spec(memory: Path | None, backend: str):
+    """The memory and backend RAM's perception is built from (checked here, before any episode runs)."""
     from ram_drake.cli import CommandError
+    from ram_drake.evaluation.executors import PerceptionSpec
+    from ram_drake.memory.store import MemoryStore
 
     if memory is None:
         raise CommandError("--affordance ram needs --memory DIR (build one with `ram-drake collect`)")
-    from ram_drake.memory.store import MemoryStore
-    from ram_drake.perception.features import make_backend
-    from ram_drake.perception.pipeline import RamPerception
+    MemoryStore.open(memory)  # a missing or corrupt memory fails now, with the store's message
+    return PerceptionSpec(str(memory.resolve()), backend)
+
+
+def load_perception(memory: Path | None, backend: str):
+    """RAM's perception over a memory store (feature caches filled on first use, with progress)."""
 
     def progress(done: int, total: int) -> None:
         print(f"\rmemory features: {done}/{total}", end="\n" if done == total else "", file=sys.stderr)
 
-    return RamPerception(MemoryStore.open(memory), make_backend(backend), progress=progress)
+    return perception_spec(memory, backend).build(progress)
 
 
 def run_collect(args: argparse.Namespace) -> int:
@@ -203,7 +218,9 @@ def run_benchmark_command(args: argparse.Namespace) -> None:
         raise CommandError(f"--seeds must be at least 1, got {args.seeds}")
     if args.first_seed < 0:
         raise CommandError(f"--first-seed must be at least 0, got {args.first_seed}")
-    perception = load_perception(args.memory, args.backend) if args.affordance == "ram" else None
+    if args.workers is not None and args.workers < 1:
+        raise CommandError(f"--workers must be at least 1, got {args.workers}")
+    perception = perception_spec(args.memory, args.backend) if args.affordance == "ram" else None
     summary = run_benchmark(
         args.out,
         args.tasks,
@@ -213,6 +230,10 @@ def run_benchmark_command(args: argparse.Namespace) -> None:
         progress=lambda line: print(line, file=sys.stderr if args.json else sys.stdout, flush=True),
         split=args.split,
         first_seed=args.first_seed,
+        workers=args.workers,
+        executor=args.executor,
+        ray_address=args.ray_address,
+        progress_bar=sys.stderr.isatty(),
     )
     if args.json:
         print(json.dumps(summary))

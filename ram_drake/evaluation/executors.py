@@ -1,0 +1,189 @@
+"""Where benchmark episodes run: in this process, on a pool of worker processes, or as Ray tasks.
+
+    jobs = [EpisodeJob("open the drawer", seed, "evaluation", "ram", PerceptionSpec("MEM"))
+            for seed in range(10)]
+    for job, row in run_jobs(jobs, workers=2):          # rows as episodes finish, in any order
+        ...
+
+An episode is a deterministic function of its job (task, seed, split, affordance and perception
+settings), so the rows are the same whatever runs them and in whatever order they finish. A
+perception stack is built once per worker process from its PerceptionSpec (the memory's feature
+caches are filled once by the caller, building it before the workers start, never by them) and reused
+for every episode that worker runs.
+
+Executors:
+- "process": `workers` processes (spawned, so the parent's rendering and torch state never leak into
+  them); workers=1 runs the episodes in this process, one after the other.
+- "ray": one Ray task per episode on a running cluster (ray_address, e.g. "auto" or
+  "ray://head:10001") or on a local Ray instance started for the run; each Ray worker keeps its own
+  perception stack across the tasks it runs.
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+import os
+from collections.abc import Callable, Iterable, Iterator
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+EXECUTORS = ("process", "ray")
+
+
+class ExecutorError(RuntimeError):
+    """The episodes cannot be run as asked (a bad worker count, Ray missing or unreachable)."""
+
+
+@dataclass(frozen=True)
+class PerceptionSpec:
+    """How to build RAM's perception in any process: a memory directory and a feature backend."""
+
+    memory: str
+    backend: str = "default"
+    backend_options: tuple[tuple[str, Any], ...] = ()
+
+    def build(self, progress: Callable[[int, int], None] | None = None):
+        """A RamPerception over the memory (fills missing feature caches; progress(done, total))."""
+        from ram_drake.memory.store import MemoryStore
+        from ram_drake.perception.features import make_backend
+        from ram_drake.perception.pipeline import RamPerception
+
+        backend = make_backend(self.backend, **dict(self.backend_options))
+        return RamPerception(MemoryStore.open(Path(self.memory)), backend, progress=progress)
+
+
+@dataclass(frozen=True)
+class EpisodeJob:
+    """One benchmark episode: what run_task_episode needs, in a form any process can receive."""
+
+    task: str
+    seed: int
+    split: str
+    affordance: str
+    perception: PerceptionSpec | None = None
+
+    @property
+    def key(self) -> tuple[str, int, str, str]:
+        return (self.task, self.seed, self.split, self.affordance)
+
+
+@dataclass
+class _WorkerState:
+    """What a worker process keeps between episodes: the perception stacks it has built."""
+
+    perceptions: dict[PerceptionSpec, Any] = field(default_factory=dict)
+
+    def perception(self, spec: PerceptionSpec | None):
+        if spec is None:
+            return None
+        if spec not in self.perceptions:
+            self.perceptions[spec] = spec.build()
+        return self.perceptions[spec]
+
+
+_WORKER = _WorkerState()  # one per process: the perception stacks this process has loaded
+
+
+def run_job(job: EpisodeJob) -> dict[str, Any]:
+    """Run one episode and return its benchmark row (in whatever process calls it)."""
+    from ram_drake.evaluation.benchmark import episode_row
+    from ram_drake.evaluation.episode import run_task_episode
+
+    result = run_task_episode(
+        job.task,
+        seed=job.seed,
+        split=job.split,
+        affordance=job.affordance,
+        perception=_WORKER.perception(job.perception),
+    )
+    return episode_row(result)
+
+
+def available_cores() -> int:
+    """The CPU cores this process may run on."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not Linux
+        return os.cpu_count() or 1
+
+
+def run_jobs(
+    jobs: Iterable[EpisodeJob],
+    workers: int | None = None,
+    executor: str = "process",
+    ray_address: str | None = None,
+    preloaded: dict[PerceptionSpec, Any] | None = None,
+    run: Callable[[EpisodeJob], dict[str, Any]] = run_job,
+) -> Iterator[tuple[EpisodeJob, dict[str, Any]]]:
+    """(job, run(job)) for every job, as each finishes; an exception in any job is raised here.
+
+    workers: processes for the "process" executor (default: the cores available; 1: this process).
+    preloaded: perception stacks already built in this process (used when episodes run here).
+    run: what to do with a job, a module-level function (workers receive it by reference).
+    """
+    jobs = list(jobs)
+    if executor not in EXECUTORS:
+        raise ExecutorError(f"unknown executor {executor!r}; use one of {list(EXECUTORS)}")
+    if executor == "ray":
+        yield from _run_on_ray(jobs, ray_address, run)
+        return
+    workers = available_cores() if workers is None else workers
+    if workers < 1:
+        raise ExecutorError(f"workers must be at least 1, got {workers}")
+    if workers == 1 or len(jobs) <= 1:
+        _WORKER.perceptions.update(preloaded or {})
+        for job in jobs:
+            yield job, run(job)
+        return
+    context = multiprocessing.get_context("spawn")
+    pool = ProcessPoolExecutor(
+        max_workers=min(workers, len(jobs)), mp_context=context, initializer=_one_thread
+    )
+    with pool:
+        pending: dict[Future, EpisodeJob] = {pool.submit(run, job): job for job in jobs}
+        try:
+            while pending:
+                finished, _ = wait(pending, return_when=FIRST_COMPLETED)
+                for future in finished:
+                    yield pending.pop(future), future.result()
+        finally:
+            for future in pending:
+                future.cancel()
+
+
+def _run_on_ray(
+    jobs: list[EpisodeJob], address: str | None, run: Callable[[EpisodeJob], dict[str, Any]]
+) -> Iterator[tuple[EpisodeJob, dict[str, Any]]]:
+    try:
+        import ray
+    except ImportError:
+        raise ExecutorError(
+            "the ray executor needs Ray: pip install 'ram_drake[ray]' (or use --executor process)"
+        ) from None
+    started_here = not ray.is_initialized()
+    if started_here:
+        try:
+            # Episodes import ram_drake from this checkout; a cluster's workers need it installed.
+            ray.init(address=address, include_dashboard=False, log_to_driver=False)
+        except (ConnectionError, RuntimeError, ValueError) as error:
+            raise ExecutorError(f"cannot reach a Ray cluster at {address!r}: {error}") from None
+    try:
+        remote = ray.remote(num_cpus=1)(run)
+        pending = {remote.remote(job): job for job in jobs}
+        while pending:
+            finished, _ = ray.wait(list(pending), num_returns=1)
+            for ref in finished:
+                yield pending.pop(ref), ray.get(ref)
+    finally:
+        if started_here:
+            ray.shutdown()
+
+
+def _one_thread() -> None:
+    """A worker process computes with one thread: several workers share the cores (REFERENCE section 4:
+    on 2 shared cores, torch and sklearn with 2 threads each ran 20-100x slower). Set before numpy,
+    torch or open3d are imported in the worker."""
+    for name in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
+        os.environ[name] = "1"

@@ -1,0 +1,1 @@
+"""Test doubles shared by the tests (importable as tests.doubles.* from the repository root)."""
