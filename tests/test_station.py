@@ -182,3 +182,45 @@ def test_is_holding_needs_blocked_stopped_fingers():
     assert not is_holding(width=0.02, width_rate=-0.05, width_commanded=0.0)  # still closing
     assert not is_holding(width=0.0005, width_rate=0.0, width_commanded=0.0)  # closed on nothing
     assert not is_holding(width=0.08, width_rate=0.0, width_commanded=0.08)  # open, as commanded
+
+
+def test_simulation_state_is_discrete_only_and_physics_poses_no_render_engine(station):
+    # A continuous state (say, a controller model inside a driver) would be integrated between plant
+    # steps, and a render engine in the plant's SceneGraph would be posed at every step for contact.
+    assert station.CreateDefaultContext().num_continuous_states() == 0
+    assert station.GetSubsystemByName("scene_graph").RendererCount() == 0
+
+
+def test_camera_images_follow_the_plant_state(station):
+    context = fixed_context(station)
+    plant = station.GetSubsystemByName("plant")
+    hand = {int(index) for index in plant.GetBodyIndices(plant.GetModelInstanceByName("hand"))}
+    before = station.GetOutputPort("camera0.label_image").Eval(context).data[:, :, 0].copy()
+    plant_context = plant.GetMyMutableContextFromRoot(context)
+    arm = plant.GetModelInstanceByName("panda")
+    plant.SetPositions(plant_context, arm, panda.Q_HOME + np.array([0.6, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]))
+    after = station.GetOutputPort("camera0.label_image").Eval(context).data[:, :, 0]
+    moved = np.isin(before, list(hand)) != np.isin(after, list(hand))
+    assert moved.mean() > 0.002  # the hand's pixels moved with joint 1
+
+
+def test_hand_driver_law_matches_is_holding_and_limits_the_reach():
+    from ram_drake.station.hand_sim_driver import FINGER_KP, HandSimDriverSystem, is_holding
+
+    driver = HandSimDriverSystem()
+    context = driver.CreateDefaultContext()
+    rng = np.random.default_rng(2)
+    for _ in range(300):
+        width_commanded, force = rng.choice([0.0, 0.08, rng.uniform(0.0, 0.08)]), rng.uniform(0.0, 80.0)
+        q = rng.uniform(0.0, 0.04, 2)
+        v = rng.choice([0.0, 1.0]) * rng.normal(scale=0.02, size=2)
+        driver.GetInputPort("position_commanded").FixValue(context, [width_commanded])
+        driver.GetInputPort("force_limit").FixValue(context, [force])
+        driver.GetInputPort("state").FixValue(context, np.concatenate([q, v]))
+        desired = driver.GetOutputPort("desired_state").Eval(context)
+        reach = min(force, panda.GRASP_FORCE_MAX) / FINGER_KP
+        np.testing.assert_allclose(desired[:2], q + np.clip(0.5 * width_commanded - q, -reach, reach))
+        np.testing.assert_array_equal(desired[2:], [0.0, 0.0])
+        np.testing.assert_allclose(driver.GetOutputPort("state_measured").Eval(context), [q.sum(), v.sum()])
+        holding = driver.GetOutputPort("grasp_state").Eval(context)[0]
+        assert holding == float(is_holding(q.sum(), v.sum(), width_commanded))

@@ -5,7 +5,8 @@
 applies tau_i = -f_i tanh(v_i / v_s) on each listed joint through the plant's applied generalized
 force input: a regularised Coulomb law, nearly f_i once the joint moves faster than v_s. The
 smooth law keeps a discrete simulation stable; a joint at rest under a load below f_i creeps at a
-fraction of v_s instead of sticking exactly.
+fraction of v_s instead of sticking exactly. The law runs at every plant step, so it is a symbolic
+expression evaluated in C++ (a SymbolicVectorSystem), not Python.
 """
 
 from __future__ import annotations
@@ -13,15 +14,17 @@ from __future__ import annotations
 from collections.abc import Iterable
 
 import numpy as np
+from pydrake import symbolic
 from pydrake.multibody.plant import MultibodyPlant
-from pydrake.systems.framework import BasicVector, Context, DiagramBuilder, LeafSystem
+from pydrake.systems.framework import Diagram, DiagramBuilder
+from pydrake.systems.primitives import SymbolicVectorSystem
 
 from ram_drake.station.scenario import JointFriction
 
 STICTION_SPEED = 0.01  # m/s or rad/s: v_s, where the friction reaches tanh(1) = 76% of f
 
 
-class JointCoulombFriction(LeafSystem):
+class JointCoulombFriction(Diagram):
     """Plant state -> generalized friction forces on the listed joints.
 
     .. pydrake_system::
@@ -45,8 +48,9 @@ class JointCoulombFriction(LeafSystem):
         super().__init__()
         if stiction_speed <= 0:
             raise ValueError(f"stiction_speed must be positive (m/s or rad/s), got {stiction_speed}")
-        self._nq, self._nv = plant.num_positions(), plant.num_velocities()
-        self._indices, self._forces = [], []
+        nq, nv = plant.num_positions(), plant.num_velocities()
+        x = np.array([symbolic.Variable(f"x{i}") for i in range(nq + nv)])
+        tau = [symbolic.Expression(0.0)] * nv
         for instance_name, joint_name, force in frictions:
             joint = plant.GetJointByName(joint_name, plant.GetModelInstanceByName(instance_name))
             if joint.num_velocities() != 1:
@@ -56,17 +60,13 @@ class JointCoulombFriction(LeafSystem):
                 )
             if force < 0:
                 raise ValueError(f"friction of {instance_name}::{joint_name} must be >= 0, got {force}")
-            self._indices.append(joint.velocity_start())
-            self._forces.append(force)
-        self._speed = stiction_speed
-        self._state = self.DeclareVectorInputPort("state", self._nq + self._nv)
-        self.DeclareVectorOutputPort("generalized_force", self._nv, self.CalcGeneralizedForce)
-
-    def CalcGeneralizedForce(self, context: Context, output: BasicVector) -> None:
-        v = self._state.Eval(context)[self._nq :]
-        tau = np.zeros(self._nv)
-        tau[self._indices] = -np.asarray(self._forces) * np.tanh(v[self._indices] / self._speed)
-        output.SetFromVector(tau)
+            index = joint.velocity_start()
+            tau[index] = -force * symbolic.tanh(x[nq + index] / stiction_speed)
+        builder = DiagramBuilder()
+        law = builder.AddNamedSystem("law", SymbolicVectorSystem(input=x, output=np.array(tau)))
+        builder.ExportInput(law.get_input_port(), "state")
+        builder.ExportOutput(law.get_output_port(), "generalized_force")
+        builder.BuildInto(self)
 
 
 def add_joint_friction(

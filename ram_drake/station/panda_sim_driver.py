@@ -4,7 +4,7 @@ from pydrake.math import RigidTransform
 from pydrake.multibody.plant import MultibodyPlant
 from pydrake.systems.controllers import InverseDynamics
 from pydrake.systems.framework import Diagram, DiagramBuilder
-from pydrake.systems.primitives import Adder, Gain, Saturation
+from pydrake.systems.primitives import Adder, Gain, Saturation, SharedPointerSystem
 
 from ram_drake import panda
 from ram_drake.station.models import make_parser
@@ -37,8 +37,9 @@ def make_panda_sim_driver(config: PandaSimDriver, controller_plant: MultibodyPla
     controllers apply in torque mode (libfranka compensates gravity itself).
     """
     builder = DiagramBuilder()
-    # The diagram owns the controller model (InverseDynamics only keeps a pointer to it).
-    builder.AddNamedSystem("controller_plant", controller_plant)
+    # The diagram keeps the controller model alive (InverseDynamics only keeps a pointer to it) without
+    # making it a subsystem: as one, its 14 continuous states would be integrated by the simulator.
+    builder.AddNamedSystem("controller_plant", SharedPointerSystem(controller_plant))
     gravity = builder.AddNamedSystem(
         "gravity_compensation",
         InverseDynamics(controller_plant, InverseDynamics.InverseDynamicsMode.kGravityCompensation),

@@ -14,14 +14,19 @@ Simulation only: plant.body_poses (ground truth, for success checks and the orac
 hardware station has no such port and perception never reads it).
 Camera intrinsics and X_WC come from the scenario (ram_drake.station.scenario.camera_intrinsics,
 camera_pose_in_world), never from the simulator.
+
+The cameras look at a SceneGraph of their own, posed from the plant's state only when an image is
+evaluated: a render engine in the plant's SceneGraph would have every geometry's pose updated at
+every physics step (for contact), which costs more than the physics step itself.
 """
 
-from pydrake.geometry import Meshcat
+from pydrake.geometry import Meshcat, SceneGraph
 from pydrake.multibody.parsing import ModelDirectives, ProcessModelDirectives
 from pydrake.multibody.plant import AddMultibodyPlant, MultibodyPlant
 from pydrake.systems.framework import Diagram, DiagramBuilder
 from pydrake.systems.lcm import ApplyLcmBusConfig
 from pydrake.systems.primitives import Demultiplexer
+from pydrake.systems.rendering import MultibodyPositionToGeometryPose
 from pydrake.visualization import ApplyVisualizationConfig
 
 from ram_drake import panda
@@ -60,13 +65,7 @@ def _make_sim_station(scenario: Scenario, meshcat: Meshcat | None) -> Diagram:
 
     _add_arm(builder, plant, arm, scenario)
     _add_hand(builder, plant, hand)
-    for name, config in scenario.cameras.items():
-        if config.name != name:
-            raise ScenarioError(f"cameras.{name}: name is {config.name!r}; it must equal the key {name!r}")
-        sensor = add_camera(builder, config, plant, scene_graph)
-        builder.ExportOutput(sensor.color_image_output_port(), f"{name}.rgb_image")
-        builder.ExportOutput(sensor.depth_image_32F_output_port(), f"{name}.depth_image")
-        builder.ExportOutput(sensor.label_image_output_port(), f"{name}.label_image")
+    _add_cameras(builder, plant, scenario)
 
     if scenario.joint_frictions:
         add_joint_friction(builder, plant, scenario.joint_frictions)
@@ -85,6 +84,36 @@ def _make_sim_station(scenario: Scenario, meshcat: Meshcat | None) -> Diagram:
     diagram = builder.Build()
     diagram.set_name("station")
     return diagram
+
+
+def _add_cameras(builder: DiagramBuilder, plant: MultibodyPlant, scenario: Scenario) -> None:
+    """The scenario's cameras, rendering a copy of the plant's models posed at the plant's state.
+
+    The copy is never simulated (MultibodyPositionToGeometryPose only reads its kinematics, and keeps
+    it alive); models load in the same order, so its bodies, and the label image's body-index labels,
+    are the plant's.
+    """
+    for name, config in scenario.cameras.items():
+        if config.name != name:
+            raise ScenarioError(f"cameras.{name}: name is {config.name!r}; it must equal the key {name!r}")
+    if not scenario.cameras:
+        return
+    camera_plant = MultibodyPlant(time_step=0.0)
+    camera_scene_graph = builder.AddNamedSystem("camera_scene_graph", SceneGraph())
+    camera_plant.RegisterAsSourceForSceneGraph(camera_scene_graph)
+    _add_models(camera_plant, scenario)
+    poses = builder.AddNamedSystem(
+        "camera_poses", MultibodyPositionToGeometryPose(camera_plant, input_multibody_state=True)
+    )
+    builder.Connect(plant.get_state_output_port(), poses.get_input_port())
+    builder.Connect(
+        poses.get_output_port(), camera_scene_graph.get_source_pose_port(camera_plant.get_source_id())
+    )
+    for name, config in scenario.cameras.items():
+        sensor = add_camera(builder, config, camera_plant, camera_scene_graph)
+        builder.ExportOutput(sensor.color_image_output_port(), f"{name}.rgb_image")
+        builder.ExportOutput(sensor.depth_image_32F_output_port(), f"{name}.depth_image")
+        builder.ExportOutput(sensor.label_image_output_port(), f"{name}.label_image")
 
 
 def MakeArmControllerPlant(scenario: Scenario) -> MultibodyPlant:
