@@ -9,10 +9,12 @@ from ram_drake.control.impedance import (
     ImpedanceError,
     JointImpedanceGains,
     cartesian_impedance_torque,
+    inertia_shaped_damping,
     joint_impedance_torque,
     limit_torque,
     nullspace_projector_transpose,
     pose_error,
+    rotation_vector,
 )
 from ram_drake.panda import DTAU_MAX, Q_HOME, TAU_MAX, forward_kinematics_dh
 
@@ -191,3 +193,52 @@ def test_malformed_inputs_raise_impedance_errors():
     with pytest.raises(ImpedanceError, match="J_WG must be"):
         cartesian_impedance_torque(np.eye(4), np.eye(4), np.eye(7), np.zeros(7), np.zeros(7), np.zeros(7),
                                    CartesianImpedanceGains.isotropic(), np.zeros(7))
+
+
+def test_rotation_vector_is_the_logarithm_everywhere_including_near_half_a_turn():
+    rng = np.random.default_rng(7)
+    for angle in [0.0, 1e-9, 1e-4, 0.3, 2.0, 2.7, np.pi - 1e-3, np.pi - 1e-7]:
+        for _ in range(20):
+            k = rng.normal(size=3)
+            k /= np.linalg.norm(k)
+            R = Rotation.from_rotvec(angle * k).as_matrix()
+            np.testing.assert_allclose(rotation_vector(R), angle * k, atol=1e-9)
+    half_turn = rotation_vector(Rotation.from_rotvec([0.0, np.pi, 0.0]).as_matrix())
+    np.testing.assert_allclose(np.abs(half_turn), [0.0, np.pi, 0.0], atol=1e-12)
+
+
+def test_inertia_shaped_damping_is_critical_for_the_apparent_inertia():
+    """D is the SPD solution of D Lambda^-1 D = 4 zeta^2 K, i.e. 2 zeta Lambda^1/2 (Lambda^-1/2 K
+    Lambda^-1/2)^1/2 Lambda^1/2, for anisotropic K and a real Panda Jacobian."""
+    rng = np.random.default_rng(5)
+    J = panda_tcp_jacobian(Q_HOME + np.array([0.1, -0.2, 0.1, 0.2, -0.1, 0.3, 0.2]))
+    M = random_spd(rng, 7)
+    gains = CartesianImpedanceGains.for_pull(np.array([0.3, 1.0, -0.2]), along=600.0, across=50.0)
+    zeta = 0.8
+    D = inertia_shaped_damping(gains, J, M, zeta).damping
+    Lambda = np.linalg.inv(J @ np.linalg.solve(M, J.T))
+    np.testing.assert_allclose(D, D.T, atol=1e-9)
+    assert np.linalg.eigvalsh(D).min() > 0
+    np.testing.assert_allclose(D @ np.linalg.solve(Lambda, D), 4 * zeta**2 * gains.stiffness, atol=1e-6)
+    w, V = np.linalg.eigh(Lambda)
+    root = V @ np.diag(np.sqrt(w)) @ V.T
+    inverse_root = V @ np.diag(1 / np.sqrt(w)) @ V.T
+    w_inner, V_inner = np.linalg.eigh(inverse_root @ gains.stiffness @ inverse_root)
+    inner_root = V_inner @ np.diag(np.sqrt(np.clip(w_inner, 0, None))) @ V_inner.T
+    np.testing.assert_allclose(D, 2 * zeta * root @ inner_root @ root, rtol=1e-7, atol=1e-7)
+
+
+def test_a_non_finite_input_is_named():
+    gains = CartesianImpedanceGains.isotropic()
+    X = np.eye(4)
+    dq = np.zeros(7)
+    dq[2] = np.nan
+    with pytest.raises(ImpedanceError, match="dq must be finite"):
+        cartesian_impedance_torque(X, X, panda_tcp_jacobian(Q_HOME), Q_HOME, dq, Q_HOME, gains, np.zeros(7))
+    with pytest.raises(ImpedanceError, match="coriolis must be finite"):
+        joint_impedance_torque(
+            Q_HOME, np.zeros(7), Q_HOME, np.zeros(7), JointImpedanceGains.from_stiffness(np.full(7, 1.0)),
+            np.full(7, np.inf),
+        )
+    with pytest.raises(ImpedanceError, match="tau must be finite"):
+        limit_torque(np.full(7, np.inf), np.zeros(7), DT)  # clipping alone would hide it

@@ -10,16 +10,23 @@ The caller (a Drake LeafSystem, or a test) evaluates the robot's dynamics and pa
 
 Spatial vectors follow Drake: [rotational; translational], expressed in W. Damping defaults to
 2 zeta sqrt(K) (the franka_ros convention, critical for unit inertia at zeta = 1).
+
+The laws run at every control tick (hundreds of times per simulated second), so they use closed
+forms and a few small LAPACK calls: no pseudo-inverses by SVD, no scipy Rotation objects.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, replace
 
 import numpy as np
-from scipy.spatial.transform import Rotation
+from scipy.linalg import lapack
 
 from ram_drake.panda import DTAU_MAX, TAU_MAX
+
+_EYE3 = np.eye(3)
+_EYE3.flags.writeable = False
 
 
 class ImpedanceError(ValueError):
@@ -27,19 +34,50 @@ class ImpedanceError(ValueError):
 
 
 def _vector(name: str, value: np.ndarray | float, n: int) -> np.ndarray:
+    """value as an (n,) float array (a scalar is repeated); finiteness is checked on the law's result."""
     vector = np.asarray(value, dtype=float)
-    vector = np.full(n, float(vector)) if vector.ndim == 0 else vector.reshape(-1)
     if vector.shape != (n,):
-        raise ImpedanceError(f"{name} must have {n} entries, got shape {np.shape(value)}")
-    if not np.all(np.isfinite(vector)):
-        raise ImpedanceError(f"{name} must be finite, got {vector}")
+        vector = np.full(n, float(vector)) if vector.ndim == 0 else vector.reshape(-1)
+        if vector.shape != (n,):
+            raise ImpedanceError(f"{name} must have {n} entries, got shape {np.shape(value)}")
     return vector
 
 
-def _matrix_sqrt(K: np.ndarray) -> np.ndarray:
-    """Square root of a symmetric positive semi-definite matrix."""
-    eigenvalues, eigenvectors = np.linalg.eigh(K)
-    return (eigenvectors * np.sqrt(np.clip(eigenvalues, 0.0, None))) @ eigenvectors.T
+def _finite(result: np.ndarray, **inputs: np.ndarray | None) -> np.ndarray:
+    """result, if finite; else an ImpedanceError naming the first non-finite input.
+
+    The laws' arithmetic carries a NaN or infinity from any input into the result, so one check of
+    the result replaces one check per input on the path every control tick takes.
+    """
+    if np.isfinite(result).all():
+        return result
+    for name, value in inputs.items():
+        if value is not None and not np.isfinite(value).all():
+            raise ImpedanceError(f"{name} must be finite, got {value}")
+    raise ImpedanceError(f"the result is not finite ({result}): inputs beyond floating-point range")
+
+
+def _eigh(A: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Eigenvalues (ascending) and eigenvectors of a symmetric matrix (LAPACK dsyevd directly)."""
+    eigenvalues, eigenvectors, info = lapack.dsyevd(A)
+    if info != 0:
+        raise ImpedanceError(f"eigen-decomposition failed (LAPACK info {info}) for {A}")
+    return eigenvalues, eigenvectors
+
+
+def _matrix_sqrt(K: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(eigenvalues, square root) of a symmetric positive semi-definite matrix (negative eigenvalues,
+    round-off, count as zero in the root)."""
+    eigenvalues, eigenvectors = _eigh(K)
+    return eigenvalues, (eigenvectors * np.sqrt(np.maximum(eigenvalues, 0.0))) @ eigenvectors.T
+
+
+def _solve_spd(A: np.ndarray, B: np.ndarray) -> np.ndarray:
+    """A^-1 B for a symmetric positive definite A (Cholesky); the pseudo-inverse where A is singular."""
+    _, solution, info = lapack.dposv(A, B)
+    if info == 0:
+        return solution
+    return np.linalg.pinv(A, hermitian=True) @ B
 
 
 @dataclass(frozen=True)
@@ -71,14 +109,24 @@ def joint_impedance_torque(
     n = len(np.atleast_1d(q))
     K = _vector("stiffness", gains.stiffness, n)
     D = _vector("damping", gains.damping, n)
-    tau = (
-        K * (_vector("q_desired", q_desired, n) - _vector("q", q, n))
-        + D * (_vector("dq_desired", dq_desired, n) - _vector("dq", dq, n))
-        + _vector("coriolis", coriolis, n)
-    )
+    q_desired, q = _vector("q_desired", q_desired, n), _vector("q", q, n)
+    dq_desired, dq = _vector("dq_desired", dq_desired, n), _vector("dq", dq, n)
+    coriolis = _vector("coriolis", coriolis, n)
+    tau = K * (q_desired - q) + D * (dq_desired - dq) + coriolis
     if gravity is not None:
-        tau -= _vector("gravity", gravity, n)
-    return tau
+        gravity = _vector("gravity", gravity, n)
+        tau -= gravity
+    return _finite(
+        tau,
+        stiffness=K,
+        damping=D,
+        q_desired=q_desired,
+        q=q,
+        dq_desired=dq_desired,
+        dq=dq,
+        coriolis=coriolis,
+        gravity=gravity,
+    )
 
 
 @dataclass(frozen=True)
@@ -119,14 +167,19 @@ class CartesianImpedanceGains:
     ) -> CartesianImpedanceGains:
         """Stiff along a pull direction (N/m), soft across it so a drawer or door guides the hand."""
         direction_W = np.asarray(direction_W, dtype=float).reshape(-1)
-        norm = np.linalg.norm(direction_W)
-        if direction_W.shape != (3,) or not np.isfinite(norm) or norm < 1e-9:
+        norm = math.sqrt(float(direction_W @ direction_W)) if direction_W.shape == (3,) else 0.0
+        if not (math.isfinite(norm) and norm >= 1e-9):
             raise ImpedanceError(f"direction_W must be a non-zero finite 3-vector, got {direction_W}")
+        if min(along, across, rotational, nullspace_stiffness, damping_ratio) < 0:
+            raise ImpedanceError("stiffnesses and damping_ratio must be >= 0")
         u = direction_W / norm
-        along_part = np.outer(u, u)
-        return cls.from_translational_matrix(
-            along * along_part + across * (np.eye(3) - along_part),
+        along_part = u[:, None] * u
+        across_part = _EYE3 - along_part
+        # K and sqrt(K) share the projectors onto u and its complement: no eigen-decomposition needed.
+        return cls._from_blocks(
             rotational,
+            along * along_part + across * across_part,
+            math.sqrt(along) * along_part + math.sqrt(across) * across_part,
             damping_ratio,
             nullspace_stiffness,
         )
@@ -141,19 +194,50 @@ class CartesianImpedanceGains:
     ) -> CartesianImpedanceGains:
         """A 3x3 symmetric translational stiffness (N/m, in W) and an isotropic rotational one."""
         K_translational = np.asarray(K_translational, dtype=float)
-        if K_translational.shape != (3, 3) or not np.allclose(K_translational, K_translational.T):
+        if K_translational.shape != (3, 3) or not np.all(  # np.allclose's tolerances, without its overhead
+            np.abs(K_translational - K_translational.T) <= 1e-8 + 1e-5 * np.abs(K_translational.T)
+        ):
             raise ImpedanceError("the translational stiffness must be a symmetric 3x3 matrix")
-        if np.linalg.eigvalsh(K_translational).min() < -1e-9 or rotational < 0 or nullspace_stiffness < 0:
+        eigenvalues, root = _matrix_sqrt(K_translational)
+        if eigenvalues.min() < -1e-9 or rotational < 0 or nullspace_stiffness < 0 or damping_ratio < 0:
             raise ImpedanceError("stiffnesses must be positive semi-definite / >= 0")
+        return cls._from_blocks(rotational, K_translational, root, damping_ratio, nullspace_stiffness)
+
+    @classmethod
+    def _from_blocks(
+        cls,
+        rotational: float,
+        K_translational: np.ndarray,
+        K_translational_root: np.ndarray,
+        damping_ratio: float,
+        nullspace_stiffness: float,
+    ) -> CartesianImpedanceGains:
         K = np.zeros((6, 6))
-        K[:3, :3] = rotational * np.eye(3)
+        K[:3, :3] = rotational * _EYE3
         K[3:, 3:] = K_translational
-        return cls(
-            K,
-            2.0 * damping_ratio * _matrix_sqrt(K),
-            nullspace_stiffness,
-            2.0 * damping_ratio * np.sqrt(nullspace_stiffness),
-        )
+        D = np.zeros((6, 6))
+        D[:3, :3] = (2.0 * damping_ratio * math.sqrt(rotational)) * _EYE3
+        D[3:, 3:] = (2.0 * damping_ratio) * K_translational_root
+        return cls(K, D, nullspace_stiffness, 2.0 * damping_ratio * math.sqrt(nullspace_stiffness))
+
+
+def rotation_vector(R: np.ndarray) -> np.ndarray:
+    """theta k (3,) with R = exp([theta k]), theta in [0, pi]: the logarithm of a rotation matrix.
+
+    Closed form: sin(theta) k from the skew part, cos(theta) from the trace; near theta = pi, where
+    the skew part vanishes, the axis comes from the symmetric part instead.
+    """
+    w = 0.5 * np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
+    sin_theta = math.sqrt(float(w @ w))
+    cos_theta = min(1.0, max(-1.0, 0.5 * (R[0, 0] + R[1, 1] + R[2, 2] - 1.0)))
+    theta = math.atan2(sin_theta, cos_theta)
+    if cos_theta > -0.9:  # theta < ~154 deg: theta / sin(theta) is well conditioned
+        return w * (theta / sin_theta) if sin_theta > 1e-12 else w
+    # (R + R^T) / 2 - cos(theta) I = (1 - cos(theta)) k k^T: its largest column is along k.
+    B = 0.5 * (R + R.T) - cos_theta * _EYE3
+    i = int(np.argmax(np.diag(B)))
+    k = B[:, i] / math.sqrt(float(B[:, i] @ B[:, i]))
+    return theta * (k if k @ w >= 0.0 else -k)
 
 
 def pose_error(X_WG: np.ndarray, X_WGd: np.ndarray) -> np.ndarray:
@@ -161,23 +245,29 @@ def pose_error(X_WG: np.ndarray, X_WGd: np.ndarray) -> np.ndarray:
     X_WG, X_WGd = np.asarray(X_WG, dtype=float), np.asarray(X_WGd, dtype=float)
     if X_WG.shape != (4, 4) or X_WGd.shape != (4, 4):
         raise ImpedanceError(f"poses must be 4x4, got {X_WG.shape} and {X_WGd.shape}")
-    rotation_W = Rotation.from_matrix(X_WGd[:3, :3] @ X_WG[:3, :3].T).as_rotvec()
-    return np.concatenate([rotation_W, X_WGd[:3, 3] - X_WG[:3, 3]])
+    error = np.empty(6)
+    error[:3] = rotation_vector(X_WGd[:3, :3] @ X_WG[:3, :3].T)
+    error[3:] = X_WGd[:3, 3] - X_WG[:3, 3]
+    return error
 
 
 def nullspace_projector_transpose(J: np.ndarray, mass_matrix: np.ndarray | None = None) -> np.ndarray:
     """N^T = I - J^T J#^T (n, n): torques through it create no task-space force F = J#^T tau.
 
-    J# is the Moore-Penrose pseudoinverse, or with mass_matrix the dynamically consistent one
-    M^-1 J^T (J M^-1 J^T)^-1 (then the torques also cause no task-space acceleration).
+    J# is the Moore-Penrose pseudoinverse J^T (J J^T)^-1 (J of full row rank), or with mass_matrix
+    the dynamically consistent one M^-1 J^T (J M^-1 J^T)^-1 (then the torques also cause no
+    task-space acceleration).
     """
     J = np.asarray(J, dtype=float)
-    if mass_matrix is None:
-        J_pinv = np.linalg.pinv(J)
-    else:
-        M_inv = np.linalg.inv(np.asarray(mass_matrix, dtype=float))
-        J_pinv = M_inv @ J.T @ np.linalg.pinv(J @ M_inv @ J.T)
-    return np.eye(J.shape[1]) - J.T @ J_pinv.T
+    return _nullspace_torque(J, np.eye(J.shape[1]), mass_matrix)
+
+
+def _nullspace_torque(J: np.ndarray, tau: np.ndarray, mass_matrix: np.ndarray | None) -> np.ndarray:
+    """N^T tau (tau a vector, or a matrix of column vectors), without forming N^T."""
+    if mass_matrix is None:  # J#^T tau = (J J^T)^-1 J tau
+        return tau - J.T @ _solve_spd(J @ J.T, J @ tau)
+    M_inv_JT = _solve_spd(np.asarray(mass_matrix, dtype=float), J.T)  # J#^T = Lambda J M^-1
+    return tau - J.T @ _solve_spd(J @ M_inv_JT, M_inv_JT.T @ tau)
 
 
 def cartesian_impedance_torque(
@@ -203,19 +293,32 @@ def cartesian_impedance_torque(
         raise ImpedanceError(f"J_WG must be (6, n), got shape {J.shape}")
     n = J.shape[1]
     q, dq = _vector("q", q, n), _vector("dq", dq, n)
-    V_desired = np.zeros(6) if V_WGd is None else _vector("V_WGd", V_WGd, 6)
+    q_nullspace, coriolis = _vector("q_nullspace", q_nullspace, n), _vector("coriolis", coriolis, n)
+    V_desired = None if V_WGd is None else _vector("V_WGd", V_WGd, 6)
     if gains.stiffness.shape != (6, 6) or gains.damping.shape != (6, 6):
         raise ImpedanceError("Cartesian stiffness and damping must be 6x6")
-    wrench = gains.stiffness @ pose_error(X_WG, X_WGd) + gains.damping @ (V_desired - J @ dq)
-    tau_nullspace = (
-        gains.nullspace_stiffness * (_vector("q_nullspace", q_nullspace, n) - q)
-        - gains.nullspace_damping * dq
-    )
-    tau = J.T @ wrench + nullspace_projector_transpose(J, mass_matrix) @ tau_nullspace
-    tau += _vector("coriolis", coriolis, n)
+    V_error = -(J @ dq) if V_desired is None else V_desired - J @ dq
+    wrench = gains.stiffness @ pose_error(X_WG, X_WGd) + gains.damping @ V_error
+    tau_nullspace = gains.nullspace_stiffness * (q_nullspace - q) - gains.nullspace_damping * dq
+    tau = J.T @ wrench + _nullspace_torque(J, tau_nullspace, mass_matrix) + coriolis
     if gravity is not None:
-        tau -= _vector("gravity", gravity, n)
-    return tau
+        gravity = _vector("gravity", gravity, n)
+        tau -= gravity
+    return _finite(
+        tau,
+        X_WG=X_WG,
+        X_WGd=X_WGd,
+        J_WG=J,
+        q=q,
+        dq=dq,
+        q_nullspace=q_nullspace,
+        stiffness=gains.stiffness,
+        damping=gains.damping,
+        coriolis=coriolis,
+        gravity=gravity,
+        V_WGd=V_desired,
+        mass_matrix=mass_matrix,
+    )
 
 
 def limit_torque(
@@ -230,14 +333,16 @@ def limit_torque(
     When tau_prev is within tau_max the result satisfies both bounds exactly (saturating never moves
     the command further from tau_prev).
     """
-    n = len(np.atleast_1d(tau))
-    if not (np.isfinite(dt) and dt > 0):
+    if not (math.isfinite(dt) and dt > 0):
         raise ImpedanceError(f"control period dt must be > 0 s, got {dt}")
+    n = len(np.atleast_1d(tau))
     tau, tau_prev = _vector("tau", tau, n), _vector("tau_prev", tau_prev, n)
     tau_max = _vector("tau_max", tau_max, n)
+    # Clipping would turn an infinite input into a finite command: check the inputs themselves.
+    _finite(tau + tau_prev + tau_max, tau=tau, tau_prev=tau_prev, tau_max=tau_max)
     step = dtau_max * dt
-    rate_limited = tau_prev + np.clip(tau - tau_prev, -step, step)
-    return np.clip(rate_limited, -tau_max, tau_max)
+    rate_limited = tau_prev + np.minimum(np.maximum(tau - tau_prev, -step), step)
+    return np.minimum(np.maximum(rate_limited, -tau_max), tau_max)
 
 
 def inertia_shaped_damping(
@@ -248,9 +353,16 @@ def inertia_shaped_damping(
     Lambda = (J M^-1 J^T)^-1 is the TCP's apparent inertia. For unit inertia this is the familiar
     2 zeta sqrt(K); with the arm's real inertia (2-5 kg at the TCP) it keeps the response critically
     damped at zeta = 1, where 2 sqrt(K) alone overshoots by ~20%.
+
+    This is the unique symmetric positive definite D with D Lambda^-1 D = 4 zeta^2 K, computed with
+    two symmetric eigen-decompositions and no matrix inverse: with Lambda^-1 = U diag(a) U^T and
+    L = U diag(sqrt a) (so L L^T = Lambda^-1), D = 2 zeta L^-T (L^T K L)^1/2 L^-1.
     """
-    task_inertia = np.linalg.pinv(J_WG @ np.linalg.solve(mass_matrix, J_WG.T))
-    root = _matrix_sqrt(0.5 * (task_inertia + task_inertia.T))
-    inverse_root = np.linalg.pinv(root)
-    damping = 2.0 * damping_ratio * root @ _matrix_sqrt(inverse_root @ gains.stiffness @ inverse_root) @ root
-    return replace(gains, damping=damping)
+    J_WG = np.asarray(J_WG, dtype=float)
+    inverse_inertia = J_WG @ _solve_spd(np.asarray(mass_matrix, dtype=float), J_WG.T)
+    a, U = _eigh(0.5 * (inverse_inertia + inverse_inertia.T))
+    scale = np.sqrt(np.maximum(a, 1e-12 * max(a.max(), 1e-12)))  # at a singular J: large but finite
+    L = U * scale
+    _, root = _matrix_sqrt(L.T @ gains.stiffness @ L)
+    L_inv_T = U / scale
+    return replace(gains, damping=(2.0 * damping_ratio) * (L_inv_T @ root @ L_inv_T.T))

@@ -50,6 +50,12 @@ class ImpedanceSetpoint:
         return cls("damp", np.zeros(panda.NUM_JOINTS))
 
 
+_DAMP = ImpedanceSetpoint.damp()
+_ZERO_VELOCITY = np.zeros(panda.NUM_JOINTS)
+_ZERO_STIFFNESS = np.zeros(panda.NUM_JOINTS)
+_ORIGIN = np.zeros(3)
+
+
 def joint_gains(config: ImpedanceControllerConfig) -> JointImpedanceGains:
     return JointImpedanceGains.from_stiffness(np.array(config.joint_stiffness), config.joint_damping_ratio)
 
@@ -86,6 +92,9 @@ class ImpedanceController(LeafSystem):
         self._plant = controller_plant
         self._config = config or ImpedanceControllerConfig()
         self._tcp = controller_plant.GetFrameByName("panda_tcp")
+        self._world = controller_plant.world_frame()
+        self._joint_gains = joint_gains(self._config)
+        self._cartesian_gains = cartesian_gains(self._config)
         n = panda.NUM_JOINTS
         self._state = self.DeclareVectorInputPort("panda.state_estimated", 2 * n)
         self._setpoint = self.DeclareAbstractInputPort(
@@ -104,39 +113,45 @@ class ImpedanceController(LeafSystem):
 
     def desired_torque(self, context: Context) -> np.ndarray:
         """The impedance law's torque (Nm) before saturation and rate limiting."""
-        plant_context = self._plant_context.Eval(context)
+        plant, plant_context = self._plant, self._plant_context.Eval(context)
         x = self._state.Eval(context)
         n = panda.NUM_JOINTS
         q, dq = x[:n], x[n:]
-        setpoint = (
-            self._setpoint.Eval(context) if self._setpoint.HasValue(context) else ImpedanceSetpoint.damp()
-        )
-        coriolis = self._plant.CalcBiasTerm(plant_context)
+        setpoint = self._setpoint.Eval(context) if self._setpoint.HasValue(context) else _DAMP
+        coriolis = plant.CalcBiasTerm(plant_context)
         gravity = (
-            self._plant.CalcGravityGeneralizedForces(plant_context)
-            if self._config.compensate_gravity
-            else None
+            plant.CalcGravityGeneralizedForces(plant_context) if self._config.compensate_gravity else None
         )
-        if setpoint.mode in ("joint", "damp"):
-            gains = setpoint.joint_gains or joint_gains(self._config)
-            if setpoint.mode == "damp":  # no target: stiffness off, damping on
-                gains = JointImpedanceGains(np.zeros(n), gains.damping)
-                setpoint = ImpedanceSetpoint("joint", q)
+        if setpoint.mode == "joint":
+            gains = setpoint.joint_gains or self._joint_gains
             return joint_impedance_torque(
                 q, dq, setpoint.q_desired, setpoint.dq_desired, gains, coriolis, gravity
+            )
+        if setpoint.mode == "damp":  # no target: stiffness off, damping on
+            gains = setpoint.joint_gains or self._joint_gains
+            return joint_impedance_torque(
+                q,
+                dq,
+                q,
+                _ZERO_VELOCITY,
+                JointImpedanceGains(_ZERO_STIFFNESS, gains.damping),
+                coriolis,
+                gravity,
             )
         if setpoint.mode != "cartesian" or setpoint.X_WG_desired is None:
             raise ValueError(
                 f"setpoint mode {setpoint.mode!r}: use 'joint', 'damp', or 'cartesian' with X_WG_desired"
             )
-        world = self._plant.world_frame()
         X_WG = self._tcp.CalcPoseInWorld(plant_context).GetAsMatrix4()
-        J_WG = self._plant.CalcJacobianSpatialVelocity(
-            plant_context, JacobianWrtVariable.kV, self._tcp, np.zeros(3), world, world
+        J_WG = plant.CalcJacobianSpatialVelocity(
+            plant_context, JacobianWrtVariable.kV, self._tcp, _ORIGIN, self._world, self._world
         )
-        gains = setpoint.cartesian_gains or cartesian_gains(self._config)
-        mass_matrix = self._plant.CalcMassMatrix(plant_context)
-        gains = inertia_shaped_damping(gains, J_WG, mass_matrix, self._config.cartesian_damping_ratio)
+        gains = inertia_shaped_damping(
+            setpoint.cartesian_gains or self._cartesian_gains,
+            J_WG,
+            plant.CalcMassMatrix(plant_context),
+            self._config.cartesian_damping_ratio,
+        )
         return cartesian_impedance_torque(
             X_WG,
             setpoint.X_WG_desired,
