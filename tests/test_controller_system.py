@@ -4,9 +4,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from pydrake.multibody.tree import JacobianWrtVariable
 
 from ram_drake import panda
 from ram_drake.control.ik import tcp_pose
+from ram_drake.control.impedance import CartesianImpedanceGains, inertia_shaped_damping
 from ram_drake.station.scenario import ImpedanceControllerConfig, load_scenario
 from ram_drake.station.station import MakeArmControllerPlant
 from ram_drake.systems.controller import ImpedanceSetpoint
@@ -84,3 +86,29 @@ def test_without_a_setpoint_it_only_damps(controller_plant):
     response = simulate_response(SCENARIO, None, 1.0, controller_plant=controller_plant)
     assert np.abs(response.torque).max() < 0.5
     assert np.abs(response.q[:, -1] - panda.Q_HOME).max() < 1e-3
+
+
+def test_hardware_controller_model_lacks_the_simulation_rotor_inertia():
+    hardware = load_scenario(Path(__file__).resolve().parents[1] / "diagrams" / "hardware.yaml", "Hardware")
+    models = {
+        name: MakeArmControllerPlant(scenario) for name, scenario in (("sim", SCENARIO), ("hw", hardware))
+    }
+    mass, damping = {}, {}
+    gains = CartesianImpedanceGains.isotropic()
+    for name, plant in models.items():
+        context = plant.CreateDefaultContext()
+        plant.SetPositions(context, panda.Q_HOME)
+        mass[name] = plant.CalcMassMatrix(context)
+        J = plant.CalcJacobianSpatialVelocity(
+            context,
+            JacobianWrtVariable.kV,
+            plant.GetFrameByName("panda_tcp"),
+            np.zeros(3),
+            plant.world_frame(),
+            plant.world_frame(),
+        )
+        damping[name] = inertia_shaped_damping(gains, J, mass[name], 1.0).damping
+    np.testing.assert_allclose(mass["sim"] - mass["hw"], 0.1 * np.eye(7), atol=1e-12)
+    # Lighter apparent inertia, less damping for the same stiffness, in every direction.
+    assert np.linalg.eigvalsh(damping["sim"] - damping["hw"]).min() > -1e-9
+    assert np.trace(damping["hw"]) < 0.95 * np.trace(damping["sim"])

@@ -14,16 +14,27 @@ ARM_URL = "package://ram_drake_models/panda/panda_arm.sdf"
 HAND_PAYLOAD_URL = "package://ram_drake_models/panda/panda_hand_payload.sdf"
 
 
-def make_arm_controller_plant(X_WB: RigidTransform, X_7H: RigidTransform) -> MultibodyPlant:
+def make_arm_controller_plant(
+    X_WB: RigidTransform, X_7H: RigidTransform, rotor_inertia: bool = True
+) -> MultibodyPlant:
     """The arm carrying the hand as one rigid payload: the model a controller (or the FCI) uses.
 
     X_WB: pose of panda_link0 in the world; X_7H: pose of panda_hand in panda_link7 (the flange weld).
-    Its seven positions and velocities are the arm's joints, in order.
+    Its seven positions and velocities are the arm's joints, in order. rotor_inertia=False drops the
+    SDF's reflected rotor inertia (models/panda/generate_panda.py's ROTOR_INERTIA per joint): that is a
+    simulation aid steadying the light wrist at 5 ms steps, not part of the real arm's rigid-body
+    dynamics, and a controller model of the real arm that carries it over-estimates the TCP's
+    apparent inertia (and so over-damps the Cartesian impedance).
     """
     plant = MultibodyPlant(time_step=0.0)
     parser = make_parser(plant)
     (arm,) = parser.AddModels(url=ARM_URL)
     (hand,) = parser.AddModels(url=HAND_PAYLOAD_URL)
+    if not rotor_inertia:
+        for index in plant.GetJointActuatorIndices():  # (the per-instance query needs a finalized plant)
+            actuator = plant.get_mutable_joint_actuator(index)
+            if actuator.model_instance() == arm:
+                actuator.set_default_rotor_inertia(0.0)
     plant.WeldFrames(plant.world_frame(), plant.GetFrameByName("panda_link0", arm), X_WB)
     plant.WeldFrames(plant.GetFrameByName("panda_link7", arm), plant.GetFrameByName("panda_hand", hand), X_7H)
     plant.Finalize()

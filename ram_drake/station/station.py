@@ -35,7 +35,7 @@ from ram_drake.station.hand_sim_driver import HandSimDriverSystem
 from ram_drake.station.joint_friction import add_joint_friction
 from ram_drake.station.models import make_parser
 from ram_drake.station.panda_sim_driver import make_arm_controller_plant, make_panda_sim_driver
-from ram_drake.station.scenario import HandSimDriver, PandaSimDriver, Scenario, ScenarioError
+from ram_drake.station.scenario import HandSimDriver, PandaLcmDriver, PandaSimDriver, Scenario, ScenarioError
 
 ARM_INSTANCE = "panda"
 HAND_INSTANCE = "hand"
@@ -119,11 +119,13 @@ def _add_cameras(builder: DiagramBuilder, plant: MultibodyPlant, scenario: Scena
 def MakeArmControllerPlant(scenario: Scenario) -> MultibodyPlant:
     """The arm carrying the hand as a payload, mounted where the scenario's directives put it.
 
-    The model controllers and planners use (7 positions); identical to the one inside the driver.
+    The model controllers and planners use (7 positions). In simulation it is the one inside the
+    driver, the simulated arm's own dynamics; for the real robot (arm: !PandaLcmDriver) it has no
+    rotor inertia, which only the simulated arm carries (make_arm_controller_plant).
     """
     plant = MultibodyPlant(time_step=0.0)
     _add_models(plant, scenario)
-    return _controller_plant_for(plant)
+    return _controller_plant_for(plant, rotor_inertia=not isinstance(scenario.arm, PandaLcmDriver))
 
 
 def _add_models(plant: MultibodyPlant, scenario: Scenario) -> None:
@@ -139,14 +141,14 @@ def _add_models(plant: MultibodyPlant, scenario: Scenario) -> None:
     plant.Finalize()
 
 
-def _controller_plant_for(plant: MultibodyPlant) -> MultibodyPlant:
+def _controller_plant_for(plant: MultibodyPlant, rotor_inertia: bool = True) -> MultibodyPlant:
     context = plant.CreateDefaultContext()
     arm = plant.GetModelInstanceByName(ARM_INSTANCE)
     X_WB = plant.GetFrameByName("panda_link0", arm).CalcPoseInWorld(context)
     X_7H = plant.CalcRelativeTransform(
         context, plant.GetFrameByName("panda_link7", arm), plant.GetFrameByName("panda_hand")
     )
-    return make_arm_controller_plant(X_WB, X_7H)
+    return make_arm_controller_plant(X_WB, X_7H, rotor_inertia)
 
 
 def _add_arm(builder: DiagramBuilder, plant: MultibodyPlant, arm, scenario: Scenario) -> None:
