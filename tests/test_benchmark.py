@@ -21,6 +21,8 @@ def test_benchmark_runs_resumes_and_summarises(tmp_path, capsys):
         ("pickup the bottle", 0, "oracle")
     ]
     assert summary["success_rate_percent"]["pickup the bottle"] == 100.0 * rows[0]["success"]
+    assert rows[0]["real_time_factor"] == pytest.approx(rows[0]["sim_time_s"] / rows[0]["wall_time_s"])
+    assert summary["overall_real_time_factor"] == pytest.approx(rows[0]["real_time_factor"])
     assert (out / "success.png").stat().st_size > 1000
     # A second run finds the episode already recorded and runs nothing new.
     assert main(["benchmark", "--task", "pickup the bottle", "--seeds", "1", "--out", str(out)]) == 0
@@ -30,14 +32,18 @@ def test_benchmark_runs_resumes_and_summarises(tmp_path, capsys):
 
 def test_summary_averages_over_tasks():
     rows = [
-        {"task": "a", "success": True},
-        {"task": "a", "success": False},
-        {"task": "b", "success": True},
+        {"task": "a", "success": True, "sim_time_s": 8.0, "wall_time_s": 2.0},
+        {"task": "a", "success": False, "sim_time_s": 4.0, "wall_time_s": 2.0},
+        {"task": "b", "success": True, "sim_time_s": 6.0, "wall_time_s": 4.0},
     ]
     summary = summarise(rows, "oracle")
     assert summary["success_rate_percent"] == {"a": 50.0, "b": 100.0}
     assert summary["average_success_rate_percent"] == 75.0
-    assert "75.0%" in format_table(summary)
+    # Real-time factors are simulated over wall-clock seconds summed over the episodes.
+    assert summary["real_time_factor"] == {"a": 3.0, "b": 1.5}
+    assert summary["overall_real_time_factor"] == 18.0 / 8.0
+    table = format_table(summary)
+    assert "75.0%" in table and "2.25" in table
 
 
 def test_torn_last_line_is_ignored(tmp_path):

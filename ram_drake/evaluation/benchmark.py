@@ -88,30 +88,47 @@ def episode_row(result: dict[str, Any]) -> dict[str, Any]:
         "reason": result["sequencer"]["reason"],
         "sim_time_s": result["sim_time_s"],
         "wall_time_s": result["wall_time_s"],
+        "real_time_factor": result["real_time_factor"],
     }
 
 
 def summarise(rows: list[dict[str, Any]], affordance: str) -> dict[str, Any]:
-    """Success rate (%) per task and on average over tasks, as the paper reports them."""
-    per_task: dict[str, list[bool]] = {}
+    """Success rate (%) per task and on average over tasks, as the paper reports them, and the
+    real-time factor (simulated over wall-clock seconds, over all of a task's episodes, and overall)."""
+    per_task: dict[str, list[dict[str, Any]]] = {}
     for row in rows:
-        per_task.setdefault(row["task"], []).append(bool(row["success"]))
-    rates = {task: 100.0 * sum(wins) / len(wins) for task, wins in per_task.items()}
+        per_task.setdefault(row["task"], []).append(row)
+    rates = {
+        task: 100.0 * sum(bool(r["success"]) for r in runs) / len(runs) for task, runs in per_task.items()
+    }
     return {
         "affordance": affordance,
-        "episodes_per_task": {task: len(wins) for task, wins in per_task.items()},
+        "episodes_per_task": {task: len(runs) for task, runs in per_task.items()},
         "success_rate_percent": rates,
         "average_success_rate_percent": sum(rates.values()) / len(rates) if rates else 0.0,
+        "real_time_factor": {task: _real_time_factor(runs) for task, runs in per_task.items()},
+        "overall_real_time_factor": _real_time_factor(rows),
     }
+
+
+def _real_time_factor(rows: list[dict[str, Any]]) -> float:
+    wall = sum(row["wall_time_s"] for row in rows)
+    return sum(row["sim_time_s"] for row in rows) / wall if wall > 0 else 0.0
 
 
 def format_table(summary: dict[str, Any]) -> str:
     rates = summary["success_rate_percent"]
+    speed = summary["real_time_factor"]
     width = max(len(task) for task in rates)
-    lines = [f"{'task':<{width}}  success  episodes"]
+    lines = [f"{'task':<{width}}  success  episodes  x real time"]
     for task, rate in rates.items():
-        lines.append(f"{task:<{width}}  {rate:6.1f}%  {summary['episodes_per_task'][task]:8d}")
-    lines.append(f"{'average':<{width}}  {summary['average_success_rate_percent']:6.1f}%")
+        lines.append(
+            f"{task:<{width}}  {rate:6.1f}%  {summary['episodes_per_task'][task]:8d}  {speed[task]:11.2f}"
+        )
+    lines.append(
+        f"{'average':<{width}}  {summary['average_success_rate_percent']:6.1f}%  {'':8}  "
+        f"{summary['overall_real_time_factor']:11.2f}"
+    )
     return "\n".join(lines)
 
 

@@ -113,7 +113,8 @@ def run_simulate(args: argparse.Namespace) -> None:
             f"DoF of interest: {monitor['dof_value']:.3f} {monitor['dof_unit']} "
             f"(needs {monitor['criterion']})",
             f"sequencer: {result['sequencer']['phase']} {result['sequencer']['reason']}".rstrip(),
-            f"simulated {result['sim_time_s']:.2f} s in {result['wall_time_s']:.2f} s wall time",
+            f"simulated {result['sim_time_s']:.2f} s in {result['wall_time_s']:.2f} s wall time "
+            f"({result['real_time_factor']:.2f}x real time)",
         ]
     if args.json:
         print(json.dumps(result))

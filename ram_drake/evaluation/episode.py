@@ -233,6 +233,7 @@ def run_task_episode(
         "sequencer": {"phase": result.phase, "reason": result.reason, "phases": result.phases},
         "sim_time_s": result.sim_time,
         "wall_time_s": result.wall_time,
+        "real_time_factor": result.real_time_factor,
         "max_abs_torque_nm": result.max_abs_torque,
         "max_torque_rate_nm_s": result.max_torque_rate,
         "outputs": {},

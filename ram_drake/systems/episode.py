@@ -114,6 +114,11 @@ class EpisodeResult:
     max_abs_torque: list[float]  # Nm per joint, over the whole episode
     max_torque_rate: list[float]  # Nm/s per joint
 
+    @property
+    def real_time_factor(self) -> float:
+        """Simulated seconds per wall-clock second of the simulation loop (grasp planning included)."""
+        return self.sim_time / self.wall_time
+
 
 def make_simulator(diagram: Diagram, scenario: Scenario) -> Simulator:
     """A Simulator for an episode diagram, configured by the scenario (not yet initialised)."""
