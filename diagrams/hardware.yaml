@@ -19,6 +19,8 @@ Hardware:
     lcm_bus: robot
     command_channel: HAND_COMMAND
     status_channel: HAND_STATUS
+  controller:
+    control_period: 0.002          # s: the robot's own loop runs at 1 ms (the simulated one at 5 ms)
   lcm_buses:
     robot:
       lcm_url: udpm://239.255.76.67:7667?ttl=0

@@ -81,7 +81,9 @@ class ImpedanceControllerConfig:
     Franka's own examples use. Damping is 2 zeta sqrt(K) for unit inertia, shaped by the TCP's
     apparent inertia (Cartesian) so that zeta = 1 is critically damped on the real arm."""
 
-    control_period: float = 0.002  # s between torque updates (the Panda's own loop runs at 1 ms)
+    # s between torque updates: two simulation steps (the Panda's own loop runs at 1 ms; at 5 ms the
+    # Python controller costs about what the physics does; diagrams/hardware.yaml sets 2 ms).
+    control_period: float = 0.005
     joint_stiffness: list[float] = dc.field(
         default_factory=lambda: [600.0, 600.0, 600.0, 600.0, 250.0, 150.0, 50.0]
     )  # Nm/rad per joint
@@ -108,10 +110,11 @@ class JointFriction:
 
 
 def _default_plant_config() -> MultibodyPlantConfig:
-    # REFERENCE.md section 6: SAP at 2 ms with near-rigid threshold 0.1 holds grasps; point contact is
-    # the fastest model that passed the drawer, door and mug tests.
+    # REFERENCE.md section 6: SAP with near-rigid threshold 0.1 holds grasps (2-5 ms, with the arm's
+    # 0.1 kg m^2 rotor inertia); point contact is the fastest model that passed the drawer, door and mug
+    # tests. 2.5 ms: two plant steps per 5 ms control period.
     return MultibodyPlantConfig(
-        time_step=0.002,
+        time_step=0.0025,
         discrete_contact_approximation="sap",
         sap_near_rigid_threshold=0.1,
         contact_model="point",
