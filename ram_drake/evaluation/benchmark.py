@@ -119,24 +119,35 @@ def episode_row(result: dict[str, Any]) -> dict[str, Any]:
         "sim_time_s": result["sim_time_s"],
         "wall_time_s": result["wall_time_s"],
         "diagnostics": summary_row(result["diagnostics"]),
+        "real_time_factor": result["real_time_factor"],
     }
 
 
 def summarise(rows: list[dict[str, Any]], affordance: str) -> dict[str, Any]:
-    """Success rate (%) per task and on average over tasks, as the paper reports them."""
-    per_task: dict[str, list[bool]] = {}
+    """Success rate (%) per task and on average over tasks, as the paper reports them, and the
+    real-time factor (simulated over wall-clock seconds, over all of a task's episodes, and overall)."""
+    per_task: dict[str, list[dict[str, Any]]] = {}
     for row in rows:
-        per_task.setdefault(row["task"], []).append(bool(row["success"]))
-    rates = {task: 100.0 * sum(wins) / len(wins) for task, wins in per_task.items()}
+        per_task.setdefault(row["task"], []).append(row)
+    rates = {
+        task: 100.0 * sum(bool(r["success"]) for r in runs) / len(runs) for task, runs in per_task.items()
+    }
     # Stage diagnostics per task (rows recorded before diagnostics existed have none).
     diagnosed = [{"task": row["task"], **row["diagnostics"]} for row in rows if row.get("diagnostics")]
     return {
         "affordance": affordance,
-        "episodes_per_task": {task: len(wins) for task, wins in per_task.items()},
+        "episodes_per_task": {task: len(runs) for task, runs in per_task.items()},
         "success_rate_percent": rates,
         "average_success_rate_percent": sum(rates.values()) / len(rates) if rates else 0.0,
         "diagnostics": summarise_rows(diagnosed),
+        "real_time_factor": {task: _real_time_factor(runs) for task, runs in per_task.items()},
+        "overall_real_time_factor": _real_time_factor(rows),
     }
+
+
+def _real_time_factor(rows: list[dict[str, Any]]) -> float:
+    wall = sum(row["wall_time_s"] for row in rows)
+    return sum(row["sim_time_s"] for row in rows) / wall if wall > 0 else 0.0
 
 
 def format_table(summary: dict[str, Any]) -> str:
@@ -145,23 +156,26 @@ def format_table(summary: dict[str, Any]) -> str:
     rates = summary["success_rate_percent"]
     diagnostics = summary.get("diagnostics") or {}
     perceived = any(row["median_dtm_crop_px"] is not None for row in diagnostics.values())
+    speed = summary.get("real_time_factor") or {}
     width = max(len(task) for task in rates)
-    header = f"{'task':<{width}}  success  episodes"
+    header = f"{'task':<{width}}  success  episodes  x real time"
     lines = [header + ("  DTM px  dir deg  failed at" if perceived else "")]
     for task, rate in rates.items():
-        line = f"{task:<{width}}  {rate:6.1f}%  {summary['episodes_per_task'][task]:8d}"
+        episodes = summary["episodes_per_task"][task]
+        line = f"{task:<{width}}  {rate:6.1f}%  {episodes:8d}  {_figure(speed.get(task), 11, 2)}"
         row = diagnostics.get(task)
         if perceived and row is not None:
             stages = ", ".join(f"{stage} {count}" for stage, count in row["failed_stages"].items())
             line += f"  {_figure(row['median_dtm_crop_px'])}  {_figure(row['median_direction_error_deg'], 7)}"
             line += f"  {stages}".rstrip()
         lines.append(line)
-    lines.append(f"{'average':<{width}}  {summary['average_success_rate_percent']:6.1f}%")
+    overall = _figure(summary.get("overall_real_time_factor"), 11, 2)
+    lines.append(f"{'average':<{width}}  {summary['average_success_rate_percent']:6.1f}%  {'':8}  {overall}")
     return "\n".join(lines)
 
 
-def _figure(value: float | None, width: int = 6) -> str:
-    return f"{'-':>{width}}" if value is None else f"{value:{width}.1f}"
+def _figure(value: float | None, width: int = 6, decimals: int = 1) -> str:
+    return f"{'-':>{width}}" if value is None else f"{value:{width}.{decimals}f}"
 
 
 def plot_success(summary: dict[str, Any], path: Path) -> None:

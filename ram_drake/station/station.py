@@ -14,14 +14,19 @@ Simulation only: plant.body_poses (ground truth, for success checks and the orac
 hardware station has no such port and perception never reads it).
 Camera intrinsics and X_WC come from the scenario (ram_drake.station.scenario.camera_intrinsics,
 camera_pose_in_world), never from the simulator.
+
+The cameras look at a SceneGraph of their own, posed from the plant's state only when an image is
+evaluated: a render engine in the plant's SceneGraph would have every geometry's pose updated at
+every physics step (for contact), which costs more than the physics step itself.
 """
 
-from pydrake.geometry import Meshcat
+from pydrake.geometry import Meshcat, SceneGraph
 from pydrake.multibody.parsing import ModelDirectives, ProcessModelDirectives
 from pydrake.multibody.plant import AddMultibodyPlant, MultibodyPlant
 from pydrake.systems.framework import Diagram, DiagramBuilder
 from pydrake.systems.lcm import ApplyLcmBusConfig
 from pydrake.systems.primitives import Demultiplexer
+from pydrake.systems.rendering import MultibodyPositionToGeometryPose
 from pydrake.visualization import ApplyVisualizationConfig
 
 from ram_drake import panda
@@ -30,7 +35,7 @@ from ram_drake.station.hand_sim_driver import HandSimDriverSystem
 from ram_drake.station.joint_friction import add_joint_friction
 from ram_drake.station.models import make_parser
 from ram_drake.station.panda_sim_driver import make_arm_controller_plant, make_panda_sim_driver
-from ram_drake.station.scenario import HandSimDriver, PandaSimDriver, Scenario, ScenarioError
+from ram_drake.station.scenario import HandSimDriver, PandaLcmDriver, PandaSimDriver, Scenario, ScenarioError
 
 ARM_INSTANCE = "panda"
 HAND_INSTANCE = "hand"
@@ -60,13 +65,7 @@ def _make_sim_station(scenario: Scenario, meshcat: Meshcat | None) -> Diagram:
 
     _add_arm(builder, plant, arm, scenario)
     _add_hand(builder, plant, hand)
-    for name, config in scenario.cameras.items():
-        if config.name != name:
-            raise ScenarioError(f"cameras.{name}: name is {config.name!r}; it must equal the key {name!r}")
-        sensor = add_camera(builder, config, plant, scene_graph)
-        builder.ExportOutput(sensor.color_image_output_port(), f"{name}.rgb_image")
-        builder.ExportOutput(sensor.depth_image_32F_output_port(), f"{name}.depth_image")
-        builder.ExportOutput(sensor.label_image_output_port(), f"{name}.label_image")
+    _add_cameras(builder, plant, scenario)
 
     if scenario.joint_frictions:
         add_joint_friction(builder, plant, scenario.joint_frictions)
@@ -87,14 +86,46 @@ def _make_sim_station(scenario: Scenario, meshcat: Meshcat | None) -> Diagram:
     return diagram
 
 
+def _add_cameras(builder: DiagramBuilder, plant: MultibodyPlant, scenario: Scenario) -> None:
+    """The scenario's cameras, rendering a copy of the plant's models posed at the plant's state.
+
+    The copy is never simulated (MultibodyPositionToGeometryPose only reads its kinematics, and keeps
+    it alive); models load in the same order, so its bodies, and the label image's body-index labels,
+    are the plant's.
+    """
+    for name, config in scenario.cameras.items():
+        if config.name != name:
+            raise ScenarioError(f"cameras.{name}: name is {config.name!r}; it must equal the key {name!r}")
+    if not scenario.cameras:
+        return
+    camera_plant = MultibodyPlant(time_step=0.0)
+    camera_scene_graph = builder.AddNamedSystem("camera_scene_graph", SceneGraph())
+    camera_plant.RegisterAsSourceForSceneGraph(camera_scene_graph)
+    _add_models(camera_plant, scenario)
+    poses = builder.AddNamedSystem(
+        "camera_poses", MultibodyPositionToGeometryPose(camera_plant, input_multibody_state=True)
+    )
+    builder.Connect(plant.get_state_output_port(), poses.get_input_port())
+    builder.Connect(
+        poses.get_output_port(), camera_scene_graph.get_source_pose_port(camera_plant.get_source_id())
+    )
+    for name, config in scenario.cameras.items():
+        sensor = add_camera(builder, config, camera_plant, camera_scene_graph)
+        builder.ExportOutput(sensor.color_image_output_port(), f"{name}.rgb_image")
+        builder.ExportOutput(sensor.depth_image_32F_output_port(), f"{name}.depth_image")
+        builder.ExportOutput(sensor.label_image_output_port(), f"{name}.label_image")
+
+
 def MakeArmControllerPlant(scenario: Scenario) -> MultibodyPlant:
     """The arm carrying the hand as a payload, mounted where the scenario's directives put it.
 
-    The model controllers and planners use (7 positions); identical to the one inside the driver.
+    The model controllers and planners use (7 positions). In simulation it is the one inside the
+    driver, the simulated arm's own dynamics; for the real robot (arm: !PandaLcmDriver) it has no
+    rotor inertia, which only the simulated arm carries (make_arm_controller_plant).
     """
     plant = MultibodyPlant(time_step=0.0)
     _add_models(plant, scenario)
-    return _controller_plant_for(plant)
+    return _controller_plant_for(plant, rotor_inertia=not isinstance(scenario.arm, PandaLcmDriver))
 
 
 def _add_models(plant: MultibodyPlant, scenario: Scenario) -> None:
@@ -110,14 +141,14 @@ def _add_models(plant: MultibodyPlant, scenario: Scenario) -> None:
     plant.Finalize()
 
 
-def _controller_plant_for(plant: MultibodyPlant) -> MultibodyPlant:
+def _controller_plant_for(plant: MultibodyPlant, rotor_inertia: bool = True) -> MultibodyPlant:
     context = plant.CreateDefaultContext()
     arm = plant.GetModelInstanceByName(ARM_INSTANCE)
     X_WB = plant.GetFrameByName("panda_link0", arm).CalcPoseInWorld(context)
     X_7H = plant.CalcRelativeTransform(
         context, plant.GetFrameByName("panda_link7", arm), plant.GetFrameByName("panda_hand")
     )
-    return make_arm_controller_plant(X_WB, X_7H)
+    return make_arm_controller_plant(X_WB, X_7H, rotor_inertia)
 
 
 def _add_arm(builder: DiagramBuilder, plant: MultibodyPlant, arm, scenario: Scenario) -> None:
