@@ -7,6 +7,7 @@ from ram_drake.evaluation.collect import collect_demonstrations, object_centric
 from ram_drake.evaluation.episode import run_task_episode
 from ram_drake.memory.sources.robot import extract_robot_record, load_robot_episode
 from ram_drake.memory.store import MemoryStore
+from ram_drake.tasks.registry import get_task
 
 pytestmark = pytest.mark.slow
 
@@ -88,7 +89,10 @@ def test_the_perception_harness_measures_an_episodes_first_view(collected, perce
     scene = render_scene("open the drawer", 0, "memory")
     save_scene(tmp_path / "scene.npz", scene)
     again = load_scene(tmp_path / "scene.npz")
-    assert np.array_equal(again.mask, scene.mask) and again.truth.parts[0].name == "drawer"
+    assert np.array_equal(again.mask, scene.mask)
+    assert [part.name for part in again.truth.parts] == [part.name for part in scene.truth.parts]
+    target_joint = get_task("open the drawer").make_episode(0, "memory").target.joint.name
+    assert scene.truth.parts[0].name == f"drawer::{target_joint}"  # the target drawer first
     row = diagnose_scene(perception, again)
     # The memory's only record is this very episode's: retrieval, contact and pull are right.
     assert row["record"] == collected[1][0].record_id and row["retrieval_ok"]
