@@ -9,8 +9,10 @@ from ram_drake.geometry import CameraIntrinsics, depth_to_point_cloud, project_p
 from ram_drake.perception.errors import DepthError, PerceptionError
 from ram_drake.perception.lifting import (
     LiftingConfig,
+    candidate_directions,
     cluster_normals,
     estimate_normals,
+    estimate_support_normal,
     lift_affordance,
     nearest_valid_depth_pixel,
 )
@@ -107,7 +109,9 @@ def test_lifting_a_box_face_returns_its_normal_when_tau2d_points_along_it():
     direction_uv = image_direction(FRONT_CENTRE, front)
     lifted = lift_affordance(affordance_at(contact_uv, direction_uv), depth, INTRINSICS)
     assert np.degrees(np.arccos(lifted.direction_C @ front)) < 5.0
-    assert len(lifted.candidates_C) == 10
+    # 5 cluster centres, their negations and up: the table's normal, estimated from the depth.
+    assert len(lifted.candidates_C) == 11
+    assert lifted.candidates_C[-1] @ unit([0.0, -1.0, -0.1]) > 0.999
     # tau3D's own image at c3D runs along tau2D (measured 6.2 deg: c3D is off the face's centre), and the
     # reported angle of the chosen candidate is that angle.
     angle = image_angle_deg(lifted, direction_uv)
@@ -213,3 +217,70 @@ def test_lifting_on_real_frames_handles_holes(real_rgbd_dir):
     # tau3D's own image at c3D runs along tau2D (up in the image; measured 10.1 deg on this frame).
     angle = image_angle_deg(lifted, [0.0, -1.0], intrinsics)
     assert angle < 15.0 and abs(np.degrees(lifted.angles.min()) - angle) < 0.5
+
+
+def test_the_support_plane_is_estimated_off_the_object_and_faces_the_camera():
+    depth, front, _ = box_depth()
+    object_mask = (depth > 0.5) & (depth < 1.3)
+    table_normal = unit([0.0, -1.0, -0.1])  # box_depth's table, seen from above its surface
+    up = estimate_support_normal(depth, INTRINSICS, object_mask, np.random.default_rng(0))
+    assert np.degrees(np.arccos(up @ table_normal)) < 1.0
+
+
+def test_the_support_plane_of_a_real_frame_is_the_table(real_rgbd_dir):
+    depth, intrinsics, workspace = graspnet_frame(real_rgbd_dir)
+    patch = np.zeros_like(workspace)
+    patch[20:200, 20:400] = True  # the bare table mat (see test_real_table_normals_cluster...)
+    plane = table_plane(depth_to_point_cloud(intrinsics, depth, patch)[0])
+    up = estimate_support_normal(depth, intrinsics, None, np.random.default_rng(0))
+    assert np.degrees(np.arccos(up @ plane)) < 3.0
+
+
+def test_candidates_gain_up_and_lose_those_pointing_into_the_support():
+    up = unit([0.0, -1.0, -0.3])
+    centres = np.stack([up, unit([0.0, -0.3, 1.0]), unit([1.0, 0.0, 0.0])])
+    candidates, usable = candidate_directions(centres, up, True, 30.0)
+    assert len(candidates) == 7 and np.allclose(candidates[-1], up)
+    assert not usable[3]  # -up: straight down
+    assert usable[[0, 1, 2, 4, 5, 6]].all()  # horizontal ones and up stay
+    candidates, usable = candidate_directions(centres, None, True, 30.0)
+    assert len(candidates) == 6 and usable.all()  # without up nothing is added or dropped
+
+
+def raycast_faces(faces, intrinsics=INTRINSICS) -> np.ndarray:
+    """Depth of the nearest of rectangular faces (normal, centre, axis_a, half_a, axis_b, half_b);
+    a face with half_a = inf is an unbounded plane."""
+    r = rays(intrinsics)
+    depth = np.full(r.shape[:2], np.inf)
+    for normal, centre, axis_a, half_a, axis_b, half_b in faces:
+        with np.errstate(divide="ignore", invalid="ignore"):
+            z = (normal @ centre) / (r @ normal)
+        local = r * z[..., None] - centre
+        inside = (np.abs(local @ axis_a) <= half_a) & (np.abs(local @ axis_b) <= half_b) & (z > 0)
+        depth = np.where(inside & (z < depth), z, depth)
+    return np.where(np.isfinite(depth), depth, 0.0).astype(np.float32)
+
+
+def test_an_ambiguous_image_direction_lifts_to_a_pull_not_a_dive_into_the_table():
+    # A camera pitched 45 deg down at a box on a table: on the optical axis, "down" and "towards the
+    # camera" (the front's normal) both image straight down; only the first dives into the table.
+    pitch = np.deg2rad(45.0)
+    up = np.array([0.0, -np.cos(pitch), -np.sin(pitch)])
+    front = np.array([0.0, np.sin(pitch), -np.cos(pitch)])  # horizontal, towards the camera
+    side = np.array([1.0, 0.0, 0.0])
+    centre = np.array([0.0, 0.0, 1.0])  # of the front face, on the optical axis
+    faces = [
+        (front, centre, side, 0.2, up, 0.15),
+        (up, centre + 0.15 * up - 0.15 * front, side, 0.2, front, 0.15),
+        (up, centre - 0.15 * up, side, np.inf, front, np.inf),  # the table
+    ]
+    depth = raycast_faces(faces)
+    contact = centre + 0.05 * up
+    (contact_uv,) = project_points(INTRINSICS, contact[None])
+    down_uv = image_direction(contact, -up)
+    assert down_uv @ image_direction(contact, front) > 0.99  # the ambiguity
+    paper = LiftingConfig(support_normal=False, max_descent_deg=90.0, up_margin_deg=0.0)
+    lifted = lift_affordance(affordance_at(contact_uv, down_uv), depth, INTRINSICS, config=paper, up_C=up)
+    assert lifted.direction_C @ up < -0.99  # the paper's choice: straight down into the table
+    filtered = lift_affordance(affordance_at(contact_uv, down_uv), depth, INTRINSICS, up_C=up)  # defaults
+    assert filtered.direction_C @ front > 0.99  # a pull

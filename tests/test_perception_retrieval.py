@@ -6,7 +6,15 @@ from test_perception_support import PatchBackend, default_backend
 
 from ram_drake.memory.store import MemoryStore
 from ram_drake.perception.errors import PerceptionError
-from ram_drake.perception.memory_features import IMD_GRID, MemoryFeatures, ensure_memory_features
+from ram_drake.perception.memory_features import (
+    CONTEXT_RADIUS_PX,
+    CONTEXT_SAMPLES,
+    FEATURES_VERSION,
+    IMD_GRID,
+    MemoryFeatures,
+    ensure_memory_features,
+    feature_namespace,
+)
 from ram_drake.perception.retrieval import (
     RetrievalConfig,
     instance_matching_distance,
@@ -187,6 +195,28 @@ def test_memory_features_are_cached_once_per_backend_settings(tmp_path):
     assert cached["imd_features"].dtype == np.float16 and cached["imd_features"].shape[0] <= 256
     assert cached["waypoint_features"].shape[0] == len(item.waypoints)
     assert memory.global_embeddings.shape[0] == len(memory_store)
+    # The context around the contact: the contact first, then mask pixels near it, with features.
+    context = cached["context_uv"]
+    np.testing.assert_allclose(context[0], np.round(item.waypoints[0]))
+    assert 8 < len(context) <= CONTEXT_SAMPLES and cached["context_features"].shape[0] == len(context)
+    assert np.all(np.linalg.norm(context - context[0], axis=1) <= CONTEXT_RADIUS_PX)
+    u, v = context[1:].astype(int).T
+    assert item.mask[v, u].all()
+
+
+def test_a_cache_from_an_older_feature_format_is_computed_again(tmp_path):
+    memory_store = MemoryStore.open(tmp_path / "store", create=True)
+    build_synthetic_memory(memory_store, 2, WIDTH, HEIGHT, seed=3)
+    backend = PatchBackend()
+    ensure_memory_features(memory_store, backend, progress=None)
+    assert feature_namespace(backend) == f"{backend.settings_key}-{FEATURES_VERSION}"
+    # Features cached under the bare settings key (before the context features) are not read.
+    record = memory_store.records()[0]
+    assert memory_store.read_features(backend.settings_key, record.record_id) is None
+    assert set(MemoryFeatures(memory_store, backend).dense(record.record_id)) >= {
+        "context_uv",
+        "context_features",
+    }
 
 
 def test_an_empty_memory_is_a_typed_error(tmp_path):

@@ -6,9 +6,13 @@ from test_perception_support import PatchBackend, default_backend, textured_imag
 
 from ram_drake.perception.errors import PerceptionError
 from ram_drake.perception.transfer import (
+    SourceAffordance,
     TransferConfig,
     affordance_from_waypoints,
+    choose_source,
+    cycle_distance,
     fit_line_ransac,
+    fit_local_map,
     match_waypoints,
     transfer_affordance,
     transfer_box,
@@ -78,19 +82,23 @@ def test_without_the_mask_restriction_a_grown_box_finds_matches_off_the_object()
     backend = PatchBackend()
     features = backend.encode(source).sample(WAYPOINTS)
     encoded = backend.encode(target)
-    config = TransferConfig(restrict_to_mask=False, box_margin=0.5)
-    affordance = transfer_affordance(features, encoded, mask, np.random.default_rng(0), config)
+    config = TransferConfig(restrict_to_mask=False, box_margin=0.5, trajectory="match")
+    affordance = transfer_affordance(
+        SourceAffordance(features), encoded, mask, np.random.default_rng(0), config
+    )
     np.testing.assert_allclose(affordance.waypoints_uv, WAYPOINTS + [4, 3], atol=2.0)
     assert not mask[int(affordance.waypoints_uv[-1, 1]), int(affordance.waypoints_uv[-1, 0])]
     u, v = affordance.contact_uv.round().astype(int)
     assert not mask[v, u]  # found off the object
-    restricted = TransferConfig(restrict_to_mask=True, box_margin=0.5)
-    affordance = transfer_affordance(features, encoded, mask, np.random.default_rng(0), restricted)
+    restricted = TransferConfig(restrict_to_mask=True, box_margin=0.5, trajectory="match")
+    affordance = transfer_affordance(
+        SourceAffordance(features), encoded, mask, np.random.default_rng(0), restricted
+    )
     u, v = affordance.contact_uv.round().astype(int)
     assert mask[v, u]  # held to the object
 
 
-def test_contact_stays_on_the_object_while_the_trajectory_leaves_it():
+def test_matching_keeps_the_contact_on_the_object_while_the_trajectory_leaves_it():
     # A pull: the contact is on the object, the hand's later positions lie off it (here: beyond the
     # mask's right edge). Forcing every waypoint onto the mask would fold the motion back onto it.
     source, target = shifted_pair(4, 3)
@@ -98,7 +106,10 @@ def test_contact_stays_on_the_object_while_the_trajectory_leaves_it():
     mask[35:75, 45:85] = True  # holds the contact (56, 48) + (4, 3), not the last waypoints
     backend = PatchBackend()
     features = backend.encode(source).sample(WAYPOINTS)
-    affordance = transfer_affordance(features, backend.encode(target), mask, np.random.default_rng(0))
+    config = TransferConfig(trajectory="match")
+    affordance = transfer_affordance(
+        SourceAffordance(features), backend.encode(target), mask, np.random.default_rng(0), config
+    )
     u, v = affordance.contact_uv.round().astype(int)
     assert mask[v, u]
     np.testing.assert_allclose(affordance.waypoints_uv, WAYPOINTS + [4, 3], atol=2.0)
@@ -115,7 +126,8 @@ def test_ransac_finds_lines_in_any_orientation_with_outliers(direction):
     normal = np.array([-direction[1], direction[0]])
     points[3] += 25.0 * normal  # two outliers, well off the line
     points[8] -= 30.0 * normal
-    affordance = affordance_from_waypoints(points, np.ones(12), np.random.default_rng(0))
+    every = TransferConfig(direction_waypoints=0)  # the line through all waypoints
+    affordance = affordance_from_waypoints(points, np.ones(12), np.random.default_rng(0), every)
     np.testing.assert_allclose(affordance.direction_uv, direction, atol=0.02)
     assert affordance.inlier_count == 10 and not affordance.inliers[[3, 8]].any()
     # The contact is the first waypoint itself (the line gives only the direction).
@@ -126,7 +138,8 @@ def test_the_contact_is_the_matched_pixel_not_its_projection_onto_the_line():
     # Waypoints on u + v = 60 and a contact 2 px off that line at the image's left edge: an inlier,
     # whose projection onto the line (-1.5, 61.5) would lie outside the image.
     points = np.array([[0.0, 63.0], [10.0, 50.0], [20.0, 40.0], [30.0, 30.0], [40.0, 20.0]])
-    affordance = affordance_from_waypoints(points, np.ones(5), np.random.default_rng(0))
+    every = TransferConfig(direction_waypoints=0)
+    affordance = affordance_from_waypoints(points, np.ones(5), np.random.default_rng(0), every)
     assert affordance.inliers[0]
     np.testing.assert_array_equal(affordance.contact_uv, [0.0, 63.0])
     np.testing.assert_allclose(affordance.direction_uv, np.array([1.0, -1.0]) / np.sqrt(2), atol=0.05)
@@ -140,7 +153,13 @@ def test_vertical_and_horizontal_motion_give_the_right_direction_end_to_end():
     for direction in ([0.0, 1.0], [1.0, 0.0]):
         waypoints = np.array([60.0, 40.0]) + np.arange(8)[:, None] * 6.0 * np.array(direction)
         features = backend.encode(source).sample(waypoints)
-        affordance = transfer_affordance(features, encoded, full, np.random.default_rng(0), TransferConfig())
+        affordance = transfer_affordance(
+            SourceAffordance(features),
+            encoded,
+            full,
+            np.random.default_rng(0),
+            TransferConfig(trajectory="match"),
+        )
         np.testing.assert_allclose(affordance.direction_uv, direction, atol=0.05)
         np.testing.assert_allclose(affordance.contact_uv, waypoints[0] + [5, -3], atol=2.0)
 
@@ -205,3 +224,100 @@ def test_default_backend_follows_real_camera_motion(real_rgbd_dir, default):
     # Measured: median 3.3 px (the points move 12 px on average), 82% within 8 px.
     assert np.median(error) < 5.0 and np.mean(error < 8.0) > 0.7
     assert np.median(error) < 0.5 * np.median(motion)
+
+
+def context_of(backend, image, mask, contact):
+    """A SourceAffordance's context as memory_features caches it."""
+    from ram_drake.perception.memory_features import contact_context_pixels
+
+    uv = contact_context_pixels(mask, contact, np.random.default_rng(0))
+    return uv, backend.encode(image).sample(uv)
+
+
+def test_displacement_carries_a_trajectory_that_leaves_the_object_over_featureless_background():
+    # A lift: the contact is on the object, the hand's later positions over flat background, where
+    # matching each waypoint finds nothing; carried over as displacements they keep their course.
+    source, target = shifted_pair(4, 3)
+    mask = np.zeros((HEIGHT, WIDTH), dtype=bool)
+    mask[35:75, 45:85] = True  # holds the contact (56, 48) + (4, 3), not the later waypoints
+    target = target.copy()
+    target[~mask] = 128
+    lift = np.array([[56.0, 48.0], [57.0, 40.0], [58.0, 32.0], [59.0, 24.0], [60.0, 16.0]])  # up
+    backend = PatchBackend()
+    features = backend.encode(source).sample(lift)
+    encoded = backend.encode(target)
+    rng = np.random.default_rng(0)
+    matched = transfer_affordance(
+        SourceAffordance(features), encoded, mask, rng, TransferConfig(trajectory="match")
+    )
+    up = unit_vector(lift[-1] - lift[0])
+    assert matched.direction_uv @ up < 0.9  # the paper's matching loses the lift
+    for local_map in ("identity", "similarity"):
+        source_mask = np.roll(mask, (-3, -4), axis=(0, 1))  # the object where the source shows it
+        context_uv, context_features = context_of(backend, source, source_mask, lift[0])
+        source_affordance = SourceAffordance(features, lift, context_uv, context_features)
+        config = TransferConfig(trajectory="displacement", local_map=local_map)
+        carried = transfer_affordance(source_affordance, encoded, mask, rng, config)
+        np.testing.assert_allclose(carried.contact_uv, lift[0] + [4, 3], atol=1.0)
+        np.testing.assert_allclose(carried.waypoints_uv, lift + [4, 3], atol=1.5)
+        assert carried.direction_uv @ up > 0.999
+
+
+def unit_vector(v):
+    return np.asarray(v, float) / np.linalg.norm(v)
+
+
+@pytest.mark.parametrize("kind", ["similarity", "affine"])
+def test_local_maps_are_recovered_from_correspondences_with_outliers(kind):
+    rng = np.random.default_rng(2)
+    source = rng.uniform(0, 100, (40, 2))
+    angle, scale = np.deg2rad(20.0), 1.2
+    A = scale * np.array([[np.cos(angle), -np.sin(angle)], [np.sin(angle), np.cos(angle)]])
+    if kind == "affine":
+        A = A @ np.array([[1.0, 0.15], [0.0, 0.9]])
+    target = source @ A.T + [5.0, -3.0] + rng.normal(0, 0.3, source.shape)
+    target[:12] = rng.uniform(0, 100, (12, 2))  # 30% wrong matches
+    fitted, t, inliers = fit_local_map(source, target, kind, np.random.default_rng(0), threshold=3.0)
+    np.testing.assert_allclose(fitted, A, atol=0.02)
+    np.testing.assert_allclose(t, [5.0, -3.0], atol=0.5)
+    assert inliers[12:].all() and inliers[:12].sum() <= 1
+
+
+def test_the_direction_can_come_from_the_first_waypoints_of_an_arc():
+    # A door's handle: the arc starts along +u and bends down; the chord of the whole arc points
+    # 45 deg down, its first steps along +u.
+    angles = np.linspace(0.0, np.pi / 2, 10)
+    arc = np.stack([100 * np.sin(angles), 100 * (1 - np.cos(angles))], 1) + 10
+    whole = affordance_from_waypoints(
+        arc,
+        np.ones(10),
+        np.random.default_rng(0),
+        TransferConfig(ransac_threshold_px=50, direction_waypoints=0),
+    )
+    start = affordance_from_waypoints(
+        arc, np.ones(10), np.random.default_rng(0), TransferConfig(direction_waypoints=2)
+    )
+    assert np.degrees(np.arccos(whole.direction_uv @ [1.0, 0.0])) > 30.0
+    assert np.degrees(np.arccos(start.direction_uv @ [1.0, 0.0])) < 12.0
+    assert start.inliers[3:].sum() == 0  # only the first three waypoints took part
+
+
+def test_the_cycle_consistent_record_is_chosen_over_a_better_ranked_inconsistent_one():
+    source, target = shifted_pair(6, -4)
+    full = np.ones((HEIGHT, WIDTH), dtype=bool)
+    backend = PatchBackend()
+    encoded = backend.encode(target)
+    contact = WAYPOINTS[0]
+    right = SourceAffordance(
+        backend.encode(source).sample(WAYPOINTS), WAYPOINTS, *context_of(backend, source, full, contact)
+    )
+    other = textured_image(HEIGHT, WIDTH, seed=9)  # another scene: its contact has no true match
+    wrong = SourceAffordance(
+        backend.encode(other).sample(WAYPOINTS), WAYPOINTS, *context_of(backend, other, full, contact)
+    )
+    choice = choose_source([wrong, right], encoded, full, TransferConfig(candidate_records=2))
+    assert choice.index == 1 and choice.cycle_px[1] == 0.0 and choice.cycle_px[0] > 8.0
+    np.testing.assert_allclose(choice.contacts_uv[1], contact + [6, -4], atol=1.0)
+    assert cycle_distance(right, encoded, contact + [6, -4]) == 0.0
+    # No consistent candidate: the best-ranked one stays.
+    assert choose_source([wrong, wrong], encoded, full, TransferConfig(candidate_records=2)).index == 0

@@ -94,7 +94,7 @@ def run_diagnose_perception(args: argparse.Namespace) -> None:
     log = sys.stderr if args.json else sys.stdout
     report = run_perception_check(
         perception,
-        args.tasks or [task.name for task in TASKS],
+        args.tasks or list(TASKS),
         seeds,
         args.split,
         args.scene_cache,

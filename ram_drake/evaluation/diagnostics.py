@@ -194,7 +194,7 @@ class PerceivedAffordance:
     @staticmethod
     def from_result(crop: ImageCrop, result) -> PerceivedAffordance:
         """From a perception.pipeline.PerceptionResult computed in `crop` of the full image."""
-        a2, a3, record = result.affordance_2d, result.affordance_3d, result.retrieval.best
+        a2, a3, record = result.affordance_2d, result.affordance_3d, result.record
         direction = a2.direction_uv / np.array(crop.scale)
         return PerceivedAffordance(
             record.record_id,

@@ -188,7 +188,13 @@ def diagnose_scene(perception, scene: Scene, instruction: str | None = None) -> 
     start = time.perf_counter()
     try:
         crop, result = perceive_object_centric(
-            perception, truth.rgb, truth.depth, truth.intrinsics, instruction or scene.task, scene.mask
+            perception,
+            truth.rgb,
+            truth.depth,
+            truth.intrinsics,
+            instruction or scene.task,
+            scene.mask,
+            truth.X_WC,
         )
     except PerceptionError as error:
         row.update(

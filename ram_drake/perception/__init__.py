@@ -3,12 +3,16 @@
 - features/: FeatureBackend (dense_features, global_embedding, text_embedding, image_text_score,
   name, settings_key) and make_backend("default" | "clip" | "dift" | "dinov2" | "sd_dinov2").
 - memory_features: ensure_memory_features(store, backend) caches each record's features once in the
-  store (namespace = backend.settings_key); MemoryFeatures reads them for queries.
+  store (namespace = feature_namespace(backend)); MemoryFeatures reads them for queries.
 - retrieval: parse_instruction, retrieve (task retrieval -> semantic filter -> IMD geometric
   retrieval, each switchable in RetrievalConfig) -> RetrievalResult.
-- transfer: transfer_affordance (dense correspondence + RANSAC line in any orientation) -> Affordance2D.
-- lifting: lift_affordance (depth, crop, normals, KMeans, perspective choice) -> Affordance3D.
-- pipeline: RamPerception(store, backend)(rgb, depth, intrinsics, instruction, mask) -> PerceptionResult.
+- transfer: choose_source (the cycle-consistent best of the top-ranked records), transfer_affordance
+  (dense correspondence of the contact, the trajectory matched or carried over as displacements,
+  RANSAC line in any orientation) -> Affordance2D.
+- lifting: lift_affordance (depth, crop, normals, KMeans, the support's normal, perspective choice)
+  -> Affordance3D.
+- pipeline: RamPerception(store, backend)(rgb, depth, intrinsics, instruction, mask, up_C) ->
+  PerceptionResult; perceive_object_centric runs it on a full camera image as the robot does.
 - commands: `ram-drake transfer` and `ram-drake perf perception`.
 Pixels are (u, v), u right, v down; 3D results are in the camera frame C (x right, y down, z forward).
 """

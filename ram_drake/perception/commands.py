@@ -127,6 +127,8 @@ def run_transfer(args: argparse.Namespace) -> None:
     import sys
     from pathlib import Path
 
+    import numpy as np
+
     from ram_drake.geometry import load_depth_image
     from ram_drake.memory.store import MemoryStore
     from ram_drake.perception.features import make_backend, parse_backend_options
@@ -174,13 +176,13 @@ def run_transfer(args: argparse.Namespace) -> None:
 
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    retrieval, a2, a3 = result.retrieval, result.affordance_2d, result.affordance_3d
+    retrieval, a2, a3, record = result.retrieval, result.affordance_2d, result.affordance_3d, result.record
     summary = {
         "instruction": args.instruction,
         "task": retrieval.instruction.task,
         "object_name": retrieval.instruction.object_name,
-        "retrieved_record": retrieval.best.record_id,
-        "retrieved_task": retrieval.best.task,
+        "retrieved_record": record.record_id,  # the record whose affordance was transferred
+        "retrieved_task": record.task,
         "cross_task": retrieval.cross_task,
         "contact_2d": a2.contact_uv.tolist(),
         "direction_2d": a2.direction_uv.tolist(),
@@ -196,17 +198,18 @@ def run_transfer(args: argparse.Namespace) -> None:
                 for i, imd, iou, cost in retrieval.geometric
             ],
             "transfer_inlier_ratio": a2.inlier_ratio,
-            "transfer_similarity": a2.similarity.tolist(),
+            # None: a waypoint carried over as a displacement, not matched
+            "transfer_similarity": [None if np.isnan(value) else float(value) for value in a2.similarity],
             "lifting_angles_rad": None if a3 is None else a3.angles.tolist(),
         },
         "stage_ms": {**result.stage_ms, **retrieval.stage_ms},
         "backend": perception.backend.settings_key,
     }
     (out / "result.json").write_text(json.dumps(summary, indent=2) + "\n")
-    figure = transfer_figure(retrieval.best, store.load_image(retrieval.best), rgb, a2)
+    figure = transfer_figure(record, store.load_image(record), rgb, a2)
     figure.save(out / "transfer.png")
     print(
-        f"retrieved {retrieval.best.record_id} ({retrieval.best.task}); wrote {out / 'result.json'} and "
+        f"retrieved {record.record_id} ({record.task}); wrote {out / 'result.json'} and "
         f"{out / 'transfer.png'}"
     )
 

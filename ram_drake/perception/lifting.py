@@ -10,7 +10,11 @@ All 3D quantities are in the camera frame C (+x right, +y down, +z forward, metr
 3. Estimate normals (open3d, hybrid search radius 0.1 m, 30 neighbours), oriented toward the camera.
 4. KMeans (K = 5) on the normals; the unit cluster centres and their negations are 10 candidate
    directions.
-5. Project c3D and c3D + s n for each candidate with the real perspective camera and keep the candidate
+5. Optionally add the support's normal ("up": from the camera's known pose, or the plane of the
+   support fitted to the depth around the object) to the candidates, and drop candidates pointing
+   down into the support by more than max_descent_deg: a perspective image cannot tell a motion
+   towards the camera from one downwards (camera0 looks down at the scene; both run down the image).
+6. Project c3D and c3D + s n for each candidate with the real perspective camera and keep the candidate
    whose image direction makes the smallest angle with tau2D.
 """
 
@@ -27,6 +31,8 @@ from ram_drake.geometry import CameraIntrinsics, back_project, project_points, v
 from ram_drake.perception.errors import DepthError, PerceptionError
 from ram_drake.perception.transfer import Affordance2D
 
+SUPPORT_MIN_POINTS = 30  # valid depth pixels off the object needed to fit the support plane
+
 
 @dataclass(frozen=True)
 class LiftingConfig:
@@ -42,6 +48,17 @@ class LiftingConfig:
     clusters: int = 5
     kmeans_fit_stride: int = 5  # fit KMeans on every n-th normal, then label all
     probe_length_m: float = 0.05  # s in the projection of c3D + s n
+    # Measured as TransferConfig's defaults are (tau3D within 30 deg of the true motion, 130 scenes):
+    # 81% with these defaults, 61% without the support's normal, 80% without the descent limit; the
+    # up margin took the pickups from 40-50% to 70-100% (0: 65%, 15 deg: 72%, 30 deg: 81%).
+    support_normal: bool = True  # add the support's normal (up) to the candidate directions
+    # up wins when its image is within this angle (deg) of the best candidate's angle to tau2D: a
+    # lift and a push away from a camera that looks down both run up the image (the expert's lifts
+    # in memory drift 15-60 deg off the vertical, and their tau2D with them).
+    up_margin_deg: float = 30.0
+    max_descent_deg: float = 30.0  # drop candidates more than this below the horizontal (90: keep all)
+    support_inlier_m: float = 0.01  # plane-fit inlier distance when up is estimated from depth
+    support_trials: int = 100
 
 
 @dataclass(frozen=True)
@@ -51,8 +68,8 @@ class Affordance3D:
     contact_C: np.ndarray  # (3,) c3D, metres
     direction_C: np.ndarray  # (3,) unit tau3D
     contact_uv: np.ndarray  # (2,) the pixel whose depth gave c3D
-    candidates_C: np.ndarray  # (2K, 3) unit candidate directions (cluster centres and negations)
-    angles: np.ndarray  # (2K,) rad, image-space angle of each candidate to tau2D
+    candidates_C: np.ndarray  # (M, 3) unit candidate directions (cluster centres, negations, up)
+    angles: np.ndarray  # (M,) rad, image-space angle of each candidate to tau2D (pi: dropped)
     crop_radius_m: float
     crop_points: int
 
@@ -180,6 +197,63 @@ def choose_direction(
     return angles
 
 
+def estimate_support_normal(
+    depth: np.ndarray,
+    intrinsics: CameraIntrinsics,
+    mask: np.ndarray | None,
+    rng: np.random.Generator,
+    inlier_m: float = 0.01,
+    trials: int = 100,
+    max_points: int = 4000,
+) -> np.ndarray:
+    """Unit normal (camera frame) of the largest plane among the valid depth pixels off the object
+    mask (the table the object stands on), oriented towards the camera; DepthError if too few points."""
+    usable = valid_depth_mask(depth)
+    if mask is not None:
+        usable &= ~np.asarray(mask, dtype=bool)
+    vv, uu = np.nonzero(usable)
+    if len(uu) < SUPPORT_MIN_POINTS:
+        raise DepthError(f"only {len(uu)} valid depth pixels off the object: cannot fit the support plane")
+    pick = rng.choice(len(uu), min(max_points, len(uu)), replace=False)
+    points = back_project(
+        intrinsics, np.stack([uu[pick], vv[pick]], 1).astype(float), depth[vv[pick], uu[pick]]
+    )
+    best, best_count = None, -1
+    for _ in range(trials):
+        a, b, c = points[rng.choice(len(points), 3, replace=False)]
+        normal = np.cross(b - a, c - a)
+        norm = np.linalg.norm(normal)
+        if norm < 1e-9:
+            continue
+        normal /= norm
+        count = int(np.sum(np.abs((points - a) @ normal) < inlier_m))
+        if count > best_count:
+            best, best_count = (normal, a), count
+    if best is None:
+        raise DepthError("the depth off the object is degenerate: no support plane")
+    normal, a = best
+    inliers = points[np.abs((points - a) @ normal) < inlier_m]
+    centred = inliers - inliers.mean(axis=0)
+    normal = np.linalg.svd(centred, full_matrices=False)[2][2]
+    return normal if normal @ -inliers.mean(axis=0) > 0 else -normal
+
+
+def candidate_directions(
+    centres_C: np.ndarray, up_C: np.ndarray | None, include_up: bool, max_descent_deg: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """(candidates (M, 3), usable (M,) bool): the cluster centres, their negations and, with
+    include_up, up; with up known, those more than max_descent_deg below the horizontal are not
+    usable."""
+    candidates = np.concatenate([centres_C, -centres_C])
+    if up_C is None:
+        return candidates, np.ones(len(candidates), dtype=bool)
+    up = np.asarray(up_C, dtype=float) / np.linalg.norm(up_C)
+    if include_up:
+        candidates = np.concatenate([candidates, up[None]])
+    usable = candidates @ up >= -np.sin(np.deg2rad(max_descent_deg)) - 1e-9
+    return candidates, usable
+
+
 def lift_affordance(
     affordance: Affordance2D,
     depth: np.ndarray,
@@ -187,11 +261,14 @@ def lift_affordance(
     seed: int = 0,
     config: LiftingConfig = LiftingConfig(),
     mask: np.ndarray | None = None,
+    up_C: np.ndarray | None = None,
 ) -> Affordance3D:
     """Lift a 2D affordance to 3D with a depth image (H, W) in metres (0, NaN, inf = invalid).
 
     mask: (H, W) bool object mask; when given, c3D comes from a pixel on it (a contact without valid
     depth is replaced by the nearest valid pixel, which could otherwise lie on the background).
+    up_C: the world's up in the camera frame (from the camera's pose), used by config.support_normal
+    and config.max_descent_deg; None: estimated from the depth off the mask when they need it.
     """
     depth = np.asarray(depth, dtype=np.float32)
     if depth.shape != (intrinsics.height, intrinsics.width):
@@ -205,11 +282,20 @@ def lift_affordance(
     crop, radius = crop_cloud(depth, intrinsics, contact_C, config, rng)
     normals = estimate_normals(crop, config.normal_radius_m, config.normal_max_nn)
     centres, _ = cluster_normals(normals, config.clusters, config.kmeans_fit_stride, seed)
-    candidates = np.concatenate([centres, -centres])
+    if up_C is None and (config.support_normal or config.max_descent_deg < 90.0):
+        up_C = estimate_support_normal(
+            depth, intrinsics, mask, rng, config.support_inlier_m, config.support_trials
+        )
+    candidates, usable = candidate_directions(centres, up_C, config.support_normal, config.max_descent_deg)
     angles = choose_direction(
         intrinsics, contact_C, candidates, affordance.direction_uv, config.probe_length_m
     )
+    angles = np.where(usable, angles, np.pi)
     best = int(np.argmin(angles))
+    if config.support_normal and up_C is not None:
+        up_index = len(candidates) - 1  # candidate_directions puts up last
+        if angles[up_index] <= angles[best] + np.deg2rad(config.up_margin_deg):
+            best = up_index
     return Affordance3D(
         contact_C=contact_C,
         direction_C=candidates[best],

@@ -1,14 +1,19 @@
 """Features of memory records, computed once per backend and cached in the store.
 
-The cache namespace is the backend's settings_key, so changing a backend setting never mixes
-features. Per record it holds what a query needs, so a query never re-encodes the memory:
+The cache namespace (feature_namespace) is the backend's settings_key and FEATURES_VERSION, so
+changing a backend setting never mixes features. Per record it holds what a query needs, so a query
+never re-encodes the memory:
 - "global": (D,) unit image embedding (semantic filtering, image-image term);
 - "semantic": the backend's semantic vector (image-text term for ANY object name);
 - "imd_features": (P, C) float16 dense features at P fixed random mask cells of a 32x32 grid over the
   mask's box (geometric retrieval; REFERENCE section 7: P = 256 keeps rank correlation 0.99);
 - "silhouette": (32, 32) float32, the mask on that grid (silhouette-overlap score);
-- "waypoint_features": (K, C) float16 dense features at the record's waypoints (2D transfer).
-The "global" and "semantic" rows of every record are also kept as store indexes.
+- "waypoint_features": (K, C) float16 dense features at the record's waypoints (2D transfer);
+- "context_uv", "context_features": (P, 2) float32 pixels and (P, C) float16 features of up to
+  CONTEXT_SAMPLES mask pixels around the contact (a CONTEXT_STEP_PX grid within CONTEXT_RADIUS_PX):
+  the correspondences a local map around the contact is fitted to (2D transfer).
+The "global" and "semantic" rows of every record are also kept as store indexes. The namespace
+carries FEATURES_VERSION, so a store cached before a feature was added is cached again.
 """
 
 from __future__ import annotations
@@ -25,8 +30,51 @@ from ram_drake.perception.features.base import FeatureBackend
 
 IMD_GRID = 32
 IMD_SAMPLES = 256
-FEATURE_NAMES = ("global", "semantic", "imd_features", "silhouette", "waypoint_features")
+CONTEXT_RADIUS_PX = 48.0  # record pixels (records are 384 px object-centric crops)
+CONTEXT_STEP_PX = 4
+CONTEXT_SAMPLES = 96
+FEATURES_VERSION = "f2"  # bump when the cached arrays change
+FEATURE_NAMES = (
+    "global",
+    "semantic",
+    "imd_features",
+    "silhouette",
+    "waypoint_features",
+    "context_uv",
+    "context_features",
+)
 INDEX_NAMES = ("global", "semantic")
+
+
+def feature_namespace(backend: FeatureBackend) -> str:
+    """The store namespace of a backend's caches: its settings_key and the cache format version."""
+    return f"{backend.settings_key}-{FEATURES_VERSION}"
+
+
+def contact_context_pixels(
+    mask: np.ndarray,
+    contact_uv: np.ndarray,
+    rng: np.random.Generator,
+    radius: float = CONTEXT_RADIUS_PX,
+    step: int = CONTEXT_STEP_PX,
+    samples: int = CONTEXT_SAMPLES,
+) -> np.ndarray:
+    """(P, 2) pixels (u, v) of the mask on a step-pixel grid within radius of the contact (the contact
+    itself first), at most `samples` of them (a random subset, the contact always kept)."""
+    height, width = mask.shape
+    u0, v0 = np.round(np.asarray(contact_uv, dtype=float)).astype(int)
+    offsets = np.arange(-int(radius // step) * step, int(radius) + 1, step)
+    du, dv = (grid.reshape(-1) for grid in np.meshgrid(offsets, offsets))
+    keep = (np.hypot(du, dv) <= radius) & ((du != 0) | (dv != 0))
+    u, v = u0 + du[keep], v0 + dv[keep]
+    inside = (u >= 0) & (u < width) & (v >= 0) & (v < height)
+    u, v = u[inside], v[inside]
+    on_mask = np.asarray(mask, dtype=bool)[v, u]
+    pixels = np.stack([u[on_mask], v[on_mask]], axis=1)
+    if len(pixels) > samples - 1:
+        pixels = pixels[np.sort(rng.choice(len(pixels), samples - 1, replace=False))]
+    contact = np.clip([u0, v0], 0, [width - 1, height - 1])
+    return np.concatenate([contact[None], pixels]).astype(np.float32)
 
 
 def record_sample_seed(record_id: str) -> int:
@@ -45,12 +93,15 @@ def compute_record_features(
     if len(cells) > IMD_SAMPLES:
         cells = np.sort(rng.choice(cells, IMD_SAMPLES, replace=False))
     flat = grid.features.reshape(-1, grid.features.shape[2])
+    context_uv = contact_context_pixels(mask, record.contact, rng)
     return {
         "global": backend.embed_encoded(encoded, mask).astype(np.float32),
         "semantic": np.asarray(backend.semantic_vector(encoded, mask), dtype=np.float32),
         "imd_features": flat[cells].astype(np.float16),
         "silhouette": grid.cell_mask.astype(np.float32),
         "waypoint_features": encoded.sample(record.waypoints).astype(np.float16),
+        "context_uv": context_uv,
+        "context_features": encoded.sample(context_uv).astype(np.float16),
     }
 
 
@@ -72,7 +123,7 @@ def ensure_memory_features(
     namespace's "global" index (written after its features). progress(done, total) is called as
     missing records are encoded (None: silent). Returns how many records were encoded.
     """
-    namespace = backend.settings_key
+    namespace = feature_namespace(backend)
     records = store.records()
     indexes = {name: store.read_index(namespace, name) for name in INDEX_NAMES}
     rows: dict[str, dict[str, np.ndarray]] = {}
@@ -104,7 +155,7 @@ class MemoryFeatures:
 
     def __init__(self, store, backend: FeatureBackend):
         self.store = store
-        self.namespace = backend.settings_key
+        self.namespace = feature_namespace(backend)
         self.records = store.records()
         matrices = {}
         for name in INDEX_NAMES:

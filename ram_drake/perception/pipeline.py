@@ -12,12 +12,20 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ram_drake.geometry import CameraIntrinsics, ImageCrop, object_crop
+from ram_drake.memory.record import AffordanceRecord
 from ram_drake.perception.errors import PerceptionError
 from ram_drake.perception.features.base import FeatureBackend, check_image, check_mask
 from ram_drake.perception.lifting import Affordance3D, LiftingConfig, lift_affordance
 from ram_drake.perception.memory_features import IMD_GRID, MemoryFeatures, ensure_memory_features
 from ram_drake.perception.retrieval import RetrievalConfig, RetrievalResult, retrieve
-from ram_drake.perception.transfer import Affordance2D, TransferConfig, transfer_affordance
+from ram_drake.perception.transfer import (
+    Affordance2D,
+    SourceAffordance,
+    SourceChoice,
+    TransferConfig,
+    choose_source,
+    transfer_affordance,
+)
 
 # The object-centric view: the mask's box grown by half its size on every side (room for the hand's
 # path), resized to 384 pixels on its longer side. ram-drake collect crops its records the same way.
@@ -27,7 +35,12 @@ OBJECT_CROP_SIZE = 384
 
 @dataclass
 class PerceptionResult:
+    """retrieval ranks the memory; record is the one whose affordance was transferred (the best-ranked
+    one unless TransferConfig.candidate_records > 1 chose another: source_choice says why)."""
+
     retrieval: RetrievalResult
+    record: AffordanceRecord
+    source_choice: SourceChoice
     affordance_2d: Affordance2D
     affordance_3d: Affordance3D | None  # None when no depth was given
     stage_ms: dict[str, float] = field(default_factory=dict)
@@ -65,11 +78,13 @@ class RamPerception:
         intrinsics: CameraIntrinsics | None,
         instruction: str,
         mask: np.ndarray | None = None,
+        up_C: np.ndarray | None = None,
     ) -> PerceptionResult:
         """Retrieve, transfer and lift for one target view.
 
         rgb: (H, W, 3) uint8. depth: (H, W) float metres (0/NaN/inf invalid) or None to stop at 2D.
-        mask: (H, W) bool object mask, or None for the whole image.
+        mask: (H, W) bool object mask, or None for the whole image. up_C: the world's up in the
+        camera frame when the camera's pose is known (lifting estimates it from depth otherwise).
         """
         rgb = check_image(rgb)
         mask = check_mask(mask, rgb.shape)
@@ -93,19 +108,35 @@ class RamPerception:
         stage_ms["retrieval"] = 1e3 * (time.perf_counter() - start)
 
         start = time.perf_counter()
-        source_features = self.memory.dense(retrieval.best.record_id)["waypoint_features"]
+        candidates = [
+            self.memory.store.get(record_id)
+            for record_id in retrieval.ranked_ids[: max(self.transfer_config.candidate_records, 1)]
+        ]
+        sources = [self.source_affordance(record) for record in candidates]
+        choice = choose_source(sources, encoded, mask, self.transfer_config)
         rng = np.random.default_rng(self.seed)
-        affordance_2d = transfer_affordance(source_features, encoded, mask, rng, self.transfer_config)
+        contact = (choice.contacts_uv[choice.index], choice.similarity[choice.index])
+        affordance_2d = transfer_affordance(
+            sources[choice.index], encoded, mask, rng, self.transfer_config, contact
+        )
         stage_ms["transfer"] = 1e3 * (time.perf_counter() - start)
 
         affordance_3d = None
         if depth is not None:
             start = time.perf_counter()
             affordance_3d = lift_affordance(
-                affordance_2d, depth, intrinsics, self.seed, self.lifting_config, mask
+                affordance_2d, depth, intrinsics, self.seed, self.lifting_config, mask, up_C
             )
             stage_ms["lifting"] = 1e3 * (time.perf_counter() - start)
-        return PerceptionResult(retrieval, affordance_2d, affordance_3d, stage_ms)
+        record = candidates[choice.index]
+        return PerceptionResult(retrieval, record, choice, affordance_2d, affordance_3d, stage_ms)
+
+    def source_affordance(self, record: AffordanceRecord) -> SourceAffordance:
+        """What transfer needs of a memory record, from the cached features."""
+        cached = self.memory.dense(record.record_id)
+        return SourceAffordance(
+            cached["waypoint_features"], record.waypoints, cached["context_uv"], cached["context_features"]
+        )
 
 
 def perceive_object_centric(
@@ -115,10 +146,12 @@ def perceive_object_centric(
     intrinsics: CameraIntrinsics,
     instruction: str,
     mask: np.ndarray,
+    X_WC: np.ndarray | None = None,
 ) -> tuple[ImageCrop, PerceptionResult]:
     """RAM on a full camera image, as the robot runs it: perceive in the object-centric crop around
     the mask (OBJECT_CROP_MARGIN, OBJECT_CROP_SIZE). The crop's camera keeps the frame C, so 3D
-    results need no conversion; 2D results are in the crop's pixels (ImageCrop.from_crop)."""
+    results need no conversion; 2D results are in the crop's pixels (ImageCrop.from_crop). X_WC:
+    the camera's pose (4x4, world z up) when known from the set-up, giving lifting the world's up."""
     crop = object_crop(mask, OBJECT_CROP_MARGIN, OBJECT_CROP_SIZE)
     result = perception(
         crop.apply(rgb),
@@ -126,5 +159,6 @@ def perceive_object_centric(
         crop.intrinsics(intrinsics),
         instruction,
         crop.apply(mask, nearest=True),
+        None if X_WC is None else np.asarray(X_WC, dtype=float)[:3, :3].T @ np.array([0.0, 0.0, 1.0]),
     )
     return crop, result

@@ -118,7 +118,9 @@ class RamPerceptionSystem(LeafSystem):
         mask = self._segmenter(rgb, label)
         # RAM compares object-centric images: it perceives in a crop around the object.
         value.set_value(
-            perceive_object_centric(self._perception, rgb, depth, self._intrinsics, self._instruction, mask)
+            perceive_object_centric(
+                self._perception, rgb, depth, self._intrinsics, self._instruction, mask, self._X_WC
+            )
         )
 
     def _CalcAffordance(self, context: Context, value: AbstractValue) -> None:
@@ -126,7 +128,7 @@ class RamPerceptionSystem(LeafSystem):
         lifted = result.affordance_3d
         p_WC = transform_points(self._X_WC, lifted.contact_C)
         direction_W = self._X_WC[:3, :3] @ lifted.direction_C
-        record = result.retrieval.best
+        record = result.record  # the record whose affordance was transferred
         info = {
             "retrieved_record": record.record_id,
             "retrieved_task": record.task,
