@@ -29,8 +29,9 @@ def test_oracle_opens_the_drawer(seed):
     assert result["success"], result["sequencer"]
     assert result["monitor"]["dof_value"] >= 0.15
     assert result["sequencer"]["phase"] == "done"
-    assert [phase for _, phase in result["sequencer"]["phases"]][:6] == [
+    assert [phase for _, phase in result["sequencer"]["phases"]][:7] == [
         "plan",
+        "perceive",
         "pregrasp",
         "approach",
         "close",

@@ -8,56 +8,18 @@ pre-grasp and grasp poses both have IK solutions within the joint limits wins.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 from pydrake.multibody.plant import MultibodyPlant
 
-from ram_drake import panda
-from ram_drake.control.grasp import GraspCandidate, GraspError, GraspSamplerConfig, sample_grasps
+from ram_drake.control.grasp import GraspError, GraspSamplerConfig, sample_grasps
 from ram_drake.control.ik import IKError, IKSettings, solve_tcp_ik
+from ram_drake.messages import GraspPlan, WorldAffordance
 
 
 class GraspPlanningError(RuntimeError):
     """No grasp near the contact could be sampled, or none of them is reachable (says why)."""
-
-
-@dataclass(frozen=True)
-class WorldAffordance:
-    """An affordance ready for execution: contact point and post-contact direction in the world W."""
-
-    p_WC: np.ndarray  # (3,) m
-    direction_W: np.ndarray  # (3,) unit
-    info: dict = field(default_factory=dict)  # where it came from (e.g. RAM's retrieved record)
-
-    def __post_init__(self) -> None:
-        p = np.asarray(self.p_WC, dtype=float).reshape(3)
-        d = np.asarray(self.direction_W, dtype=float).reshape(3)
-        norm = np.linalg.norm(d)
-        if not (np.all(np.isfinite(p)) and np.isfinite(norm) and norm > 1e-9):
-            raise ValueError(f"affordance needs a finite contact and a non-zero direction, got {p}, {d}")
-        object.__setattr__(self, "p_WC", p)
-        object.__setattr__(self, "direction_W", d / norm)
-
-
-@dataclass(frozen=True)
-class GraspPlan:
-    """Where the hand goes: pre-grasp and grasp TCP poses (4x4 in W), their joint goals, the width."""
-
-    X_WG_pregrasp: np.ndarray
-    X_WG_grasp: np.ndarray
-    q_pregrasp: np.ndarray
-    q_grasp: np.ndarray
-    width: float  # m, the object's thickness between the pads
-    candidate: GraspCandidate
-    candidates_tried: int  # IK was tried on this many candidates
-
-
-def empty_grasp_plan() -> GraspPlan:
-    """A GraspPlan with identity poses and the home posture: the model value of a plan-typed port."""
-    X = np.eye(4)
-    candidate = GraspCandidate(X, 0.0, 0.0, None, np.zeros(3), np.zeros(3), kind="antipodal")
-    return GraspPlan(X, X, panda.Q_HOME.copy(), panda.Q_HOME.copy(), 0.0, candidate, 0)
 
 
 @dataclass(frozen=True)

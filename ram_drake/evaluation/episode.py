@@ -23,6 +23,8 @@ from pydrake.multibody.plant import MultibodyPlant
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import Context, Diagram
 
+from ram_drake.control.sequencing import SequencerConfig
+from ram_drake.messages import contact_for_task_kind
 from ram_drake.station.scenario import (
     JointFriction,
     Scenario,
@@ -33,7 +35,6 @@ from ram_drake.station.scenario import (
 )
 from ram_drake.systems.episode import EpisodeConfig, build_episode_diagram, make_simulator, run_episode
 from ram_drake.systems.oracle import OracleAffordanceSystem, OracleTarget
-from ram_drake.systems.sequencer import SequencerConfig
 from ram_drake.tasks.episode import Episode
 from ram_drake.tasks.registry import Task, TaskError, get_task, resolve_task
 from ram_drake.tasks.user_tasks import available_tasks
@@ -41,10 +42,24 @@ from ram_drake.tasks.user_tasks import available_tasks
 DEFAULT_SCENARIO_FILE = Path(__file__).resolve().parents[2] / "diagrams" / "default.yaml"
 AFFORDANCES = ("oracle", "ram")
 
-# Post-contact motion per kind of task: how far to move along the affordance, and whether to let go.
+# Post-contact motion per kind of task: how far to move along the affordance, whether to let go, and
+# for a push (close) how hard: lead * stiffness_along bounds the force (0.03 m * 600 N/m = 18 N). A
+# push runs until the door or drawer stops (the stall ends it) rather than for a fixed distance; it
+# meets the surface at most at 0.1 m/s; its direction turns only about the vertical (doors here hinge
+# vertically) and it is as stiff across the direction as along it: a fingertip on a surface is not
+# guided across it the way a grasped handle is (softer, it drifted sideways off drawer fronts: memory
+# drawers 0/4 at 100 N/m, 2/4 at 300 N/m, 3/4 at 600 N/m, doors 4/4 at 300 and 600 N/m).
 POST_CONTACT = {
     "open": SequencerConfig(post_contact_distance=0.30, release_after=True),
-    "close": SequencerConfig(post_contact_distance=0.30, release_after=True),
+    "close": SequencerConfig(
+        post_contact_distance=0.60,
+        release_after=True,
+        lead=0.03,
+        max_speed=0.1,
+        stall_time=1.0,
+        turn_about_vertical=True,
+        stiffness_across=600.0,
+    ),
     "pickup": SequencerConfig(post_contact_distance=0.25, release_after=False),
 }
 
@@ -62,12 +77,15 @@ def find_task(name_or_instruction: str) -> Task:
 def oracle_target(episode: Episode) -> OracleTarget:
     """The oracle's view of the episode's target: the centre of its handle (or graspable part)."""
     target = episode.target
+    X_BP = target.handle.X_BP()
     return OracleTarget(
         model_instance=target.model_instance,
         handle_body=target.handle.body,
-        p_BC=np.asarray(target.handle.X_BP().translation()),
+        p_BC=np.asarray(X_BP.translation()),
         kind=episode.task.kind,
         joint=target.joint.name if target.joint is not None else None,
+        handle_size=tuple(target.handle.size),
+        R_BP=X_BP.rotation().matrix(),
     )
 
 
@@ -179,7 +197,12 @@ def _ram_source(episode: Episode, instruction: str, perception, scenario: Scenar
         system = builder.AddNamedSystem(
             "ram_perception",
             RamPerceptionSystem(
-                perception, instruction, camera_intrinsics(config), camera_pose_in_world(config), segmenter
+                perception,
+                instruction,
+                camera_intrinsics(config),
+                camera_pose_in_world(config),
+                segmenter,
+                contact=contact_for_task_kind(episode.task.kind),
             ),
         )
         for image in ("rgb_image", "depth_image", "label_image"):

@@ -22,11 +22,12 @@ from pydrake.systems.primitives import VectorLogSink
 
 from ram_drake import panda
 from ram_drake.control.grasp_planner import GraspPlannerConfig
+from ram_drake.control.sequencing import SequencerConfig
 from ram_drake.station.scenario import Scenario, camera_intrinsics, camera_pose_in_world
 from ram_drake.station.station import MakeArmControllerPlant, MakeStation
 from ram_drake.systems.controller import ImpedanceController
 from ram_drake.systems.grasp_planner import GraspPlannerSystem
-from ram_drake.systems.sequencer import Sequencer, SequencerConfig
+from ram_drake.systems.sequencer import Sequencer
 
 # (builder, station) -> the output port carrying the episode's WorldAffordance.
 AffordanceSource = Callable[[DiagramBuilder, Diagram], OutputPort]
@@ -80,7 +81,7 @@ def build_episode_diagram(
     builder.Connect(
         station.GetOutputPort("panda.state_estimated"), sequencer.GetInputPort("panda.state_estimated")
     )
-    for port in ("hand.state_measured", "hand.grasp_state"):
+    for port in ("hand.state_measured", "hand.grasp_state", "panda.torque_external"):
         builder.Connect(station.GetOutputPort(port), sequencer.GetInputPort(port))
     for port in ("hand.position_commanded", "hand.force_limit"):
         builder.Connect(sequencer.GetOutputPort(port), station.GetInputPort(port))

@@ -10,14 +10,10 @@ from pydrake.systems.sensors import ImageDepth32F
 
 from ram_drake import panda
 from ram_drake.control.grasp import HAND_REACH
-from ram_drake.control.grasp_planner import (
-    GraspPlannerConfig,
-    GraspPlanningError,
-    WorldAffordance,
-    empty_grasp_plan,
-    plan_grasp,
-)
+from ram_drake.control.grasp_planner import GraspPlannerConfig, GraspPlanningError, plan_grasp
+from ram_drake.control.push_planner import plan_push
 from ram_drake.geometry import CameraIntrinsics, depth_to_point_cloud, transform_points
+from ram_drake.messages import WorldAffordance, empty_grasp_plan
 
 
 class GraspPlannerSystem(LeafSystem):
@@ -83,6 +79,9 @@ class GraspPlannerSystem(LeafSystem):
     def _CalcGraspPlan(self, context: Context, value: AbstractValue) -> None:
         affordance = self._affordance.Eval(context)
         cloud_W = self.cloud_near_contact(context, affordance)
+        if affordance.contact == "push":
+            value.set_value(plan_push(self._plant, cloud_W, affordance))
+            return
         rng = np.random.default_rng(int(context.get_numeric_parameter(self._seed_index).GetAtIndex(0)))
         plan = plan_grasp(
             self._plant, cloud_W, affordance, self._q.Eval(context), self._X_WC[:3, 3], rng, self._config

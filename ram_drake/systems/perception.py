@@ -14,8 +14,8 @@ from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import Context, LeafSystem, ValueProducer
 from pydrake.systems.sensors import ImageDepth32F, ImageLabel16I, ImageRgba8U
 
-from ram_drake.control.grasp_planner import WorldAffordance
 from ram_drake.geometry import CameraIntrinsics, object_crop, transform_points
+from ram_drake.messages import WorldAffordance
 from ram_drake.perception.pipeline import RamPerception
 
 # image (H, W, 3) uint8 and label image (H, W) int -> object mask (H, W) bool
@@ -57,9 +57,10 @@ class RamPerceptionSystem(LeafSystem):
         - affordance
         - perception_result
 
-    intrinsics and X_WC come from the scenario. perception_result carries the retrieval ranking,
-    the 2D affordance (in the object-centric crop's pixels), the 3D affordance (camera frame) and
-    per-stage timings for inspection.
+    intrinsics and X_WC come from the scenario; contact is the kind of contact the task needs
+    ("grasp", or "push" to close: ram_drake.messages.contact_for_task_kind). perception_result
+    carries the retrieval ranking, the 2D affordance (in the object-centric crop's pixels), the 3D
+    affordance (camera frame) and per-stage timings for inspection.
     """
 
     def __init__(
@@ -69,8 +70,10 @@ class RamPerceptionSystem(LeafSystem):
         intrinsics: CameraIntrinsics,
         X_WC: np.ndarray,
         segmenter: Segmenter,
+        contact: str = "grasp",
     ):
         super().__init__()
+        self._contact = contact
         self._perception = perception
         self._instruction = instruction
         self._intrinsics = intrinsics
@@ -132,7 +135,7 @@ class RamPerceptionSystem(LeafSystem):
             "direction_3d_camera": lifted.direction_C.tolist(),
             "stage_ms": dict(result.stage_ms),
         }
-        value.set_value(WorldAffordance(p_WC, direction_W, info))
+        value.set_value(WorldAffordance(p_WC, direction_W, info, contact=self._contact))
 
 
 def _unit(vector: np.ndarray) -> np.ndarray:
