@@ -126,6 +126,9 @@ def check_split(split: str) -> None:
 # Fronts stand 0.62-0.7 m out: the Panda pulls a handle towards itself with its hand pointing
 # forward, which it cannot do much closer than ~0.4 m; backs stay on the table (x <= 1.15 m).
 FURNITURE_POSES = PoseRange(x=(0.62, 0.7), y=(-0.1, 0.1), yaw_deg=(-15.0, 15.0))
+# A drawer to close stands 50-90% open, its front up to 0.2 m nearer: the hand pushes it level only
+# from further out (closer, the Panda reaches a low front with a level hand only folded over itself).
+DRAWER_CLOSE_POSES = PoseRange(x=(0.74, 0.8), y=(-0.1, 0.1), yaw_deg=(-15.0, 15.0))
 # A dishwasher door folds down towards the robot, bringing its handle ~0.25 m nearer: stand it back.
 DISHWASHER_POSES = PoseRange(x=(0.68, 0.74), y=(-0.08, 0.08), yaw_deg=(-10.0, 10.0))
 # A trashcan lid's handle is grasped from above and rises away as it opens: bring the can closer.
@@ -184,7 +187,13 @@ _TASK_LIST = [
         time_limit=20.0,
     ),
     _articulated(
-        "close", "drawer", ("push the drawer shut", "shut the open drawer"), 0.05, "fraction", time_limit=20.0
+        "close",
+        "drawer",
+        ("push the drawer shut", "shut the open drawer"),
+        0.05,
+        "fraction",
+        poses=DRAWER_CLOSE_POSES,
+        time_limit=20.0,
     ),
     _articulated("open", "cabinet", ("open the cabinet door", "swing the cupboard door open"), 45.0, "deg"),
     _articulated("close", "cabinet", ("close the cabinet door", "shut the cupboard"), 0.05, "fraction"),
