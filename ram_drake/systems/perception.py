@@ -14,8 +14,8 @@ from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import Context, LeafSystem, ValueProducer
 from pydrake.systems.sensors import ImageDepth32F, ImageLabel16I, ImageRgba8U
 
-from ram_drake.control.grasp_planner import WorldAffordance
 from ram_drake.geometry import CameraIntrinsics, transform_points
+from ram_drake.messages import WorldAffordance
 from ram_drake.perception.pipeline import (
     OBJECT_CROP_MARGIN,
     OBJECT_CROP_SIZE,
@@ -62,13 +62,14 @@ class RamPerceptionSystem(LeafSystem):
         - affordance
         - perception_result
 
-    intrinsics and X_WC come from the scenario. perception_result carries the retrieval ranking,
-    the 2D affordance (in the object-centric crop's pixels), the 3D affordance (camera frame) and
-    per-stage timings for inspection. The affordance's info (JSON-ready) says where it came from:
-    the retrieved record (id, task, object), the best of the geometric ranking (id, IMD, IoU, cost),
-    the crop (u0, v0, box width and height, crop width and height), the 2D affordance in the full
-    image's pixels (contact, direction, transferred waypoints and their RANSAC inliers), the 3D one in
-    the camera frame and the stage timings.
+    intrinsics and X_WC come from the scenario; contact is the kind of contact the task needs
+    ("grasp", or "push" to close: ram_drake.messages.contact_for_task_kind). perception_result
+    carries the retrieval ranking, the 2D affordance (in the object-centric crop's pixels), the 3D
+    affordance (camera frame) and per-stage timings for inspection. The affordance's info
+    (JSON-ready) says where it came from: the retrieved record (id, task, object), the best of the
+    geometric ranking (id, IMD, IoU, cost), the crop (u0, v0, box width and height, crop width and
+    height), the 2D affordance in the full image's pixels (contact, direction, transferred waypoints
+    and their RANSAC inliers), the 3D one in the camera frame and the stage timings.
     """
 
     def __init__(
@@ -78,8 +79,10 @@ class RamPerceptionSystem(LeafSystem):
         intrinsics: CameraIntrinsics,
         X_WC: np.ndarray,
         segmenter: Segmenter,
+        contact: str = "grasp",
     ):
         super().__init__()
+        self._contact = contact
         self._perception = perception
         self._instruction = instruction
         self._intrinsics = intrinsics
@@ -143,7 +146,7 @@ class RamPerceptionSystem(LeafSystem):
             "direction_3d_camera": lifted.direction_C.tolist(),
             "stage_ms": dict(result.stage_ms),
         }
-        value.set_value(WorldAffordance(p_WC, direction_W, info))
+        value.set_value(WorldAffordance(p_WC, direction_W, info, contact=self._contact))
 
 
 def _unit(vector: np.ndarray) -> np.ndarray:
