@@ -278,8 +278,9 @@ def hand_sdf() -> str:
     )
 
 
-def hand_payload_sdf() -> str:
-    """The hand and its fingers (half open) as one rigid body: the payload a controller model carries."""
+def hand_payload_inertia() -> tuple[float, np.ndarray, np.ndarray]:
+    """Mass (kg), centre of mass (m, hand frame) and rotational inertia about it (kg m^2) of the hand
+    with its fingers half open, lumped into one rigid body."""
     hand_link = panda.LINK_INERTIAS["panda_hand"]
     finger_com_z = FINGER_BASE_Z + 0.03
     masses = [hand_link.mass, panda.FINGER_MASS, panda.FINGER_MASS]
@@ -296,6 +297,12 @@ def hand_payload_sdf() -> str:
     for m, c, inertia_c in zip(masses, coms, inertias, strict=True):
         r = c - com
         inertia += inertia_c + m * (r @ r * np.eye(3) - np.outer(r, r))  # parallel-axis theorem
+    return mass, com, inertia
+
+
+def hand_payload_sdf() -> str:
+    """The hand and its fingers (half open) as one rigid body: the payload a controller model carries."""
+    mass, com, inertia = hand_payload_inertia()
     return (
         HEADER.format(what="hand as a rigid payload (controller model)")
         + f"""  <model name="hand">

@@ -1,4 +1,4 @@
-"""The hardware station: the real Panda, Franka Hand and cameras over LCM, with the sim station's ports.
+"""The hardware station: the real Panda, Franka Hand and cameras, with the sim station's ports.
 
 Perception and control cannot tell the two apart: inputs panda.torque_commanded,
 hand.position_commanded, hand.force_limit; outputs panda.position_measured, panda.velocity_estimated,
@@ -9,18 +9,34 @@ publishers use; a RealSense bridge publishes there too; the label image stays em
 segmentation bridge fills it). Camera intrinsics and extrinsics come from the scenario (calibration).
 There is no plant.body_poses: no ground truth exists on hardware.
 
+The arm and the hand each have a driver chosen by the scenario's config type: drake-franka-driver
+over LCM (!PandaLcmDriver, !HandLcmDriver) or libfranka (!PandaLibfrankaDriver,
+!FrankaHandLibfrankaDriver). libfranka drivers connect when the simulator initialises; call
+close_hardware_drivers(station) when done (a Robot left open blocks the robot's next client).
+
 Run it in real time: set simulator_config.target_realtime_rate: 1.0 in the hardware scenario.
 """
 
+from collections.abc import Callable
+
 from drake import lcmt_image_array
 from pydrake.lcm import DrakeLcmInterface
-from pydrake.systems.framework import Diagram, DiagramBuilder
+from pydrake.systems.framework import Diagram, DiagramBuilder, System
 from pydrake.systems.lcm import ApplyLcmBusConfig, LcmBuses, LcmSubscriberSystem
 from pydrake.systems.sensors import LcmImageArrayToImages
 
 from ram_drake.station.hand_lcm_driver import make_hand_lcm_driver
+from ram_drake.station.hand_libfranka_driver import make_hand_libfranka_driver
 from ram_drake.station.panda_lcm_driver import make_panda_lcm_driver
-from ram_drake.station.scenario import HandLcmDriver, PandaLcmDriver, Scenario, ScenarioError
+from ram_drake.station.panda_libfranka_driver import make_panda_libfranka_driver
+from ram_drake.station.scenario import (
+    FrankaHandLibfrankaDriver,
+    HandLcmDriver,
+    PandaLcmDriver,
+    PandaLibfrankaDriver,
+    Scenario,
+    ScenarioError,
+)
 
 ARM_OUTPUTS = (
     "position_measured",
@@ -35,24 +51,52 @@ def camera_channel(name: str) -> str:
     return f"DRAKE_RGBD_CAMERA_IMAGES_{name}"
 
 
+def _lcm_arm(config: PandaLcmDriver, buses: LcmBuses) -> System:
+    return make_panda_lcm_driver(config, _bus(buses, "arm", config.lcm_bus))
+
+
+def _libfranka_arm(config: PandaLibfrankaDriver, buses: LcmBuses) -> System:
+    return make_panda_libfranka_driver(config)
+
+
+def _lcm_hand(config: HandLcmDriver, buses: LcmBuses) -> System:
+    return make_hand_lcm_driver(config, _bus(buses, "hand", config.lcm_bus))
+
+
+def _libfranka_hand(config: FrankaHandLibfrankaDriver, buses: LcmBuses) -> System:
+    return make_hand_libfranka_driver(config)
+
+
+# Real drivers by config type; each system has the station's port names (without the instance prefix).
+ARM_DRIVERS: dict[type, Callable[..., System]] = {
+    PandaLcmDriver: _lcm_arm,
+    PandaLibfrankaDriver: _libfranka_arm,
+}
+HAND_DRIVERS: dict[type, Callable[..., System]] = {
+    HandLcmDriver: _lcm_hand,
+    FrankaHandLibfrankaDriver: _libfranka_hand,
+}
+ARM_DRIVER = "panda.driver"
+HAND_DRIVER = "hand.driver"
+
+
 def MakeHardwareStation(scenario: Scenario) -> Diagram:
-    """Build the hardware station from a scenario whose arm and hand drivers are the LCM ones."""
-    if not isinstance(scenario.arm, PandaLcmDriver) or not isinstance(scenario.hand, HandLcmDriver):
+    """Build the hardware station from a scenario whose arm and hand drivers are real ones."""
+    arm_factory = ARM_DRIVERS.get(type(scenario.arm))
+    hand_factory = HAND_DRIVERS.get(type(scenario.hand))
+    if arm_factory is None or hand_factory is None:
         raise ScenarioError(
-            "the hardware station needs arm: !PandaLcmDriver and hand: !HandLcmDriver "
+            "the hardware station needs a real arm driver (!PandaLcmDriver, !PandaLibfrankaDriver) and a "
+            "real hand driver (!HandLcmDriver, !FrankaHandLibfrankaDriver) "
             f"(got {type(scenario.arm).__name__} and {type(scenario.hand).__name__})"
         )
     builder = DiagramBuilder()
     buses = ApplyLcmBusConfig(scenario.lcm_buses, builder)
-    arm = builder.AddNamedSystem(
-        "panda.driver", make_panda_lcm_driver(scenario.arm, _bus(buses, "arm", scenario.arm.lcm_bus))
-    )
+    arm = builder.AddNamedSystem(ARM_DRIVER, arm_factory(scenario.arm, buses))
     builder.ExportInput(arm.GetInputPort("torque_commanded"), "panda.torque_commanded")
     for name in ARM_OUTPUTS:
         builder.ExportOutput(arm.GetOutputPort(name), f"panda.{name}")
-    hand = builder.AddNamedSystem(
-        "hand.driver", make_hand_lcm_driver(scenario.hand, _bus(buses, "hand", scenario.hand.lcm_bus))
-    )
+    hand = builder.AddNamedSystem(HAND_DRIVER, hand_factory(scenario.hand, buses))
     for name in ("position_commanded", "force_limit"):
         builder.ExportInput(hand.GetInputPort(name), f"hand.{name}")
     for name in ("state_measured", "grasp_state"):
@@ -71,6 +115,15 @@ def MakeHardwareStation(scenario: Scenario) -> Diagram:
     diagram = builder.Build()
     diagram.set_name("hardware_station")
     return diagram
+
+
+def close_hardware_drivers(station: Diagram) -> None:
+    """Close the station's connections to the robot (libfranka drivers hold one); safe to repeat."""
+    for name in (ARM_DRIVER, HAND_DRIVER):
+        if station.HasSubsystemNamed(name):
+            close = getattr(station.GetSubsystemByName(name), "close", None)
+            if close is not None:
+                close()
 
 
 def _bus(buses: LcmBuses, what: str, name: str) -> DrakeLcmInterface:

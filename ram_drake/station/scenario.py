@@ -48,12 +48,72 @@ class PandaLcmDriver:
     Commands are lcmt_panda_command stamped with wall-clock microseconds (the driver drops commands
     older than 0.1 s and then holds the arm with gravity compensation and damping); status comes
     as lcmt_panda_status. The robot compensates gravity itself, as the simulated driver mimics.
+    A watchdog stops the arm (publishes zero torque: gravity compensation only) and ends the run
+    when no new status has arrived for state_timeout; commands that are not finite are never sent.
     """
 
     lcm_bus: str = "default"  # a bus named in Scenario.lcm_buses, e.g. udpm://239.255.76.67:7667?ttl=0
     command_channel: str = "PANDA_COMMAND"
     status_channel: str = "PANDA_STATUS"
     command_period: float = 0.001  # s between published commands
+    state_timeout: float = 0.1  # s: watchdog limit on the newest status's age (wall clock)
+
+
+@dc.dataclass
+class PandaLibfrankaDriver:
+    """The real Panda (or FR3) through libfranka (pylibfranka) in torque mode, at 1 kHz.
+
+    A process of its own runs libfranka's 1 kHz torque loop; the diagram exchanges the newest state
+    and command with it every exchange_period at wall-clock rate (run the scenario in real time).
+    The robot compensates gravity itself. Each command answers a state milliseconds old; the loop
+    re-linearises it about the freshest state with loop_stiffness and loop_damping.
+    Safety (ram_drake.station.safety): the driver waits first_state_timeout for the first state;
+    commands that are not finite are never sent; every command is limited to tau_max and dtau_max;
+    the arm brakes and stops when the measured state is older than state_timeout (watchdog) or the
+    diagram's newest command older than command_timeout; reflexes are reported with the robot's
+    error list; `ram-drake hardware recover` clears them.
+    pylibfranka 0.21 speaks robot server protocol 10 (robot system 5.9 or newer, as on an FR3); an
+    older Panda speaks an older protocol: drive it through drake-franka-driver (!PandaLcmDriver).
+    """
+
+    robot_ip: str = "172.16.0.2"  # the robot's FCI address (Franka's default)
+    exchange_period: float = 0.002  # s between exchanges with the diagram: the controller's control_period
+    first_state_timeout: float = 5.0  # s to wait for the first measured state
+    state_timeout: float = 0.1  # s: watchdog limit on the newest measured state's age
+    command_timeout: float = 0.1  # s: the 1 kHz loop brakes when the newest command is older
+    brake_damping: list[float] = dc.field(
+        default_factory=lambda: [40.0, 40.0, 40.0, 40.0, 10.0, 10.0, 5.0]
+    )  # Nm s/rad per joint, the stop command's joint damping
+    loop_stiffness: list[float] = dc.field(
+        default_factory=lambda: [300.0, 300.0, 300.0, 300.0, 125.0, 75.0, 25.0]
+    )  # Nm/rad per joint: the 1 kHz loop re-linearises each command about the freshest state with
+    # this joint impedance (commands answer a state milliseconds old); set controller.joint_stiffness
+    # to the same (diagrams/hardware_libfranka.yaml does)
+    loop_damping: list[float] = dc.field(
+        default_factory=lambda: [34.6, 34.6, 34.6, 34.6, 22.4, 17.3, 10.0]
+    )  # Nm s/rad per joint, likewise (2 sqrt(loop_stiffness))
+    collision_torque: list[float] = dc.field(
+        default_factory=lambda: [40.0, 40.0, 36.0, 36.0, 32.0, 28.0, 24.0]
+    )  # Nm per joint: the robot's collision reflex thresholds (franka_ros's defaults, upper)
+    collision_force: list[float] = dc.field(
+        default_factory=lambda: [40.0, 40.0, 40.0, 40.0, 40.0, 40.0]
+    )  # N (x, y, z), Nm (rx, ry, rz): Cartesian collision reflex thresholds
+
+
+@dc.dataclass
+class FrankaHandLibfrankaDriver:
+    """The Franka Hand through libfranka's gripper interface (pylibfranka.Gripper).
+
+    Opening commands become Gripper.move, closing ones Gripper.grasp with the force limit (an
+    object of any width counts); the width is read every update_period.
+    """
+
+    robot_ip: str = "172.16.0.2"  # the robot's FCI address
+    update_period: float = 0.02  # s between width readings and command checks
+    speed: float = 0.1  # m/s, finger opening speed for move and grasp
+    first_state_timeout: float = 5.0  # s to wait for the first gripper state
+    homing: bool = False  # home the fingers (calibrate the width) when the driver starts
+    default_force_limit: float = 20.0  # N, used when nothing else drives hand.force_limit
 
 
 @dc.dataclass
@@ -94,8 +154,9 @@ class ImpedanceControllerConfig:
     dtau_max: float = 1000.0  # Nm/s, torque-rate limit
 
 
-ArmDriver = typing.Union[PandaSimDriver, PandaLcmDriver]  # noqa: UP007 (pydrake's YAML reads typing.Union)
-HandDriver = typing.Union[HandSimDriver, HandLcmDriver]  # noqa: UP007
+# pydrake's YAML reads typing.Union (not X | Y).
+ArmDriver = typing.Union[PandaSimDriver, PandaLcmDriver, PandaLibfrankaDriver]  # noqa: UP007
+HandDriver = typing.Union[HandSimDriver, HandLcmDriver, FrankaHandLibfrankaDriver]  # noqa: UP007
 
 
 @dc.dataclass

@@ -37,12 +37,15 @@ HAND_INSTANCE = "hand"
 
 
 def MakeStation(scenario: Scenario, meshcat: Meshcat | None = None) -> Diagram:
-    """Build the station the scenario describes: simulated, or the real robot when its drivers are the
-    LCM ones (ram_drake.station.hardware). With meshcat=None nothing is visualised (no sockets)."""
+    """Build the station the scenario describes: simulated, or the real robot when its drivers are real
+    ones, LCM or libfranka (ram_drake.station.hardware). With meshcat=None nothing is visualised (no
+    sockets)."""
     simulated = (isinstance(scenario.arm, PandaSimDriver), isinstance(scenario.hand, HandSimDriver))
     if not all(simulated):
         if any(simulated):
-            raise ScenarioError("arm and hand drivers must both be simulated or both be LCM (hardware)")
+            raise ScenarioError(
+                "arm and hand drivers must both be simulated or both be real (LCM or libfranka)"
+            )
         if meshcat is not None:
             raise ScenarioError("Meshcat visualisation is not available for the hardware station yet")
         from ram_drake.station.hardware import MakeHardwareStation
