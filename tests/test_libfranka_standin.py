@@ -8,23 +8,26 @@ in real time, through the station's ports and the project's impedance controller
 from __future__ import annotations
 
 import faulthandler
+import time
 from pathlib import Path
 
 import numpy as np
 import pytest
 from pydrake.common.value import AbstractValue
 from pydrake.systems.analysis import Simulator
-from pydrake.systems.framework import DiagramBuilder, LeafSystem
+from pydrake.systems.framework import BasicVector, DiagramBuilder, LeafSystem
 from pydrake.systems.primitives import Adder, ConstantValueSource, ConstantVectorSource
 
 from ram_drake import panda
 from ram_drake.control.trajectory import JointLimits, JointState, plan_joint_motion
+from ram_drake.control.grasp_planner import GraspPlan, WorldAffordance, empty_grasp_plan
 from ram_drake.station.hardware import close_hardware_drivers
+from ram_drake.station.safety import InvalidCommandError, RobotFault, StaleStateError
 from ram_drake.station.scenario import load_scenario
 from ram_drake.station.standin import StandinRobot
 from ram_drake.station.station import MakeArmControllerPlant, MakeStation
 from ram_drake.systems.controller import ImpedanceController, ImpedanceSetpoint
-from ram_drake.systems.sequencer import Shared
+from ram_drake.systems.sequencer import Phase, Sequencer, SequencerConfig, Shared
 
 SCENARIOS = Path(__file__).resolve().parents[1] / "diagrams" / "hardware_libfranka.yaml"
 # This machine's cores are shared: allow the diagram pauses of a loaded machine (the defaults, 0.1 s,
@@ -171,3 +174,114 @@ def test_impedance_hold_under_an_applied_torque_offset(standin):
     assert deflection[0] == pytest.approx(3.0 / stiffness, abs=2e-3)
     assert np.abs(deflection[1:]).max() < 2e-3
     assert np.all(np.isfinite(tau_external))
+
+
+HOME = np.array([0.0, 0.0, 0.0, -1.57, 0.0, 1.57, 0.785])  # the stand-in's start
+
+
+def hold() -> ConstantValueSource:
+    return ConstantValueSource(AbstractValue.Make(ImpedanceSetpoint.hold(HOME)))
+
+
+def advance_until_fault(simulator, until: float) -> tuple[RobotFault | None, float]:
+    """AdvanceTo(until); the RobotFault it raised (or None) and the wall time it was raised at."""
+    try:
+        simulator.AdvanceTo(until)
+    except RobotFault as error:
+        return error, time.monotonic()
+    return None, time.monotonic()
+
+
+def test_server_killed_mid_motion_is_a_typed_error_within_2_s(standin):
+    simulator, station = build(
+        TOLERANT, JointMotionSetpoints([np.array([0.3, -0.4, 0.2, -2.0, 0.1, 1.8, 0.5])])
+    )
+    try:
+        initialize(simulator)
+        simulator.AdvanceTo(0.3)  # moving
+        standin.kill()
+        killed = time.monotonic()
+        error, raised = advance_until_fault(simulator, 10.0)
+    finally:
+        close_hardware_drivers(station)
+    assert isinstance(error, RobotFault), error
+    assert raised - killed < 2.0
+
+
+def test_stale_state_stops_the_arm_within_the_watchdog_limit(standin):
+    limit = 0.2
+    scenario = f"{{arm: !PandaLibfrankaDriver {{robot_ip: 127.0.0.1, state_timeout: {limit}, command_timeout: 1.0}}}}"
+    simulator, station = build(scenario, hold())
+    try:
+        initialize(simulator)
+        simulator.AdvanceTo(0.3)
+        standin.pause()  # no more states (the robot's controller froze)
+        paused = time.monotonic()
+        error, raised = advance_until_fault(simulator, 10.0)
+        driver = station.GetSubsystemByName("panda.driver")
+        stop_requested = driver._loop.block.get("stop_request") != 0
+        standin.resume()
+    finally:
+        close_hardware_drivers(station)
+    assert isinstance(error, StaleStateError), error
+    assert limit < error.age < limit + 0.15  # caught within one exchange (plus this machine's jitter)
+    assert raised - paused < limit + 0.3
+    assert stop_requested  # the 1 kHz loop was told to brake and end the motion
+
+
+class TorqueAfter(LeafSystem):
+    """`offset` (Nm) from t = 0, NaN from t = `nan_at`: commands no driver may send."""
+
+    def __init__(self, offset: np.ndarray, nan_at: float):
+        super().__init__()
+        self.DeclareVectorOutputPort("y", panda.NUM_JOINTS, self._Calc, {self.time_ticket()})
+        self._offset, self._nan_at = offset, nan_at
+
+    def _Calc(self, context, output: BasicVector) -> None:
+        output.SetFromVector(
+            self._offset if context.get_time() < self._nan_at else np.full(panda.NUM_JOINTS, np.nan)
+        )
+
+
+def test_limit_violating_and_nan_commands_never_reach_the_wire(standin):
+    """A 40 Nm step (joint 1) and 30 Nm on joint 7 (tau_max 12), then NaN: checked where franka-sim
+    receives the datagrams."""
+    offset = np.array([40.0, 0, 0, 0, 0, 0, 30.0])
+    # The offset and NaN come in after the controller, as a faulty controller's output would.
+    builder = DiagramBuilder()
+    scenario = load_scenario(SCENARIOS, "Rehearsal", TOLERANT)
+    station = builder.AddNamedSystem("station", MakeStation(scenario))
+    controller = builder.AddNamedSystem(
+        "controller", ImpedanceController(MakeArmControllerPlant(scenario), scenario.controller)
+    )
+    builder.Connect(builder.AddSystem(hold()).get_output_port(), controller.GetInputPort("setpoint"))
+    builder.Connect(
+        station.GetOutputPort("panda.state_estimated"), controller.GetInputPort("panda.state_estimated")
+    )
+    adder = builder.AddSystem(Adder(2, panda.NUM_JOINTS))
+    builder.Connect(controller.GetOutputPort("panda.torque_commanded"), adder.get_input_port(0))
+    builder.Connect(
+        builder.AddSystem(TorqueAfter(offset, nan_at=0.8)).get_output_port(), adder.get_input_port(1)
+    )
+    builder.Connect(adder.get_output_port(), station.GetInputPort("panda.torque_commanded"))
+    for port, value in (("hand.position_commanded", [0.08]), ("hand.force_limit", [20.0])):
+        builder.Connect(
+            builder.AddSystem(ConstantVectorSource(value)).get_output_port(), station.GetInputPort(port)
+        )
+    simulator = Simulator(builder.Build())
+    simulator.set_target_realtime_rate(1.0)
+    try:
+        initialize(simulator)
+        error, _ = advance_until_fault(simulator, 5.0)
+    finally:
+        close_hardware_drivers(station)
+    standin.stop()
+    received = standin.recorded_torques()
+    assert isinstance(error, InvalidCommandError), error
+    times, tau = received[:, 0], received[:, 1:]
+    assert len(tau) > 100 and np.all(np.isfinite(tau))  # the NaN never left
+    assert np.all(np.abs(tau) <= panda.TAU_MAX + 1e-9)  # joint 7 held at 12 Nm, not 30
+    assert np.abs(tau[:, 6]).max() == pytest.approx(panda.TAU_MAX[6], abs=0.5)
+    # The 40 Nm step arrives as a ramp of at most dtau_max (1000 Nm/s): >= 35 ms from 2 to 37 Nm.
+    rising = times[np.argmax(tau[:, 0] > 37.0)] - times[np.argmax(tau[:, 0] > 2.0)]
+    assert rising > 0.035 - 0.01

@@ -1,13 +1,12 @@
 """The Franka Hand over libfranka's gripper interface, with the station's hand.* ports.
 
-Gripper commands block until the fingers stop (up to seconds), so two threads serve the hand: one
-reads the width continuously, one carries out the newest target (move to open, grasp with the force
-limit to close). The connection opens when the simulator initialises and closes with close().
+The gripper client runs in a process of its own (ram_drake.station.libfranka_hand_process: its
+reads hold the GIL while they wait); this LeafSystem reads the newest width from it and hands it the
+newest target. The connection opens when the simulator initialises and closes with close().
 """
 
 from __future__ import annotations
 
-import threading
 import time
 import weakref
 
@@ -16,6 +15,7 @@ from pydrake.systems.framework import BasicVector, Context, DiscreteValues, Leaf
 
 from ram_drake import panda
 from ram_drake.station.hand_sim_driver import is_holding
+from ram_drake.station.libfranka_hand_process import start_hand_process
 from ram_drake.station.safety import FirstStateTimeout, RobotConnectionError
 from ram_drake.station.scenario import FrankaHandLibfrankaDriver
 
@@ -24,133 +24,67 @@ RATE_FILTER = 0.3  # weight of the newest difference in the width-rate estimate
 
 
 class HandLink:
-    """The gripper connection and its two threads (reader, commander); no Drake."""
+    """The gripper client's process (ram_drake.station.libfranka_hand_process) seen from the diagram."""
 
     def __init__(self, config: FrankaHandLibfrankaDriver):
         self._config = config
-        self._gripper = None
-        self._lock = threading.Lock()
-        self._changed = threading.Condition(self._lock)
-        self._width = np.nan
+        self._process = None
+        self._last_target: tuple[float, float] | None = None
+        self._previous: tuple[float, float] | None = None  # (wall time, width) of the last reading
         self._rate = 0.0
-        self._target: tuple[float, float] | None = None  # (width m, force N), newest request
-        self._done: tuple[float, float] | None = None  # the last target carried out
-        self._error: Exception | None = None
-        self._closing = False
-        self._threads: list[threading.Thread] = []
 
     def start(self) -> float:
-        """Connect and return the first measured width, or raise FirstStateTimeout/RobotConnectionError."""
-        import pylibfranka
-
+        """Start the client; the first measured width, or FirstStateTimeout / RobotConnectionError."""
         self.close()
-        self._closing, self._error, self._target, self._done = False, None, None, None
-        address = self._config.robot_ip
-        result: dict = {}
-
-        def connect() -> None:
-            try:
-                gripper = pylibfranka.Gripper(address)
-                if self._config.homing:
-                    gripper.homing()
-                result["state"] = gripper.read_once()
-                result["gripper"] = gripper
-            except Exception as error:  # noqa: BLE001 (reported as a typed error below)
-                result["error"] = error
-
-        connector = threading.Thread(target=connect, daemon=True)
-        connector.start()
-        connector.join(self._config.first_state_timeout)
-        if "error" in result:
-            raise RobotConnectionError(f"the Franka Hand at {address}: {result['error']}")
-        if "state" not in result:
-            raise FirstStateTimeout(
-                f"no state from the Franka Hand at {address} within {self._config.first_state_timeout:.1f} s"
-            )
-        self._gripper = result["gripper"]
-        self._width = float(result["state"].width)
-        self._threads = [
-            threading.Thread(target=self._read, name="hand-reader", daemon=True),
-            threading.Thread(target=self._command, name="hand-commander", daemon=True),
-        ]
-        for thread in self._threads:
-            thread.start()
-        return self._width
+        c = self._config
+        self._process, self._shared, self._sender, self._closing, self._failures = start_hand_process(
+            c.robot_ip, c.speed, c.homing
+        )
+        self._last_target, self._previous, self._rate = None, None, 0.0
+        deadline = time.monotonic() + c.first_state_timeout
+        while self._shared[2] == 0.0:
+            if time.monotonic() > deadline or not self._process.is_alive():
+                self.close()
+                raise FirstStateTimeout(
+                    f"no state from the Franka Hand at {c.robot_ip} within {c.first_state_timeout:.1f} s"
+                )
+            time.sleep(0.01)
+        return self.latest()[0]
 
     def latest(self) -> tuple[float, float]:
-        """(width m, width rate m/s), or the connection's error."""
-        with self._lock:
-            if self._error is not None:
-                raise RobotConnectionError(f"the Franka Hand at {self._config.robot_ip}: {self._error}")
-            return self._width, self._rate
+        """(width m, width rate m/s), or the client's error."""
+        if self._process is None:
+            raise RobotConnectionError(f"the Franka Hand at {self._config.robot_ip}: not started")
+        with self._shared.get_lock():
+            width, stamp, status = self._shared[:]
+        if status < 0:
+            message = self._failures.get(timeout=1.0) if not self._failures.empty() else "failed"
+            raise RobotConnectionError(f"the Franka Hand at {self._config.robot_ip}: {message}")
+        if self._previous is not None and stamp > self._previous[0]:
+            rate = (width - self._previous[1]) / (stamp - self._previous[0])
+            self._rate = (1 - RATE_FILTER) * self._rate + RATE_FILTER * rate
+        if self._previous is None or stamp > self._previous[0]:
+            self._previous = (stamp, width)
+        return width, self._rate
 
     def request(self, width: float, force: float) -> None:
         """Ask for an opening (m) with a force limit (N); carried out when the hand is free."""
         width = float(np.clip(width, 0.0, panda.HAND_OPENING_MAX))
         force = float(np.clip(force, 0.0, panda.GRASP_FORCE_MAX))
-        with self._changed:
-            last = self._target
-            if last is None or abs(last[0] - width) > TARGET_TOLERANCE or abs(last[1] - force) > 1.0:
-                self._target = (width, force)
-                self._changed.notify_all()
+        last = self._last_target
+        if last is None or abs(last[0] - width) > TARGET_TOLERANCE or abs(last[1] - force) > 1.0:
+            self._sender.send((width, force))
+            self._last_target = (width, force)
 
     def close(self) -> None:
-        with self._changed:
-            self._closing = True
-            self._changed.notify_all()
-        gripper = self._gripper
-        if gripper is not None:
-            try:
-                gripper.stop()
-            except Exception:  # noqa: BLE001 (closing: nothing left to stop)
-                pass
-        for thread in self._threads:
-            thread.join(timeout=5.0)
-        self._threads = []
-        self._gripper = None
-
-    def _read(self) -> None:
-        previous = None
-        while not self._closing:
-            try:
-                state = self._gripper.read_once()
-            except Exception as error:  # noqa: BLE001
-                with self._lock:
-                    self._error = error
-                return
-            now = time.monotonic()
-            with self._lock:
-                width = float(state.width)
-                if previous is not None and now > previous[0]:
-                    rate = (width - previous[1]) / (now - previous[0])
-                    self._rate = (1 - RATE_FILTER) * self._rate + RATE_FILTER * rate
-                self._width = width
-            previous = (now, width)
-            time.sleep(self._config.update_period / 2)
-
-    def _command(self) -> None:
-        while True:
-            with self._changed:
-                while not self._closing and (self._target is None or self._target == self._done):
-                    self._changed.wait()
-                if self._closing:
-                    return
-                width, force = target = self._target
-                current = self._width
-            try:
-                if width < current - TARGET_TOLERANCE:
-                    # Closing: a grasp of any object between the target and fully open counts.
-                    self._gripper.grasp(width, self._config.speed, force, 0.005, panda.HAND_OPENING_MAX)
-                else:
-                    self._gripper.move(width, self._config.speed)
-            except Exception as error:  # noqa: BLE001
-                if self._closing:
-                    return
-                with self._lock:
-                    self._error = error
-                return
-            with self._lock:
-                self._done = target
+        process, self._process = self._process, None
+        if process is None:
+            return
+        self._closing.set()
+        process.join(timeout=5.0)
+        if process.is_alive():
+            process.kill()
+            process.join(timeout=5.0)
 
 
 class FrankaHandLibfrankaDriverSystem(LeafSystem):

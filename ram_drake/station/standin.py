@@ -183,7 +183,8 @@ class StandinRobot:
             self._process.send_signal(signal.SIGCONT)
 
     def recorded_torques(self) -> np.ndarray:
-        """The torque commands the server received (N, 7), once it has stopped."""
+        """The torque commands the server received, once it has stopped: (N, 8), each row the receipt
+        time (s, monotonic) and the 7 torques (Nm)."""
         if self.running:
             raise StandinError("the stand-in robot writes its record when it stops: call stop() first")
         if self.record_torques is None or not self.record_torques.exists():

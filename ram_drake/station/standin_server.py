@@ -11,7 +11,7 @@ prints one line "READY" on stdout once a client can connect. Every socket it ope
 (127.0.0.1 by default), never to all interfaces. Communication-constraint and motion-limit
 enforcement stay off (violations are only logged), so a loaded shared machine does not abort motions.
 With --record-torques FILE, the torque field of every command datagram that arrives is kept and written to
-FILE (.npy, shape (N, 7), Nm) when the server stops, for tests that check what reached the robot.
+FILE (.npy, shape (N, 8): receipt time in s, then 7 torques in Nm) when the server stops, for tests that check what reached the robot.
 With --gripper-object-width W a virtual object W metres wide sits between the fingers (franka-sim's
 scene holds nothing to grasp), so a grasp stops on it as on a real handle.
 SIGTERM or SIGINT stops it cleanly, and so does the end of --parent-pid's process.
@@ -50,7 +50,7 @@ def bind_datagram_sockets_to(host: str) -> None:
 
 
 def record_torques(server) -> list:
-    """Keep the torque field (tau_J_d, Nm) of every control command datagram the server receives.
+    """Keep the receipt time and torque field (tau_J_d, Nm) of every control command datagram.
 
     Hooked where franka-sim hands each parsed datagram to its motion-limit check, before anything
     acts on it: what is recorded is what arrived over the wire.
@@ -59,7 +59,7 @@ def record_torques(server) -> list:
     absorb = server._absorb_within_motion_limits
 
     def recording_absorb(command, *args, **kwargs):
-        received.append(list(map(float, command["tau_J_d"])))
+        received.append([time.monotonic(), *map(float, command["tau_J_d"])])
         return absorb(command, *args, **kwargs)
 
     server._absorb_within_motion_limits = recording_absorb
@@ -131,7 +131,7 @@ def main(argv: list[str] | None = None) -> int:
         if received is not None:
             import numpy as np
 
-            np.save(args.record_torques, np.asarray(received, dtype=float).reshape(-1, 7))
+            np.save(args.record_torques, np.asarray(received, dtype=float).reshape(-1, 8))
     return 0
 
 
