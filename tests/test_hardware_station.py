@@ -11,6 +11,7 @@ from pydrake.systems.analysis import Simulator
 
 from ram_drake.station.hand_lcm_driver import make_hand_lcm_driver
 from ram_drake.station.panda_lcm_driver import make_panda_lcm_driver
+from ram_drake.station.safety import InvalidCommandError, StaleStateError
 from ram_drake.station.scenario import HandLcmDriver, PandaLcmDriver, ScenarioError, load_scenario
 from ram_drake.station.station import MakeStation
 
@@ -105,7 +106,7 @@ def test_hand_driver_commands_and_grasp_state():
 
 
 def test_mixed_drivers_are_rejected():
-    with pytest.raises(ScenarioError, match="both be simulated or both be LCM"):
+    with pytest.raises(ScenarioError, match="both be simulated or both be real"):
         MakeStation(load_scenario(SCENARIOS, "Smoke", "{arm: !PandaLcmDriver {}}"))
 
 
@@ -116,3 +117,49 @@ def test_the_hardware_scenario_builds_with_the_same_ports():
     inputs, outputs = port_names(MakeStation(scenario))
     assert "panda.torque_commanded" in inputs and "camera0.depth_image" in outputs
     assert scenario.simulator_config.target_realtime_rate == 1.0
+
+
+def test_arm_driver_watchdog_stops_the_arm_when_the_status_goes_stale():
+    """Statuses every 2 ms, then none: within state_timeout the driver publishes a zero-torque command
+    (gravity compensation only) and ends the run with StaleStateError."""
+    lcm = DrakeLcm("memq://")
+    commands = []
+    lcm.Subscribe("PANDA_COMMAND", lambda data: commands.append(lcmt_panda_command.decode(data)))
+    limit = 0.05
+    driver = make_panda_lcm_driver(PandaLcmDriver(state_timeout=limit), lcm)
+    context = driver.CreateDefaultContext()
+    driver.GetInputPort("torque_commanded").FixValue(context, np.full(7, 3.0))
+    simulator = Simulator(driver, context)
+    simulator.set_target_realtime_rate(1.0)
+    simulator.Initialize()
+    q = np.array([0.1, -0.5, 0.2, -2.0, 0.3, 1.6, 0.7])
+    t = 0.0
+    for i in range(50):  # a live robot: a fresh status every step (its sensors never repeat)
+        lcm.Publish("PANDA_STATUS", panda_status(q + 1e-5 * i).encode())
+        lcm.HandleSubscriptions(0)
+        t += 0.002
+        simulator.AdvanceTo(t)
+    assert commands[-1].joint_torque == pytest.approx([3.0] * 7)
+    stale_since = time.time()
+    with pytest.raises(StaleStateError) as raised:
+        while t < 2.0:  # the robot went silent
+            lcm.HandleSubscriptions(0)
+            t += 0.002
+            simulator.AdvanceTo(t)
+    lcm.HandleSubscriptions(0)
+    assert raised.value.age < limit + 0.02 and time.time() - stale_since < limit + 0.05
+    assert list(commands[-1].joint_torque) == [0.0] * 7  # the stop command went out last
+
+
+def test_arm_driver_never_publishes_a_nan_command():
+    lcm = DrakeLcm("memq://")
+    commands = []
+    lcm.Subscribe("PANDA_COMMAND", lambda data: commands.append(lcmt_panda_command.decode(data)))
+    driver = make_panda_lcm_driver(PandaLcmDriver(), lcm)
+    lcm.Publish("PANDA_STATUS", panda_status(np.array([0.1, -0.5, 0.2, -2.0, 0.3, 1.6, 0.7])).encode())
+    torque = np.ones(7)
+    torque[3] = np.nan
+    with pytest.raises(InvalidCommandError):
+        run_with_bus(driver, lcm, {"torque_commanded": torque}, duration=0.01)
+    lcm.HandleSubscriptions(0)
+    assert all(np.all(np.isfinite(c.joint_torque)) for c in commands)

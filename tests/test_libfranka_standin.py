@@ -20,14 +20,13 @@ from pydrake.systems.primitives import Adder, ConstantValueSource, ConstantVecto
 
 from ram_drake import panda
 from ram_drake.control.trajectory import JointLimits, JointState, plan_joint_motion
-from ram_drake.control.grasp_planner import GraspPlan, WorldAffordance, empty_grasp_plan
 from ram_drake.station.hardware import close_hardware_drivers
 from ram_drake.station.safety import InvalidCommandError, RobotFault, StaleStateError
 from ram_drake.station.scenario import load_scenario
 from ram_drake.station.standin import StandinRobot
 from ram_drake.station.station import MakeArmControllerPlant, MakeStation
 from ram_drake.systems.controller import ImpedanceController, ImpedanceSetpoint
-from ram_drake.systems.sequencer import Phase, Sequencer, SequencerConfig, Shared
+from ram_drake.systems.sequencer import Shared
 
 SCENARIOS = Path(__file__).resolve().parents[1] / "diagrams" / "hardware_libfranka.yaml"
 # This machine's cores are shared: allow the diagram pauses of a loaded machine (the defaults, 0.1 s,
