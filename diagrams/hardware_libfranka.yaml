@@ -55,5 +55,7 @@ Rehearsal:
                                    # wrist modes oscillating when the loop runs below 1 kHz
   arm: !PandaLibfrankaDriver
     robot_ip: 127.0.0.1
+    state_timeout: 0.5             # s: the stand-in shares the computer with the diagram (and more):
+    command_timeout: 0.5           # s  allow its pauses; a robot's own computer keeps 0.1 s
   hand: !FrankaHandLibfrankaDriver
     robot_ip: 127.0.0.1

@@ -15,6 +15,7 @@ from ram_drake import __version__
 
 COMMAND_MODULES = (
     "ram_drake.station.commands",
+    "ram_drake.station.hardware_commands",
     "ram_drake.evaluation.commands",
     "ram_drake.memory.commands",
     "ram_drake.perception.commands",

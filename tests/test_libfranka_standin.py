@@ -26,12 +26,12 @@ from ram_drake.station.scenario import load_scenario
 from ram_drake.station.standin import StandinRobot
 from ram_drake.station.station import MakeArmControllerPlant, MakeStation
 from ram_drake.systems.controller import ImpedanceController, ImpedanceSetpoint
-from ram_drake.systems.sequencer import Shared
+from ram_drake.systems.rehearsal import DWELL, JointMotionSetpoints
 
 SCENARIOS = Path(__file__).resolve().parents[1] / "diagrams" / "hardware_libfranka.yaml"
-# This machine's cores are shared: allow the diagram pauses of a loaded machine (the defaults, 0.1 s,
-# are for a dedicated robot computer). The watchdog tests set their own limits.
-TOLERANT = "{arm: !PandaLibfrankaDriver {robot_ip: 127.0.0.1, state_timeout: 0.5, command_timeout: 0.5}}"
+# The Rehearsal scenario allows a shared machine's pauses (0.5 s timeouts; a robot computer keeps the
+# 0.1 s defaults). The watchdog test sets its own limit.
+TOLERANT = "{}"
 TEST_TIMEOUT = 150.0  # s: a hung test ends the run with tracebacks instead of hanging CI
 
 
@@ -43,49 +43,6 @@ def standin(tmp_path):
     yield robot
     robot.stop()
     faulthandler.cancel_dump_traceback_later()
-
-
-DWELL = 1.0  # s at each goal before the next motion
-
-
-class JointMotionSetpoints(LeafSystem):
-    """Setpoints for ruckig joint motions through `goals` (DWELL at each), planned from the measured
-    state on the first update (commands seeded from the measured state, never from a guess)."""
-
-    def __init__(self, goals: list[np.ndarray]):
-        super().__init__()
-        self._goals = goals
-        self._state_port = self.DeclareVectorInputPort("panda.state_estimated", 2 * panda.NUM_JOINTS)
-        self._plan = self.DeclareAbstractState(AbstractValue.Make(Shared([])))
-        self.DeclarePeriodicUnrestrictedUpdateEvent(0.01, 0.0, self._Update)
-        self.DeclareAbstractOutputPort(
-            "setpoint",
-            lambda: AbstractValue.Make(ImpedanceSetpoint.damp()),
-            self._Calc,
-            {self.all_state_ticket()},
-        )
-
-    def _Update(self, context, state) -> None:
-        if context.get_abstract_state(self._plan).get_value().value:
-            return
-        q = self._state_port.Eval(context)[: panda.NUM_JOINTS]
-        limits = JointLimits.panda(velocity_scale=0.5, acceleration_scale=0.3, jerk_scale=0.3)
-        plan, t, start = [], context.get_time(), q
-        for goal in self._goals:
-            motion = plan_joint_motion(JointState.at_rest(start), goal, limits)
-            plan.append((t, motion))
-            t, start = t + motion.duration + DWELL, goal
-        state.get_mutable_abstract_state(self._plan).set_value(Shared(plan))
-
-    def _Calc(self, context, value) -> None:
-        plan = context.get_abstract_state(self._plan).get_value().value
-        if not plan:
-            value.set_value(ImpedanceSetpoint.damp())
-            return
-        t = context.get_time()
-        start, motion = next(((s, m) for s, m in reversed(plan) if t >= s), plan[0])
-        q, dq, _ = motion.sample(min(max(t - start, 0.0), motion.duration))
-        value.set_value(ImpedanceSetpoint("joint", q, dq))
 
 
 def build(scenario_text: str, setpoints, torque_offset=None, hand_width=panda.HAND_OPENING_MAX):
@@ -209,7 +166,8 @@ def test_server_killed_mid_motion_is_a_typed_error_within_2_s(standin):
 
 def test_stale_state_stops_the_arm_within_the_watchdog_limit(standin):
     limit = 0.2
-    scenario = f"{{arm: !PandaLibfrankaDriver {{robot_ip: 127.0.0.1, state_timeout: {limit}, command_timeout: 1.0}}}}"
+    arm = f"robot_ip: 127.0.0.1, state_timeout: {limit}, command_timeout: 1.0"
+    scenario = f"{{arm: !PandaLibfrankaDriver {{{arm}}}}}"
     simulator, station = build(scenario, hold())
     try:
         initialize(simulator)
@@ -281,6 +239,9 @@ def test_limit_violating_and_nan_commands_never_reach_the_wire(standin):
     assert len(tau) > 100 and np.all(np.isfinite(tau))  # the NaN never left
     assert np.all(np.abs(tau) <= panda.TAU_MAX + 1e-9)  # joint 7 held at 12 Nm, not 30
     assert np.abs(tau[:, 6]).max() == pytest.approx(panda.TAU_MAX[6], abs=0.5)
-    # The 40 Nm step arrives as a ramp of at most dtau_max (1000 Nm/s): >= 35 ms from 2 to 37 Nm.
-    rising = times[np.argmax(tau[:, 0] > 37.0)] - times[np.argmax(tau[:, 0] > 2.0)]
-    assert rising > 0.035 - 0.01
+    # The 40 Nm step arrives as a ramp of at most dtau_max (1000 Nm/s), measured over >= 20 ms windows
+    # (1 Nm of slack for the receipt times' jitter).
+    later = np.searchsorted(times, times + 0.02)
+    valid = later < len(times)
+    rates = np.abs(tau[later[valid]] - tau[valid]) / (times[later[valid]] - times[valid])[:, None]
+    assert rates.max() <= panda.DTAU_MAX + 1.0 / 0.02

@@ -10,8 +10,9 @@ It simulates the given MJCF (the project's Panda, mesh-free, so nothing is downl
 prints one line "READY" on stdout once a client can connect. Every socket it opens is bound to HOST
 (127.0.0.1 by default), never to all interfaces. Communication-constraint and motion-limit
 enforcement stay off (violations are only logged), so a loaded shared machine does not abort motions.
-With --record-torques FILE, the torque field of every command datagram that arrives is kept and written to
-FILE (.npy, shape (N, 8): receipt time in s, then 7 torques in Nm) when the server stops, for tests that check what reached the robot.
+With --record-torques FILE, the torque field of every command datagram that arrives is kept and
+written to FILE (.npy, shape (N, 8): receipt time in s, then 7 torques in Nm) when the server stops,
+for tests that check what reached the robot.
 With --gripper-object-width W a virtual object W metres wide sits between the fingers (franka-sim's
 scene holds nothing to grasp), so a grasp stops on it as on a real handle.
 SIGTERM or SIGINT stops it cleanly, and so does the end of --parent-pid's process.
