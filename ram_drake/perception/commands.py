@@ -24,7 +24,27 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     transfer.add_argument("--intrinsics", help="fx,fy,cx,cy in pixels (needed with --depth)")
     transfer.add_argument("--instruction", required=True, help='e.g. "open the drawer"')
     transfer.add_argument("--memory", required=True, help="memory store directory")
-    transfer.add_argument("--mask", help="object mask PNG (nonzero = object); default: the whole image")
+    transfer.add_argument(
+        "--mask",
+        help="object mask PNG (nonzero = object); default: cut out of --depth by --segmenter (without "
+        "--depth: the whole image)",
+    )
+    segmentation = transfer.add_argument_group(
+        "segmentation without --mask (the object is named by one of these)"
+    )
+    segmentation.add_argument("--click", metavar="U,V", help="a pixel on the object (u right, v down)")
+    segmentation.add_argument(
+        "--box", metavar="U0,V0,U1,V1", help="a pixel box around the object (inclusive)"
+    )
+    segmentation.add_argument(
+        "--segmenter",
+        default="depth",
+        help="depth (default: support plane and clusters, no weights) or open_vocabulary (a zero-shot "
+        "detector finds the instruction's object; needs --segmenter-option model_dir=DIR)",
+    )
+    segmentation.add_argument(
+        "--segmenter-option", action="append", default=[], metavar="KEY=VALUE", help="e.g. min_height_m=0.01"
+    )
     transfer.add_argument("--backend", default="default", choices=BACKEND_NAMES)
     transfer.add_argument(
         "--backend-option", action="append", default=[], metavar="KEY=VALUE", help=BACKEND_OPTION_HELP
@@ -122,6 +142,42 @@ def read_mask(path: str, shape: tuple[int, int]):
     return mask
 
 
+def parse_numbers(text: str | None, count: int, flag: str, form: str) -> tuple[float, ...] | None:
+    if text is None:
+        return None
+    try:
+        values = tuple(float(part) for part in text.split(","))
+    except ValueError:
+        values = ()
+    if len(values) != count:
+        raise TransferArgumentError(
+            f"{flag} must be {count} comma-separated pixel coordinates {form}, got {text!r}"
+        )
+    return values
+
+
+def segment_for_transfer(args: argparse.Namespace, rgb, depth, intrinsics):
+    """The object's Segmentation by --segmenter, named by --click, --box or the instruction's object."""
+    from ram_drake.perception.features import parse_backend_options
+    from ram_drake.perception.retrieval import parse_instruction
+    from ram_drake.perception.segmentation import RgbdFrame, SegmentationPrompt, make_segmenter
+
+    segmenter = make_segmenter(args.segmenter, **parse_backend_options(args.segmenter_option))
+    prompt = SegmentationPrompt(
+        point_uv=parse_numbers(args.click, 2, "--click", "u,v"),
+        box_uv=parse_numbers(args.box, 4, "--box", "u0,v0,u1,v1"),
+        object_name=parse_instruction(args.instruction).object_name,
+    )
+    return segmenter.segment(RgbdFrame(rgb, depth, intrinsics), prompt)
+
+
+def save_mask(mask, path) -> None:
+    import numpy as np
+    from PIL import Image
+
+    Image.fromarray(mask.astype(np.uint8) * 255).save(path)
+
+
 def run_transfer(args: argparse.Namespace) -> None:
     import json
     import sys
@@ -148,10 +204,16 @@ def run_transfer(args: argparse.Namespace) -> None:
             )
     if args.intrinsics:
         intrinsics = parse_intrinsics(args.intrinsics, width, height)
+    if (args.click or args.box) and (args.mask or depth is None):
+        raise TransferArgumentError("--click and --box name the object to segment: give --depth, not --mask")
+    segmentation = None
     if args.mask:
-        mask = read_mask(args.mask, (height, width))
+        mask, segmenter = read_mask(args.mask, (height, width)), "mask_file"
+    elif depth is not None:
+        segmentation = segment_for_transfer(args, rgb, depth, intrinsics)
+        mask, segmenter = segmentation.mask, segmentation.segmenter
     else:
-        mask = None
+        mask, segmenter = None, "whole_image"
         print(
             "ram-drake transfer: no --mask given: the whole image is treated as the object", file=sys.stderr
         )
@@ -177,6 +239,7 @@ def run_transfer(args: argparse.Namespace) -> None:
     retrieval, a2, a3 = result.retrieval, result.affordance_2d, result.affordance_3d
     summary = {
         "instruction": args.instruction,
+        "segmenter": segmenter,  # what made the object mask: mask_file, whole_image or a segmenter's name
         "task": retrieval.instruction.task,
         "object_name": retrieval.instruction.object_name,
         "retrieved_record": retrieval.best.record_id,
@@ -202,6 +265,9 @@ def run_transfer(args: argparse.Namespace) -> None:
         "stage_ms": {**result.stage_ms, **retrieval.stage_ms},
         "backend": perception.backend.settings_key,
     }
+    if segmentation is not None:
+        summary["segmentation"] = segmentation.details
+        save_mask(segmentation.mask, out / "mask.png")
     (out / "result.json").write_text(json.dumps(summary, indent=2) + "\n")
     figure = transfer_figure(retrieval.best, store.load_image(retrieval.best), rgb, a2)
     figure.save(out / "transfer.png")

@@ -7,8 +7,6 @@ something evaluates the output (the sequencer, once per episode), so the camera 
 
 from __future__ import annotations
 
-from collections.abc import Callable
-
 import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import Context, LeafSystem, ValueProducer
@@ -17,30 +15,14 @@ from pydrake.systems.sensors import ImageDepth32F, ImageLabel16I, ImageRgba8U
 from ram_drake.control.grasp_planner import WorldAffordance
 from ram_drake.geometry import CameraIntrinsics, object_crop, transform_points
 from ram_drake.perception.pipeline import RamPerception
+from ram_drake.perception.segmentation import LabelSegmenter, ObjectSegmenter, RgbdFrame, SegmentationPrompt
 
-# image (H, W, 3) uint8 and label image (H, W) int -> object mask (H, W) bool
-Segmenter = Callable[[np.ndarray, np.ndarray], np.ndarray]
+__all__ = ["LabelSegmenter", "RamPerceptionSystem"]
 
 # The object-centric view: the mask's box grown by half its size on every side (room for the hand's
 # path), resized to 384 pixels on its longer side. ram-drake collect crops its records the same way.
 OBJECT_CROP_MARGIN = 0.5
 OBJECT_CROP_SIZE = 384
-
-
-class LabelSegmenter:
-    """Simulation's stand-in for an open-vocabulary segmenter: the pixels of the given render labels.
-
-    In simulation the label image names each pixel's body, so the target object's mask is exact; on
-    real images a segmenter (e.g. Grounded-SAM prompted with the object name) takes its place.
-    """
-
-    def __init__(self, labels: list[int]):
-        if not labels:
-            raise ValueError("LabelSegmenter needs at least one render label")
-        self.labels = np.asarray(sorted(labels))
-
-    def __call__(self, rgb: np.ndarray, label: np.ndarray) -> np.ndarray:
-        return np.isin(label, self.labels)
 
 
 class RamPerceptionSystem(LeafSystem):
@@ -57,9 +39,11 @@ class RamPerceptionSystem(LeafSystem):
         - affordance
         - perception_result
 
-    intrinsics and X_WC come from the scenario. perception_result carries the retrieval ranking,
-    the 2D affordance (in the object-centric crop's pixels), the 3D affordance (camera frame) and
-    per-stage timings for inspection.
+    segmenter makes the object mask (ram_drake.perception.segmentation): LabelSegmenter in simulation,
+    DepthSegmenter or OpenVocabularySegmenter on a real camera, where prompt names the object (default:
+    the one nearest the image centre). intrinsics and X_WC come from the scenario. perception_result
+    carries the retrieval ranking, the 2D affordance (in the object-centric crop's pixels), the 3D
+    affordance (camera frame) and per-stage timings for inspection.
     """
 
     def __init__(
@@ -68,7 +52,8 @@ class RamPerceptionSystem(LeafSystem):
         instruction: str,
         intrinsics: CameraIntrinsics,
         X_WC: np.ndarray,
-        segmenter: Segmenter,
+        segmenter: ObjectSegmenter,
+        prompt: SegmentationPrompt | None = None,
     ):
         super().__init__()
         self._perception = perception
@@ -76,6 +61,7 @@ class RamPerceptionSystem(LeafSystem):
         self._intrinsics = intrinsics
         self._X_WC = np.asarray(X_WC, dtype=float)
         self._segmenter = segmenter
+        self._prompt = prompt or SegmentationPrompt()
         width, height = intrinsics.width, intrinsics.height
         self._rgb = self.DeclareAbstractInputPort("rgb_image", AbstractValue.Make(ImageRgba8U(width, height)))
         self._depth = self.DeclareAbstractInputPort(
@@ -106,7 +92,8 @@ class RamPerceptionSystem(LeafSystem):
         rgb = np.asarray(self._rgb.Eval(context).data)[:, :, :3].copy()
         depth = np.asarray(self._depth.Eval(context).data, dtype=np.float32)[:, :, 0].copy()
         label = np.asarray(self._label.Eval(context).data)[:, :, 0]
-        mask = self._segmenter(rgb, label)
+        frame = RgbdFrame(rgb, depth, self._intrinsics, label)
+        mask = self._segmenter.segment(frame, self._prompt).mask
         # RAM compares object-centric images: perceive in a crop around the object, scaled to a
         # fixed size (the crop's camera keeps the frame C, so 3D results need no conversion).
         crop = object_crop(mask, OBJECT_CROP_MARGIN, OBJECT_CROP_SIZE)
