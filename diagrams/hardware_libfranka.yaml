@@ -12,15 +12,21 @@ Hardware:
   directives:                      # the robot's model, for controllers and planners (not simulated)
   - add_directives:
       file: package://ram_drake_models/panda_on_table.dmd.yaml
-  controller:                      # half the simulation's joint stiffness: at 600 Nm/rad the dtau_max
-    joint_stiffness: [300.0, 300.0, 300.0, 300.0, 125.0, 75.0, 25.0]  # limit (1 Nm/ms) sets the light
-                                   # wrist modes oscillating when the loop runs below 1 kHz
+  controller:                      # the 1 kHz loop renders this joint impedance (see the arm's loop
+    joint_stiffness: [150.0, 150.0, 150.0, 150.0, 60.0, 40.0, 12.0]  # gains): a quarter of the
+    joint_damping_ratio: 0.7       # simulation's stiffness, 0.7 of its damping ratio
   arm: !PandaLibfrankaDriver
     robot_ip: 172.16.0.2           # the robot's FCI address (Desk: Settings > Network)
     exchange_period: 0.002         # s between state/command exchanges with the diagram
     first_state_timeout: 5.0       # s
     state_timeout: 0.1             # s: watchdog on the newest measured state's age
     command_timeout: 0.1           # s: the 1 kHz loop brakes when the newest command is older
+    # The controller's joint impedance (its defaults): stiffness K and damping 2 zeta sqrt(K). Where
+    # joints 1 and 3 line up (joint 2 near 0, as in the stand-in's start) their counter-rotation is a
+    # light mode that damping sized for unit inertia overdamps 3x (zeta 2.9): at 300 Nm/rad its delay
+    # margin was 5 ms, and the stand-in on a loaded computer set it oscillating; at these gains 10 ms.
+    loop_stiffness: [150.0, 150.0, 150.0, 150.0, 60.0, 40.0, 12.0]  # Nm/rad
+    loop_damping: [17.15, 17.15, 17.15, 17.15, 10.84, 8.85, 4.85]  # Nm s/rad
   hand: !FrankaHandLibfrankaDriver
     robot_ip: 172.16.0.2
     speed: 0.1                     # m/s
@@ -50,12 +56,13 @@ Rehearsal:
   directives:
   - add_directives:
       file: package://ram_drake_models/panda_on_table.dmd.yaml
-  controller:                      # half the simulation's joint stiffness: at 600 Nm/rad the dtau_max
-    joint_stiffness: [300.0, 300.0, 300.0, 300.0, 125.0, 75.0, 25.0]  # limit (1 Nm/ms) sets the light
-                                   # wrist modes oscillating when the loop runs below 1 kHz
+  controller:                      # the 1 kHz loop renders this joint impedance (see the arm's loop
+    joint_stiffness: [150.0, 150.0, 150.0, 150.0, 60.0, 40.0, 12.0]  # gains): a quarter of the
+    joint_damping_ratio: 0.7       # simulation's stiffness, 0.7 of its damping ratio
   arm: !PandaLibfrankaDriver
     robot_ip: 127.0.0.1
     state_timeout: 0.5             # s: the stand-in shares the computer with the diagram (and more):
     command_timeout: 0.5           # s  allow its pauses; a robot's own computer keeps 0.1 s
+                                   # (loop gains: the defaults, the Hardware scenario's)
   hand: !FrankaHandLibfrankaDriver
     robot_ip: 127.0.0.1

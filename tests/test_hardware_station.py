@@ -8,8 +8,10 @@ import pytest
 from drake import lcmt_panda_command, lcmt_panda_status, lcmt_schunk_wsg_command, lcmt_schunk_wsg_status
 from pydrake.lcm import DrakeLcm
 from pydrake.systems.analysis import Simulator
+from pydrake.systems.framework import DiagramBuilder, EventStatus, LeafSystem
 
 from ram_drake.station.hand_lcm_driver import make_hand_lcm_driver
+from ram_drake.station.hardware import pace_in_real_time
 from ram_drake.station.panda_lcm_driver import make_panda_lcm_driver
 from ram_drake.station.safety import InvalidCommandError, StaleStateError
 from ram_drake.station.scenario import HandLcmDriver, PandaLcmDriver, ScenarioError, load_scenario
@@ -163,3 +165,47 @@ def test_arm_driver_never_publishes_a_nan_command():
         run_with_bus(driver, lcm, {"torque_commanded": torque}, duration=0.01)
     lcm.HandleSubscriptions(0)
     assert all(np.all(np.isfinite(c.joint_torque)) for c in commands)
+
+
+class Stall(LeafSystem):
+    """Blocks the diagram once, at t = `at`, for `seconds` of wall time (a planner, a busy computer)."""
+
+    def __init__(self, at: float, seconds: float):
+        super().__init__()
+        self.DeclarePeriodicPublishEvent(0.01, 0.0, self._Publish)
+        self._at, self._seconds, self._stalled = at, seconds, False
+
+    def _Publish(self, context) -> None:
+        if context.get_time() >= self._at and not self._stalled:
+            self._stalled = True
+            time.sleep(self._seconds)
+
+
+def wall_time_after_a_stall(paced: bool) -> tuple[float, list[float]]:
+    """Wall time (s) the 0.4 s of simulated time after a 0.3 s stall took, and the prior monitor's calls."""
+    builder = DiagramBuilder()
+    builder.AddSystem(Stall(at=0.1, seconds=0.3))
+    simulator = Simulator(builder.Build())
+    simulator.set_target_realtime_rate(1.0)
+    calls = []
+
+    def monitor(context):
+        calls.append(context.get_time())
+        return EventStatus.DidNothing()
+
+    simulator.set_monitor(monitor)
+    if paced:
+        pace_in_real_time(simulator)
+    simulator.Initialize()
+    simulator.AdvanceTo(0.2)  # through the stall
+    start = time.monotonic()
+    simulator.AdvanceTo(0.6)
+    return time.monotonic() - start, calls
+
+
+def test_real_time_pacing_delays_what_follows_a_stall_instead_of_bursting():
+    wall, calls = wall_time_after_a_stall(paced=True)
+    assert 0.37 < wall < 1.5  # 0.4 s of simulated time take 0.4 s (more on a busy machine)
+    assert calls and calls[-1] == pytest.approx(0.6)  # the monitor set before still runs
+    bursting, _ = wall_time_after_a_stall(paced=False)
+    assert bursting < 0.25  # Drake's own pacing makes the stall up in a burst (measured 0.1 s)

@@ -20,7 +20,7 @@ from pydrake.systems.primitives import Adder, ConstantValueSource, ConstantVecto
 
 from ram_drake import panda
 from ram_drake.control.trajectory import JointLimits, JointState, plan_joint_motion
-from ram_drake.station.hardware import close_hardware_drivers
+from ram_drake.station.hardware import close_hardware_drivers, pace_in_real_time
 from ram_drake.station.safety import InvalidCommandError, RobotFault, StaleStateError
 from ram_drake.station.scenario import load_scenario
 from ram_drake.station.standin import StandinRobot
@@ -77,6 +77,7 @@ def build(scenario_text: str, setpoints, torque_offset=None, hand_width=panda.HA
     diagram = builder.Build()
     simulator = Simulator(diagram)
     simulator.set_target_realtime_rate(1.0)
+    pace_in_real_time(simulator)
     return simulator, station
 
 

@@ -14,14 +14,19 @@ over LCM (!PandaLcmDriver, !HandLcmDriver) or libfranka (!PandaLibfrankaDriver,
 !FrankaHandLibfrankaDriver). libfranka drivers connect when the simulator initialises; call
 close_hardware_drivers(station) when done (a Robot left open blocks the robot's next client).
 
-Run it in real time: set simulator_config.target_realtime_rate: 1.0 in the hardware scenario.
+Run it in real time: set simulator_config.target_realtime_rate: 1.0 in the hardware scenario, and
+call pace_in_real_time(simulator) so that a diagram that fell behind the wall clock (it planned, or
+the computer was busy) does not race to catch up.
 """
 
+import time
+import weakref
 from collections.abc import Callable
 
 from drake import lcmt_image_array
 from pydrake.lcm import DrakeLcmInterface
-from pydrake.systems.framework import Diagram, DiagramBuilder, System
+from pydrake.systems.analysis import Simulator
+from pydrake.systems.framework import Context, Diagram, DiagramBuilder, EventStatus, System
 from pydrake.systems.lcm import ApplyLcmBusConfig, LcmBuses, LcmSubscriberSystem
 from pydrake.systems.sensors import LcmImageArrayToImages
 
@@ -124,6 +129,33 @@ def close_hardware_drivers(station: Diagram) -> None:
             close = getattr(station.GetSubsystemByName(name), "close", None)
             if close is not None:
                 close()
+
+
+def pace_in_real_time(simulator: Simulator, max_lag: float = 0.05) -> None:
+    """Keep `simulator` at its target real-time rate without catch-up bursts.
+
+    Drake's Simulator paces against the wall clock from its start: once the diagram has fallen behind
+    (a stall while it planned, a busy computer), it runs flat out until it has caught up. On a robot
+    that replays the stall's worth of setpoints in a burst, faster than the motions were planned.
+    Here, whenever the diagram is more than max_lag (s) behind, its pacing restarts from now: a stall
+    delays what follows instead of compressing it. Installed as the simulator's monitor, after any
+    monitor already set (set others first). Call it before Initialize().
+    """
+    previous = simulator.get_monitor()
+    rate = simulator.get_target_realtime_rate()
+    if rate <= 0:
+        raise ScenarioError("pace_in_real_time needs a target real-time rate (simulator_config)")
+    start: list[float] = []  # (wall s, sim s) the pacing counts from
+    paced = weakref.ref(simulator)  # the monitor must not keep its simulator alive (a cycle)
+
+    def monitor(context: Context) -> EventStatus:
+        now, t = time.monotonic(), context.get_time()
+        if not start or (now - start[0]) - (t - start[1]) / rate > max_lag:
+            paced().ResetStatistics()
+            start[:] = [now, t]
+        return previous(context) if previous is not None else EventStatus.DidNothing()
+
+    simulator.set_monitor(monitor)
 
 
 def _bus(buses: LcmBuses, what: str, name: str) -> DrakeLcmInterface:

@@ -85,13 +85,13 @@ class PandaLibfrankaDriver:
         default_factory=lambda: [40.0, 40.0, 40.0, 40.0, 10.0, 10.0, 5.0]
     )  # Nm s/rad per joint, the stop command's joint damping
     loop_stiffness: list[float] = dc.field(
-        default_factory=lambda: [300.0, 300.0, 300.0, 300.0, 125.0, 75.0, 25.0]
+        default_factory=lambda: [150.0, 150.0, 150.0, 150.0, 60.0, 40.0, 12.0]
     )  # Nm/rad per joint: the 1 kHz loop re-linearises each command about the freshest state with
     # this joint impedance (commands answer a state milliseconds old); set controller.joint_stiffness
     # to the same (diagrams/hardware_libfranka.yaml does)
     loop_damping: list[float] = dc.field(
-        default_factory=lambda: [34.6, 34.6, 34.6, 34.6, 22.4, 17.3, 10.0]
-    )  # Nm s/rad per joint, likewise (2 sqrt(loop_stiffness))
+        default_factory=lambda: [17.15, 17.15, 17.15, 17.15, 10.84, 8.85, 4.85]
+    )  # Nm s/rad per joint, likewise (2 zeta sqrt(loop_stiffness), controller.joint_damping_ratio 0.7)
     collision_torque: list[float] = dc.field(
         default_factory=lambda: [40.0, 40.0, 36.0, 36.0, 32.0, 28.0, 24.0]
     )  # Nm per joint: the robot's collision reflex thresholds (franka_ros's defaults, upper)

@@ -3,6 +3,8 @@ and the impedance controller, in real time (`ram-drake hardware rehearse` runs i
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.systems.analysis import Simulator
@@ -11,7 +13,7 @@ from pydrake.systems.primitives import ConstantVectorSource
 
 from ram_drake import panda
 from ram_drake.control.trajectory import JointLimits, JointState, plan_joint_motion
-from ram_drake.station.hardware import close_hardware_drivers
+from ram_drake.station.hardware import close_hardware_drivers, pace_in_real_time
 from ram_drake.station.scenario import Scenario
 from ram_drake.station.station import MakeArmControllerPlant, MakeStation
 from ram_drake.systems.controller import ImpedanceController, ImpedanceSetpoint
@@ -95,11 +97,13 @@ def rehearse(scenario: Scenario, goal: list[float], tolerance: float = 0.02) -> 
         )
     simulator = Simulator(builder.Build())
     simulator.set_target_realtime_rate(1.0)
+    pace_in_real_time(simulator)
     context = station.GetMyContextFromRoot(simulator.get_mutable_context())
     measured = station.GetOutputPort("panda.position_measured")
     try:
         simulator.Initialize()  # connects
         simulator.ResetStatistics()  # real time starts now, not before the connection
+        started = time.monotonic()
         home = measured.Eval(context).copy()
         limits = JointLimits.panda(**LIMITS)
         out = plan_joint_motion(JointState.at_rest(home), np.asarray(goal), limits).duration
@@ -108,6 +112,7 @@ def rehearse(scenario: Scenario, goal: list[float], tolerance: float = 0.02) -> 
         at_goal = measured.Eval(context).copy()
         simulator.AdvanceTo(out + DWELL + back + 0.8 * DWELL)
         at_home = measured.Eval(context).copy()
+        realtime_factor = simulator.get_context().get_time() / (time.monotonic() - started)
     finally:
         close_hardware_drivers(station)
     error_goal = float(np.abs(at_goal - goal).max())
@@ -116,5 +121,5 @@ def rehearse(scenario: Scenario, goal: list[float], tolerance: float = 0.02) -> 
         "ok": error_goal < tolerance and error_home < tolerance,
         "error_at_goal_rad": error_goal,
         "error_at_home_rad": error_home,
-        "realtime_factor": simulator.get_actual_realtime_rate(),
+        "realtime_factor": realtime_factor,
     }
