@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import faulthandler
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -19,6 +20,8 @@ from pydrake.systems.framework import BasicVector, DiagramBuilder, LeafSystem
 from pydrake.systems.primitives import Adder, ConstantValueSource, ConstantVectorSource
 
 from ram_drake import panda
+from ram_drake.control.grasp_planner import WorldAffordance, empty_grasp_plan
+from ram_drake.control.ik import solve_tcp_ik, tcp_pose
 from ram_drake.control.trajectory import JointLimits, JointState, plan_joint_motion
 from ram_drake.station.hardware import close_hardware_drivers, pace_in_real_time
 from ram_drake.station.safety import InvalidCommandError, RobotFault, StaleStateError
@@ -27,6 +30,7 @@ from ram_drake.station.standin import StandinRobot
 from ram_drake.station.station import MakeArmControllerPlant, MakeStation
 from ram_drake.systems.controller import ImpedanceController, ImpedanceSetpoint
 from ram_drake.systems.rehearsal import DWELL, JointMotionSetpoints
+from ram_drake.systems.sequencer import Phase, Sequencer, SequencerConfig
 
 SCENARIOS = Path(__file__).resolve().parents[1] / "diagrams" / "hardware_libfranka.yaml"
 # The Rehearsal scenario allows a shared machine's pauses (0.5 s timeouts; a robot computer keeps the
@@ -246,3 +250,94 @@ def test_limit_violating_and_nan_commands_never_reach_the_wire(standin):
     valid = later < len(times)
     rates = np.abs(tau[later[valid]] - tau[valid]) / (times[later[valid]] - times[valid])[:, None]
     assert rates.max() <= panda.DTAU_MAX + 1.0 / 0.02
+
+
+OBJECT_WIDTH = 0.03  # m: the stand-in's virtual object between the fingers (it has nothing to grasp)
+
+
+@pytest.fixture
+def standin_with_object(tmp_path):
+    faulthandler.dump_traceback_later(TEST_TIMEOUT, exit=True)
+    robot = StandinRobot(log_path=tmp_path / "franka-sim.log", gripper_object_width=OBJECT_WIDTH)
+    robot.start()
+    yield robot
+    robot.stop()
+    faulthandler.cancel_dump_traceback_later()
+
+
+def test_a_grasp_less_post_contact_motion_through_the_episode_sequencer(standin_with_object):
+    """The episode's Sequencer drives the stand-in through the station's ports and the project's
+    controller: pre-grasp (joint motion), approach (Cartesian line), close (on the virtual object),
+    the post-contact motion along the affordance (Cartesian impedance, soft across the pull), release
+    and retreat. Nothing resists the pull: the hand moves in free space."""
+    scenario = load_scenario(SCENARIOS, "Rehearsal", TOLERANT)
+    plant = MakeArmControllerPlant(scenario)
+    q_grasp = np.array([0.0, -0.3, 0.0, -2.2, 0.0, 1.9, 0.785])
+    X_WG_grasp = tcp_pose(plant, q_grasp)
+    X_WG_pregrasp = X_WG_grasp.copy()
+    X_WG_pregrasp[:3, 3] -= 0.08 * X_WG_grasp[:3, 2]  # back along the approach axis
+    plan = replace(
+        empty_grasp_plan(),
+        X_WG_pregrasp=X_WG_pregrasp,
+        X_WG_grasp=X_WG_grasp,
+        q_pregrasp=solve_tcp_ik(plant, X_WG_pregrasp, q_grasp),
+        q_grasp=q_grasp,
+        width=OBJECT_WIDTH,
+    )
+    up = np.array([0.0, 0.0, 1.0])  # the affordance: lift, like a lid
+    affordance = WorldAffordance(X_WG_grasp[:3, 3], up)
+    config = SequencerConfig(post_contact_distance=0.08)
+
+    builder = DiagramBuilder()
+    station = builder.AddNamedSystem("station", MakeStation(scenario))
+    controller = builder.AddNamedSystem("controller", ImpedanceController(plant, scenario.controller))
+    sequencer = builder.AddNamedSystem("sequencer", Sequencer(plant, config))
+    for port, value in (("affordance", affordance), ("grasp_plan", plan)):
+        source = builder.AddSystem(ConstantValueSource(AbstractValue.Make(value)))
+        builder.Connect(source.get_output_port(), sequencer.GetInputPort(port))
+    state = station.GetOutputPort("panda.state_estimated")
+    builder.Connect(state, sequencer.GetInputPort("panda.state_estimated"))
+    builder.Connect(state, controller.GetInputPort("panda.state_estimated"))
+    for port in ("hand.state_measured", "hand.grasp_state"):
+        builder.Connect(station.GetOutputPort(port), sequencer.GetInputPort(port))
+    for port in ("hand.position_commanded", "hand.force_limit"):
+        builder.Connect(sequencer.GetOutputPort(port), station.GetInputPort(port))
+    builder.Connect(sequencer.GetOutputPort("setpoint"), controller.GetInputPort("setpoint"))
+    builder.Connect(
+        controller.GetOutputPort("panda.torque_commanded"), station.GetInputPort("panda.torque_commanded")
+    )
+    simulator = Simulator(builder.Build())
+    simulator.set_target_realtime_rate(1.0)
+    pace_in_real_time(simulator)
+    sequencer_context = sequencer.GetMyContextFromRoot(simulator.get_context())
+    try:
+        initialize(simulator)
+        widths = []
+        while simulator.get_context().get_time() < 15.0:
+            simulator.AdvanceTo(simulator.get_context().get_time() + 0.1)
+            s = sequencer_context.get_abstract_state(0).get_value()
+            if s.phase == Phase.POST_CONTACT:
+                widths.append(measured(simulator, station, "hand.state_measured")[0])
+            if s.phase in (Phase.DONE, Phase.FAILED):
+                break
+        X_WG_end = tcp_pose(plant, measured(simulator, station))
+    finally:
+        close_hardware_drivers(station)
+    assert s.phase == Phase.DONE and not s.reason, (s.phase, s.reason)
+    assert [phase for _, phase in s.history] == [
+        "plan", "pregrasp", "approach", "close", "post_contact", "release", "retreat", "done"
+    ]  # fmt: skip
+    # Held the virtual object all along the post-contact motion, then let it go.
+    assert widths and np.allclose(widths, OBJECT_WIDTH, atol=0.003)
+    assert measured(simulator, station, "hand.state_measured")[0] > 0.07
+    # It moved the distance along the affordance, little across it (soft across: 100 N/m; measured
+    # 7-11 deg off), and the retreat took the hand back along its approach axis from where the pull
+    # ended. (The pull may overshoot the distance: while the diagram stalls, the 1 kHz loop holds the
+    # last command, whose lead keeps pulling against the loop's joint stiffness.)
+    motion = s.pull.p_last - X_WG_grasp[:3, 3]
+    assert s.pull.travelled >= config.post_contact_distance
+    assert motion @ up > config.post_contact_distance - 0.01
+    assert np.degrees(np.arccos(motion @ up / np.linalg.norm(motion))) < 20.0
+    retreat = (X_WG_end[:3, 3] - s.pull.p_last) @ -X_WG_end[:3, 2]
+    assert retreat == pytest.approx(config.retreat_distance, abs=0.02)
+    assert np.linalg.norm(X_WG_end[:3, 3] - s.X_WG_hold[:3, 3]) < 0.01  # where the retreat's line ends
