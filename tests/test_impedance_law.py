@@ -24,8 +24,12 @@ def two_link_dynamics(q, dq, masses=(1.0, 0.8), lengths=(0.4, 0.3)):
     """Planar arm in a vertical plane, point masses at the link ends: M(q), C(q, dq) dq, tau_g(q)."""
     (m1, m2), (l1, l2) = masses, lengths
     c2, s2 = np.cos(q[1]), np.sin(q[1])
-    M = np.array([[(m1 + m2) * l1**2 + m2 * l2**2 + 2 * m2 * l1 * l2 * c2, m2 * l2**2 + m2 * l1 * l2 * c2],
-                  [m2 * l2**2 + m2 * l1 * l2 * c2, m2 * l2**2]])
+    M = np.array(
+        [
+            [(m1 + m2) * l1**2 + m2 * l2**2 + 2 * m2 * l1 * l2 * c2, m2 * l2**2 + m2 * l1 * l2 * c2],
+            [m2 * l2**2 + m2 * l1 * l2 * c2, m2 * l2**2],
+        ]
+    )
     coriolis = m2 * l1 * l2 * s2 * np.array([-(2 * dq[0] * dq[1] + dq[1] ** 2), dq[0] ** 2])
     c1, c12 = np.cos(q[0]), np.cos(q[0] + q[1])
     tau_g = -GRAVITY * np.array([(m1 + m2) * l1 * c1 + m2 * l2 * c12, m2 * l2 * c12])
@@ -80,8 +84,9 @@ def test_cartesian_impedance_moves_a_free_body_to_the_goal_without_overshoot():
     V = np.zeros(6)
     travel, angle = [], []
     for _ in range(1500):
-        tau = cartesian_impedance_torque(X_WG, X_WGd, np.eye(6), np.zeros(6), V, np.zeros(6), gains,
-                                         coriolis=np.zeros(6))
+        tau = cartesian_impedance_torque(
+            X_WG, X_WGd, np.eye(6), np.zeros(6), V, np.zeros(6), gains, coriolis=np.zeros(6)
+        )
         V = V + DT * tau
         X_WG[:3, 3] += DT * V[3:]
         X_WG[:3, :3] = Rotation.from_rotvec(DT * V[:3]).as_matrix() @ X_WG[:3, :3]
@@ -189,5 +194,13 @@ def test_malformed_inputs_raise_impedance_errors():
     with pytest.raises(ImpedanceError, match="q_desired must have 7 entries"):
         joint_impedance_torque(np.zeros(7), np.zeros(7), np.zeros(6), np.zeros(7), gains, np.zeros(7))
     with pytest.raises(ImpedanceError, match="J_WG must be"):
-        cartesian_impedance_torque(np.eye(4), np.eye(4), np.eye(7), np.zeros(7), np.zeros(7), np.zeros(7),
-                                   CartesianImpedanceGains.isotropic(), np.zeros(7))
+        cartesian_impedance_torque(
+            np.eye(4),
+            np.eye(4),
+            np.eye(7),
+            np.zeros(7),
+            np.zeros(7),
+            np.zeros(7),
+            CartesianImpedanceGains.isotropic(),
+            np.zeros(7),
+        )

@@ -24,7 +24,14 @@ from ram_drake.control.grasp_planner import WorldAffordance, empty_grasp_plan
 from ram_drake.control.ik import solve_tcp_ik, tcp_pose
 from ram_drake.control.trajectory import JointLimits, JointState, plan_joint_motion
 from ram_drake.station.hardware import close_hardware_drivers, pace_in_real_time
-from ram_drake.station.safety import InvalidCommandError, RobotFault, StaleStateError
+from ram_drake.station.libfranka_arm_loop import recover_robot
+from ram_drake.station.safety import (
+    InvalidCommandError,
+    ReflexError,
+    RobotConnectionError,
+    RobotFault,
+    StaleStateError,
+)
 from ram_drake.station.scenario import load_scenario
 from ram_drake.station.standin import StandinRobot
 from ram_drake.station.station import MakeArmControllerPlant, MakeStation
@@ -341,3 +348,42 @@ def test_a_grasp_less_post_contact_motion_through_the_episode_sequencer(standin_
     retreat = (X_WG_end[:3, 3] - s.pull.p_last) @ -X_WG_end[:3, 2]
     assert retreat == pytest.approx(config.retreat_distance, abs=0.02)
     assert np.linalg.norm(X_WG_end[:3, 3] - s.X_WG_hold[:3, 3]) < 0.01  # where the retreat's line ends
+
+
+def test_a_reflex_is_reported_with_the_robots_errors_and_recovery_lets_the_arm_move_again(tmp_path):
+    """An 80 Nm push on joint 4 (on top of the controller's hold) swings the arm faster than its
+    velocity limits: with limits enforced the stand-in stops it with a reflex, as the robot would."""
+    faulthandler.dump_traceback_later(TEST_TIMEOUT, exit=True)
+    push = np.array([0.0, 0.0, 0.0, 80.0, 0.0, 0.0, 0.0])
+    try:
+        with StandinRobot(log_path=tmp_path / "franka-sim.log", enforce_motion_limits=True) as standin:
+            simulator, station = build(TOLERANT, hold(), torque_offset=push)
+            try:
+                initialize(simulator)
+                error, _ = advance_until_fault(simulator, 5.0)
+                stopped_at = measured(simulator, station)
+            finally:
+                close_hardware_drivers(station)
+            assert isinstance(error, ReflexError), error
+            assert error.errors and all("velocity_violation" in name for name in error.errors), error.errors
+            # franka-sim ends a reflex with the client's session (a robot keeps it until recovered), so
+            # there is nothing left to clear here; recovery still connects, clears and lets go.
+            assert recover_robot(standin.host) == []
+            simulator, station = build(TOLERANT, JointMotionSetpoints([HOME]))
+            try:
+                initialize(simulator)
+                start = measured(simulator, station)
+                limits = JointLimits.panda(velocity_scale=0.5, acceleration_scale=0.3, jerk_scale=0.3)
+                simulator.AdvanceTo(plan_joint_motion(JointState.at_rest(start), HOME, limits).duration + 0.8)
+                q = measured(simulator, station)
+            finally:
+                close_hardware_drivers(station)
+    finally:
+        faulthandler.cancel_dump_traceback_later()
+    assert np.abs(stopped_at - HOME).max() > 0.02  # the push had moved the arm before the reflex
+    assert np.abs(q - HOME).max() < 0.02  # and the drivers brought it back after the recovery
+
+
+def test_recover_robot_without_a_robot_is_a_typed_error():
+    with pytest.raises(RobotConnectionError, match="127.0.0.1"):
+        recover_robot("127.0.0.1")  # no stand-in is running: connection refused

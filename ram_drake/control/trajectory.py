@@ -70,8 +70,13 @@ class JointLimits:
 
     def __post_init__(self) -> None:
         n = len(self.joint_names)
-        arrays = {"q_min": self.q_min, "q_max": self.q_max, "dq_max": self.dq_max, "ddq_max": self.ddq_max,
-                  "dddq_max": self.dddq_max}
+        arrays = {
+            "q_min": self.q_min,
+            "q_max": self.q_max,
+            "dq_max": self.dq_max,
+            "ddq_max": self.ddq_max,
+            "dddq_max": self.dddq_max,
+        }
         for name, value in arrays.items():
             if np.shape(value) != (n,) or not np.all(np.isfinite(value)):
                 raise TrajectoryError(f"{name} must hold {n} finite values (one per joint), got {value}")
@@ -90,14 +95,23 @@ class JointLimits:
         position_margin: float = 0.0,
     ) -> JointLimits:
         """The Panda's datasheet limits, derivatives scaled by factors in (0, 1]."""
-        for name, scale in (("velocity_scale", velocity_scale), ("acceleration_scale", acceleration_scale),
-                            ("jerk_scale", jerk_scale)):
+        for name, scale in (
+            ("velocity_scale", velocity_scale),
+            ("acceleration_scale", acceleration_scale),
+            ("jerk_scale", jerk_scale),
+        ):
             if not 0.0 < scale <= 1.0:
                 raise TrajectoryError(f"{name} must be in (0, 1], got {scale}")
         if position_margin < 0:
             raise TrajectoryError(f"position_margin must be >= 0 rad, got {position_margin}")
-        return cls(Q_MIN.copy(), Q_MAX.copy(), velocity_scale * DQ_MAX, acceleration_scale * DDQ_MAX,
-                   jerk_scale * DDDQ_MAX, position_margin)
+        return cls(
+            Q_MIN.copy(),
+            Q_MAX.copy(),
+            velocity_scale * DQ_MAX,
+            acceleration_scale * DDQ_MAX,
+            jerk_scale * DDDQ_MAX,
+            position_margin,
+        )
 
     @property
     def num_joints(self) -> int:
@@ -143,8 +157,11 @@ def _segment_position_extrema(segment: Trajectory) -> np.ndarray:
             for t in roots[np.isreal(roots)].real:
                 if 0.0 < t < duration:
                     positions.append(p + v * t + a * t**2 / 2 + jerk * t**3 / 6)
-            p, v, a = (p + v * duration + a * duration**2 / 2 + jerk * duration**3 / 6,
-                       v + a * duration + jerk * duration**2 / 2, a + jerk * duration)
+            p, v, a = (
+                p + v * duration + a * duration**2 / 2 + jerk * duration**3 / 6,
+                v + a * duration + jerk * duration**2 / 2,
+                a + jerk * duration,
+            )
             positions.append(p)
         extrema.append((min(positions), max(positions)))
     return np.array(extrema).T
@@ -202,8 +219,9 @@ class JointTrajectory:
         """(q, dq, ddq) at each time of ts (N,), as three (N, num_joints) arrays."""
         ts = np.clip(np.asarray(ts, dtype=float).reshape(-1), 0.0, self._duration)
         segment_of = np.searchsorted(self._start_times, ts, side="right") - 1
-        states = np.array([self._segments[k].at_time(t - self._start_times[k])
-                           for k, t in zip(segment_of, ts, strict=True)])
+        states = np.array(
+            [self._segments[k].at_time(t - self._start_times[k]) for k, t in zip(segment_of, ts, strict=True)]
+        )
         states = states.reshape(len(ts), 3, -1)
         return states[:, 0], states[:, 1], states[:, 2]
 
@@ -231,8 +249,9 @@ def _as_vector(name: str, value: np.ndarray | Sequence[float], n: int) -> np.nda
     return vector
 
 
-def _check_inside(what: str, q: np.ndarray, lower: np.ndarray, upper: np.ndarray,
-                  limits: JointLimits) -> None:
+def _check_inside(
+    what: str, q: np.ndarray, lower: np.ndarray, upper: np.ndarray, limits: JointLimits
+) -> None:
     for i in range(limits.num_joints):
         if q[i] < lower[i] or q[i] > upper[i]:
             bound, side = (lower[i], "lower") if q[i] < lower[i] else (upper[i], "upper")
@@ -243,8 +262,9 @@ def _check_inside(what: str, q: np.ndarray, lower: np.ndarray, upper: np.ndarray
             )
 
 
-def _check_within_rate(what: str, values: np.ndarray, bound: np.ndarray, unit: str,
-                       limits: JointLimits) -> None:
+def _check_within_rate(
+    what: str, values: np.ndarray, bound: np.ndarray, unit: str, limits: JointLimits
+) -> None:
     over = np.abs(values) > bound * (1 + LIMIT_TOLERANCE)
     if np.any(over):
         i = int(np.argmax(over))
@@ -384,8 +404,11 @@ def worst_limit_violation(
             limit = float(limits.q_max[i] if value > middle[i] else limits.q_min[i])
         else:
             limit = float(bound[i])
-        candidates.append(LimitViolation(quantity, limits.joint_names[i], float(times[k]), value, limit,
-                                         float(ratios[k, i])))
+        candidates.append(
+            LimitViolation(
+                quantity, limits.joint_names[i], float(times[k]), value, limit, float(ratios[k, i])
+            )
+        )
     return max(candidates, key=lambda violation: violation.ratio)
 
 
@@ -401,16 +424,25 @@ class CartesianLimits:
     rot_j_max: float  # rad/s^3
 
     @classmethod
-    def panda(cls, velocity_scale: float = 0.5, acceleration_scale: float = 0.3,
-              jerk_scale: float = 0.3) -> CartesianLimits:
+    def panda(
+        cls, velocity_scale: float = 0.5, acceleration_scale: float = 0.3, jerk_scale: float = 0.3
+    ) -> CartesianLimits:
         """The Panda's Cartesian limits (Franka Control Interface), scaled by factors in (0, 1]."""
-        for name, scale in (("velocity_scale", velocity_scale), ("acceleration_scale", acceleration_scale),
-                            ("jerk_scale", jerk_scale)):
+        for name, scale in (
+            ("velocity_scale", velocity_scale),
+            ("acceleration_scale", acceleration_scale),
+            ("jerk_scale", jerk_scale),
+        ):
             if not 0.0 < scale <= 1.0:
                 raise TrajectoryError(f"{name} must be in (0, 1], got {scale}")
-        return cls(velocity_scale * CARTESIAN_V_MAX, acceleration_scale * CARTESIAN_A_MAX,
-                   jerk_scale * CARTESIAN_J_MAX, velocity_scale * CARTESIAN_W_MAX,
-                   acceleration_scale * CARTESIAN_ALPHA_MAX, jerk_scale * CARTESIAN_ROT_J_MAX)
+        return cls(
+            velocity_scale * CARTESIAN_V_MAX,
+            acceleration_scale * CARTESIAN_A_MAX,
+            jerk_scale * CARTESIAN_J_MAX,
+            velocity_scale * CARTESIAN_W_MAX,
+            acceleration_scale * CARTESIAN_ALPHA_MAX,
+            jerk_scale * CARTESIAN_ROT_J_MAX,
+        )
 
 
 class CartesianLineTrajectory:
@@ -420,8 +452,14 @@ class CartesianLineTrajectory:
     position is p_WG(s) = p_WG0 + s L u_W and the orientation R_WG(s) = exp(s theta k_W) R_WG0.
     """
 
-    def __init__(self, X_WG_start: np.ndarray, direction_W: np.ndarray, distance: float,
-                 rotation_axis_angle_W: np.ndarray, profile: Trajectory):
+    def __init__(
+        self,
+        X_WG_start: np.ndarray,
+        direction_W: np.ndarray,
+        distance: float,
+        rotation_axis_angle_W: np.ndarray,
+        profile: Trajectory,
+    ):
         self._X_WG_start = X_WG_start
         self._direction_W = direction_W
         self._distance = distance
@@ -456,8 +494,9 @@ class CartesianLineTrajectory:
         X_WG[:, :3, 3] += (s * self._distance)[:, None] * self._direction_W
         R_turn = Rotation.from_rotvec(s[:, None] * self._rotation_W).as_matrix()
         X_WG[:, :3, :3] = R_turn @ self._X_WG_start[:3, :3]
-        V_WG = np.concatenate([ds[:, None] * self._rotation_W,
-                               (ds * self._distance)[:, None] * self._direction_W], axis=1)
+        V_WG = np.concatenate(
+            [ds[:, None] * self._rotation_W, (ds * self._distance)[:, None] * self._direction_W], axis=1
+        )
         return X_WG, V_WG
 
     def sample(self, t: float) -> tuple[np.ndarray, np.ndarray]:
@@ -508,8 +547,10 @@ def plan_cartesian_line(
 
     # Bounds on ds/dt, d2s/dt2, d3s/dt3 that keep both the translation and the rotation within limits.
     bounds = []
-    for scale, maxima in ((distance, (limits.v_max, limits.a_max, limits.j_max)),
-                          (angle, (limits.w_max, limits.alpha_max, limits.rot_j_max))):
+    for scale, maxima in (
+        (distance, (limits.v_max, limits.a_max, limits.j_max)),
+        (angle, (limits.w_max, limits.alpha_max, limits.rot_j_max)),
+    ):
         if scale > 1e-12:
             bounds.append([m / scale for m in maxima])
     profile = Trajectory(1)
@@ -527,6 +568,6 @@ def plan_cartesian_line(
         inp = InputParameter(1)
         inp.max_velocity, inp.max_acceleration, inp.max_jerk = [1.0], [1.0], [1.0]
         Ruckig(1).calculate(inp, profile)
-    return CartesianLineTrajectory(X_WG_start.copy(), direction_W / norm, float(distance), rotation_W,
-                                   profile)
-
+    return CartesianLineTrajectory(
+        X_WG_start.copy(), direction_W / norm, float(distance), rotation_W, profile
+    )

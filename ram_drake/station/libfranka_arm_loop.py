@@ -241,7 +241,8 @@ def _arm_state(state, wall: float) -> ArmState:
     )
 
 
-def _error_names(errors) -> list[str]:
+def error_names(errors) -> list[str]:
+    """The names of the flags set in a libfranka Errors value (e.g. ['joint_velocity_violation'])."""
     text = str(errors).strip().strip("[]")
     return [name.strip().strip("\"'") for name in text.split(",") if name.strip().strip("\"'")]
 
@@ -269,7 +270,7 @@ def run_loop(block: SharedBlock, settings: LoopSettings) -> None:
         errors = []
         if robot is not None:
             try:
-                errors = _error_names(robot.read_once().last_motion_errors)
+                errors = error_names(robot.read_once().last_motion_errors)
             except Exception:  # noqa: BLE001 (the reflex is what gets reported)
                 errors = []
         block.set("reason", REFLEX)
@@ -482,7 +483,7 @@ def recover_robot(robot_ip: str) -> list[str]:
     robot = None
     try:
         robot = pylibfranka.Robot(robot_ip, pylibfranka.RealtimeConfig.kIgnore)
-        errors = _error_names(robot.read_once().current_errors) + _error_names(
+        errors = error_names(robot.read_once().current_errors) + error_names(
             robot.read_once().last_motion_errors
         )
         robot.automatic_error_recovery()

@@ -69,17 +69,23 @@ def checked_torque(tau: np.ndarray, what: str = "torque command") -> np.ndarray:
     return tau
 
 
+# Commands stay this far inside the robot's torque-rate limit, as libfranka's own limiter keeps them
+# (its kLimitEps): a step of exactly 1 Nm in a 1 ms cycle was read by the stand-in as "-1000 Nm/s,
+# limit 1000 Nm/s" and aborted the motion with controller_torque_discontinuity.
+RATE_LIMIT_EPSILON = 1e-3  # Nm/s
+
+
 def limited_torque(
     tau: np.ndarray,
     tau_previous: np.ndarray,
     dt: float,
     tau_max: np.ndarray = panda.TAU_MAX,
-    dtau_max: float = panda.DTAU_MAX,
+    dtau_max: float = panda.DTAU_MAX - RATE_LIMIT_EPSILON,
 ) -> np.ndarray:
     """The command moved at most dtau_max * dt (Nm) from the previous one, then clipped to |tau| <= tau_max.
 
     This is what leaves for the robot every cycle: the Panda aborts on torques beyond tau_max or
-    steps beyond dtau_max (1000 Nm/s, 1 Nm per 1 ms cycle).
+    steps beyond its 1000 Nm/s (1 Nm per 1 ms cycle).
     """
     step = dtau_max * dt
     tau = np.asarray(tau_previous, dtype=float) + np.clip(tau - tau_previous, -step, step)

@@ -65,7 +65,9 @@ class StandinRobot:
     `start_timeout`); stop() ends it within `stop_timeout` (SIGTERM, then SIGKILL). kill(),
     pause() and resume() exist for fault tests: a server that dies, or one whose state goes stale.
     With record_torques=PATH the server writes every torque command it received to PATH (.npy)
-    when it stops. With gripper_object_width=W a grasp stops on a virtual object W metres wide.
+    when it stops. With gripper_object_width=W a grasp stops on a virtual object W metres wide. With
+    enforce_motion_limits=True a command that breaks the robot's motion limits (e.g. a torque rate
+    above 1000 Nm/s) latches a reflex, as on the robot; by default violations are only logged.
     """
 
     host = HOST
@@ -77,12 +79,14 @@ class StandinRobot:
         record_torques: str | Path | None = None,
         log_path: str | Path | None = None,
         gripper_object_width: float | None = None,
+        enforce_motion_limits: bool = False,
     ):
         self.start_timeout = start_timeout
         self.stop_timeout = stop_timeout
         self.record_torques = Path(record_torques) if record_torques is not None else None
         self.log_path = Path(log_path) if log_path is not None else None
         self.gripper_object_width = gripper_object_width
+        self.enforce_motion_limits = enforce_motion_limits
         self._process: subprocess.Popen | None = None
         self._log = None
 
@@ -124,6 +128,8 @@ class StandinRobot:
             command += ["--record-torques", str(self.record_torques)]
         if self.gripper_object_width is not None:
             command += ["--gripper-object-width", repr(self.gripper_object_width)]
+        if self.enforce_motion_limits:
+            command.append("--enforce-motion-limits")
         self._log = open(self.log_path, "w") if self.log_path is not None else subprocess.DEVNULL  # noqa: SIM115
         self._process = subprocess.Popen(
             command,

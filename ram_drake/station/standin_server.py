@@ -9,7 +9,9 @@ It simulates the given MJCF (the project's Panda, mesh-free, so nothing is downl
 1 kHz, serves the arm on HOST:PORT (TCP commands, UDP state) and the Franka Hand on HOST:1338, and
 prints one line "READY" on stdout once a client can connect. Every socket it opens is bound to HOST
 (127.0.0.1 by default), never to all interfaces. Communication-constraint and motion-limit
-enforcement stay off (violations are only logged), so a loaded shared machine does not abort motions.
+enforcement stay off (violations are only logged), so a loaded shared machine does not abort motions;
+--enforce-motion-limits turns the motion limits on (a violation latches a reflex, as on the robot), for
+tests of reflexes and their recovery.
 With --record-torques FILE, the torque field of every command datagram that arrives is kept and
 written to FILE (.npy, shape (N, 8): receipt time in s, then 7 torques in Nm) when the server stops,
 for tests that check what reached the robot.
@@ -86,6 +88,11 @@ def main(argv: list[str] | None = None) -> int:
         type=float,
         help="a virtual object this wide (m) between the fingers, so grasps stop on it",
     )
+    parser.add_argument(
+        "--enforce-motion-limits",
+        action="store_true",
+        help="a command that breaks the robot's motion limits latches a reflex (default: only logged)",
+    )
     args = parser.parse_args(argv)
     if not args.host.startswith("127."):
         parser.error(f"--host {args.host}: the stand-in serves on a loopback address only")
@@ -105,7 +112,7 @@ def main(argv: list[str] | None = None) -> int:
         enable_gripper=True,
         gripper_object_width=args.gripper_object_width,
         enforce_comm_constraints=False,
-        enforce_motion_limits=False,
+        enforce_motion_limits=args.enforce_motion_limits,
     )
     received = record_torques(server) if args.record_torques else None
 
