@@ -7,8 +7,6 @@ something evaluates the output (the sequencer, once per episode), so the camera 
 
 from __future__ import annotations
 
-from collections.abc import Callable
-
 import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import Context, LeafSystem, ValueProducer
@@ -22,30 +20,12 @@ from ram_drake.perception.pipeline import (
     RamPerception,
     perceive_object_centric,
 )
-
-# image (H, W, 3) uint8 and label image (H, W) int -> object mask (H, W) bool
-Segmenter = Callable[[np.ndarray, np.ndarray], np.ndarray]
+from ram_drake.perception.segmentation import LabelSegmenter, ObjectSegmenter, RgbdFrame, SegmentationPrompt
 
 __all__ = ["OBJECT_CROP_MARGIN", "OBJECT_CROP_SIZE", "LabelSegmenter", "RamPerceptionSystem"]
 
 
 RANKING_KEPT = 5  # the affordance's info keeps this many of the geometric ranking's rows
-
-
-class LabelSegmenter:
-    """Simulation's stand-in for an open-vocabulary segmenter: the pixels of the given render labels.
-
-    In simulation the label image names each pixel's body, so the target object's mask is exact; on
-    real images a segmenter (e.g. Grounded-SAM prompted with the object name) takes its place.
-    """
-
-    def __init__(self, labels: list[int]):
-        if not labels:
-            raise ValueError("LabelSegmenter needs at least one render label")
-        self.labels = np.asarray(sorted(labels))
-
-    def __call__(self, rgb: np.ndarray, label: np.ndarray) -> np.ndarray:
-        return np.isin(label, self.labels)
 
 
 class RamPerceptionSystem(LeafSystem):
@@ -62,11 +42,13 @@ class RamPerceptionSystem(LeafSystem):
         - affordance
         - perception_result
 
-    intrinsics and X_WC come from the scenario; contact is the kind of contact the task needs
-    ("grasp", or "push" to close: ram_drake.messages.contact_for_task_kind). perception_result
-    carries the retrieval ranking, the 2D affordance (in the object-centric crop's pixels), the 3D
-    affordance (camera frame) and per-stage timings for inspection. The affordance's info
-    (JSON-ready) says where it came from: the retrieved record (id, task, object), the best of the
+    segmenter makes the object mask (ram_drake.perception.segmentation): LabelSegmenter in simulation,
+    DepthSegmenter or OpenVocabularySegmenter on a real camera, where prompt names the object (default:
+    the one nearest the image centre). intrinsics and X_WC come from the scenario; contact is the kind
+    of contact the task needs ("grasp", or "push" to close: ram_drake.messages.contact_for_task_kind).
+    perception_result carries the retrieval ranking, the 2D affordance (in the object-centric crop's
+    pixels), the 3D affordance (camera frame) and per-stage timings for inspection. The affordance's
+    info (JSON-ready) says where it came from: the retrieved record (id, task, object), the best of the
     geometric ranking (id, IMD, IoU, cost), the crop (u0, v0, box width and height, crop width and
     height), the 2D affordance in the full image's pixels (contact, direction, transferred waypoints
     and their RANSAC inliers), the 3D one in the camera frame and the stage timings.
@@ -78,7 +60,8 @@ class RamPerceptionSystem(LeafSystem):
         instruction: str,
         intrinsics: CameraIntrinsics,
         X_WC: np.ndarray,
-        segmenter: Segmenter,
+        segmenter: ObjectSegmenter,
+        prompt: SegmentationPrompt | None = None,
         contact: str = "grasp",
     ):
         super().__init__()
@@ -88,6 +71,7 @@ class RamPerceptionSystem(LeafSystem):
         self._intrinsics = intrinsics
         self._X_WC = np.asarray(X_WC, dtype=float)
         self._segmenter = segmenter
+        self._prompt = prompt or SegmentationPrompt()
         width, height = intrinsics.width, intrinsics.height
         self._rgb = self.DeclareAbstractInputPort("rgb_image", AbstractValue.Make(ImageRgba8U(width, height)))
         self._depth = self.DeclareAbstractInputPort(
@@ -118,7 +102,8 @@ class RamPerceptionSystem(LeafSystem):
         rgb = np.asarray(self._rgb.Eval(context).data)[:, :, :3].copy()
         depth = np.asarray(self._depth.Eval(context).data, dtype=np.float32)[:, :, 0].copy()
         label = np.asarray(self._label.Eval(context).data)[:, :, 0]
-        mask = self._segmenter(rgb, label)
+        frame = RgbdFrame(rgb, depth, self._intrinsics, label)
+        mask = self._segmenter.segment(frame, self._prompt).mask
         # RAM compares object-centric images: it perceives in a crop around the object.
         value.set_value(
             perceive_object_centric(
