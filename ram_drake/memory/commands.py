@@ -4,6 +4,7 @@
     ram-drake memory add-custom DIR --image IMG --task TEXT --object NAME --start U,V --end U,V [--mask M]
     ram-drake memory add-robot DIR EPISODE.npz... [--task TEXT] [--object NAME]
     ram-drake memory add-hoi DIR SEQUENCE.npz... [--object NAME]
+    ram-drake memory serve DIR [--port P] [--host H] [--allow-remote]
 
 The add commands create DIR if it does not exist. Pixels are (u, v): u to the right, v down.
 """
@@ -62,6 +63,19 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     hoi.add_argument("sequences", type=Path, nargs="+", metavar="SEQUENCE")
     hoi.add_argument("--object", dest="object_name", help="object name (default: from the task text)")
     hoi.set_defaults(handler=add_hoi)
+
+    serve = commands.add_parser(
+        "serve", help="a local page listing the records and annotating photos (two clicks) into DIR"
+    )
+    serve.add_argument("store", type=Path, metavar="DIR")
+    serve.add_argument("--port", type=int, default=8770, help="TCP port (default 8770; 0: any free port)")
+    serve.add_argument("--host", default="127.0.0.1", help="address to bind (default 127.0.0.1)")
+    serve.add_argument(
+        "--allow-remote",
+        action="store_true",
+        help="allow a non-loopback --host (whoever reaches the page can write to the memory)",
+    )
+    serve.set_defaults(handler=serve_page)
 
 
 def pixel(text: str) -> tuple[float, float]:
@@ -154,6 +168,19 @@ def add_custom(args: argparse.Namespace) -> None:
     )
     record = extracted.append_to(MemoryStore.open(args.store, create=True))
     print(f"added {record.record_id} ({record.task!r}, {len(record.waypoints)} waypoints) to {args.store}")
+
+
+def serve_page(args: argparse.Namespace) -> None:
+    from ram_drake.memory.serve import make_server
+
+    server = make_server(args.store, args.host, args.port, allow_remote=args.allow_remote)
+    print(f"serving the memory {args.store} at {server.url} (Ctrl-C to stop)", flush=True)
+    try:
+        server.serve_forever()
+    except KeyboardInterrupt:
+        pass
+    finally:
+        server.server_close()
 
 
 def add_robot(args: argparse.Namespace) -> int:

@@ -90,30 +90,41 @@ def extract_custom_record(
 
 def load_rgb_image(path: str | os.PathLike) -> np.ndarray:
     """An image file as (H, W, 3) uint8 RGB."""
-    from PIL import Image, UnidentifiedImageError
-
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"image {path} does not exist")
-    try:
-        with Image.open(path) as image:
-            return np.asarray(image.convert("RGB"))
-    except UnidentifiedImageError:
-        raise SourceDataError(f"{path} is not an image file PIL can read") from None
+    return rgb_image_from_bytes(path.read_bytes(), str(path))
 
 
 def load_mask_image(path: str | os.PathLike) -> np.ndarray:
     """A mask image file as (H, W) bool: non-zero pixels (of a grey-scale or binary image) are the object."""
-    from PIL import Image, UnidentifiedImageError
-
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"mask {path} does not exist")
-    try:
-        with Image.open(path) as image:
-            pixels = np.asarray(image.convert("L"))
-    except UnidentifiedImageError:
-        raise SourceDataError(f"{path} is not an image file PIL can read") from None
+    return mask_image_from_bytes(path.read_bytes(), f"mask {path}")
+
+
+def rgb_image_from_bytes(data: bytes, name: str = "image") -> np.ndarray:
+    """The bytes of an image file (PNG, JPEG, ...) as (H, W, 3) uint8 RGB; `name` is for the error."""
+    return np.asarray(_open_image(data, name).convert("RGB"))
+
+
+def mask_image_from_bytes(data: bytes, name: str = "mask") -> np.ndarray:
+    """The bytes of a mask image file as (H, W) bool, non-zero pixels the object (see load_mask_image)."""
+    pixels = np.asarray(_open_image(data, name).convert("L"))
     if not pixels.any():
-        raise SourceDataError(f"mask {path} is empty (every pixel is 0)")
+        raise SourceDataError(f"{name} is empty (every pixel is 0)")
     return pixels > 0
+
+
+def _open_image(data: bytes, name: str):
+    import io
+
+    from PIL import Image, UnidentifiedImageError
+
+    try:
+        image = Image.open(io.BytesIO(data))
+        image.load()
+    except (UnidentifiedImageError, OSError, Image.DecompressionBombError):
+        raise SourceDataError(f"{name} is not an image file PIL can read") from None
+    return image
