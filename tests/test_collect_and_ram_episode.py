@@ -3,8 +3,10 @@
 import numpy as np
 import pytest
 
+from ram_drake import panda
 from ram_drake.evaluation.collect import collect_demonstrations, object_centric
 from ram_drake.evaluation.episode import run_task_episode
+from ram_drake.evaluation.export import export_lerobot
 from ram_drake.memory.sources.robot import extract_robot_record, load_robot_episode
 from ram_drake.memory.store import MemoryStore
 
@@ -45,6 +47,20 @@ def test_the_saved_episode_extracts_to_the_same_record(collected):
     assert np.allclose(again.waypoints, record.waypoints)
     assert record.image_size == (again.image.shape[1], again.image.shape[0])
     assert max(record.image_size) == 384  # the object-centric crop RAM perceives in
+
+
+def test_the_recording_holds_the_joint_state_and_the_commanded_torques(collected):
+    _, outcomes, _ = collected
+    episode = load_robot_episode(outcomes[0].episode_file)
+    np.testing.assert_allclose(np.diff(episode.time), 0.2, atol=1e-9)
+    assert np.all((episode.q >= panda.Q_MIN - 0.01) & (episode.q <= panda.Q_MAX + 0.01))  # soft limits
+    # q is the state the recorded TCP belongs to: the TCP from q (DH kinematics) is p_WE up to the base.
+    p_BE = np.array([panda.forward_kinematics_dh(q)[-1][:3, 3] for q in episode.q])
+    assert np.ptp(episode.p_WE - p_BE, axis=0).max() < 1e-6
+    assert np.all(np.abs(episode.tau_commanded) <= panda.TAU_MAX + 1e-9)
+    assert np.abs(episode.tau_commanded).max() > 1.0 and np.abs(episode.dq).max() > 0.05
+    closed = np.flatnonzero(episode.gripper > 0.5)
+    assert episode.hand_width[closed[-1]] < episode.hand_width[0] - 0.02  # the hand closed on the handle
 
 
 @pytest.fixture(scope="module")
@@ -110,3 +126,33 @@ def test_diagnose_perception_prints_a_table_and_writes_json(collected, tmp_path,
     report = json.loads((tmp_path / "perception.json").read_text())
     assert [row["seed"] for row in report["rows"]] == [0]
     assert report["summary"]["tasks"]["open the drawer"]["retrieval_ok_rate"] == 100.0
+
+
+def test_ram_collects_its_own_successful_episode_for_a_lerobot_dataset(collected, perception, tmp_path):
+    _, outcomes, _ = collected
+    lines = []
+    (outcome,) = collect_demonstrations(
+        None,
+        ["open the drawer"],
+        1,
+        episodes_dir=tmp_path / "episodes",
+        progress=lines.append,
+        affordance="ram",
+        perception=perception,
+    )
+    assert outcome.episode_file is not None, outcome.reason
+    assert lines == [f"[1/1] open_the_drawer_memory_000_ram: kept {outcome.episode_file}"]
+    dataset = export_lerobot([outcomes[0].episode_file, outcome.episode_file], tmp_path / "dataset")
+    episode = load_robot_episode(outcome.episode_file)
+    assert dataset.episodes == 2 and dataset.fps == 5 and dataset.tasks == ["open the drawer"]
+    assert dataset.frames == load_robot_episode(outcomes[0].episode_file).steps + episode.steps
+    # Resuming reads the kept recording back instead of running the episode again.
+    (again,) = collect_demonstrations(
+        None,
+        ["open the drawer"],
+        1,
+        episodes_dir=tmp_path / "episodes",
+        affordance="ram",
+        perception=perception,
+    )
+    assert again.episode_file == outcome.episode_file

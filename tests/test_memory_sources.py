@@ -177,6 +177,48 @@ def test_robot_episode_round_trips_through_its_file_format(tmp_path):
     )
 
 
+def with_proprioception(episode: RobotEpisode, joints: int = 7) -> RobotEpisode:
+    steps = episode.steps
+    rng = np.random.default_rng(0)
+    return dataclasses.replace(
+        episode,
+        time=np.arange(steps) * 0.2,
+        q=rng.normal(size=(steps, joints)),
+        dq=rng.normal(size=(steps, joints)),
+        tau_commanded=rng.normal(size=(steps, joints)),
+        hand_width=np.full(steps, 0.08),
+    )
+
+
+def test_joint_state_and_commands_round_trip_and_leave_the_record_unchanged(tmp_path):
+    episode = with_proprioception(make_episode())
+    save_robot_episode(tmp_path / "episode.npz", episode)
+    loaded = load_robot_episode(tmp_path / "episode.npz")
+    for name in ("time", "q", "dq", "tau_commanded", "hand_width"):
+        np.testing.assert_array_equal(getattr(loaded, name), getattr(episode, name))
+    np.testing.assert_array_equal(
+        extract_robot_record(loaded).waypoints, extract_robot_record(make_episode()).waypoints
+    )
+
+
+@pytest.mark.parametrize(
+    ("change", "reason"),
+    [
+        ({"q": np.zeros((24,))}, r"q must have shape \(T, N\) = \(24, joints\)"),
+        ({"dq": np.zeros((24, 6))}, r"dq must have shape \(24, 7\)"),
+        ({"tau_commanded": np.zeros((23, 7))}, r"tau_commanded must have shape \(24, 7\)"),
+        ({"hand_width": np.zeros(3)}, r"hand_width must have shape \(24,\)"),
+        ({"time": np.zeros(24)}, "time must increase strictly"),
+        ({"q": np.full((24, 7), np.nan)}, "q contains NaN or inf"),
+        ({"q": None}, "dq and tau_commanded need q"),
+    ],
+)
+def test_bad_joint_state_is_rejected_with_a_reason(change, reason):
+    episode = with_proprioception(make_episode())
+    with pytest.raises(SourceDataError, match=reason):
+        dataclasses.replace(episode, **change)
+
+
 def behind_camera(episode: RobotEpisode) -> dict:
     p_WE = episode.p_WE.copy()
     p_C = transform_points(invert_pose(episode.X_WC), p_WE)

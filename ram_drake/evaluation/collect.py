@@ -1,14 +1,19 @@
-"""Automatic data collection: a scripted expert performs tasks while camera0 records, and the robot-data
-extractor turns the recordings into memory records exactly as it turns DROID episodes into records.
+"""Automatic data collection: episodes run while camera0 and the robot are recorded; the successful
+ones are kept as DROID-like robot episodes and turned into memory records exactly as DROID episodes
+are turned into records.
 
     ram-drake collect MEMORY --task "open the drawer" --episodes 3          # memory-split objects
+    ram-drake collect --affordance ram --perception-memory MEM --keep-episodes EPISODES
 
-The expert is the oracle affordance (privileged object knowledge, allowed only for collecting
-demonstrations) driving the same control stack RAM uses. Each episode is recorded as a DROID-like
-robot episode (ram_drake.memory.sources.robot): camera frames, intrinsics and extrinsics, the
-end-effector position and gripper closedness per step, the instruction, the object's mask from the
-simulator's label image (a segmenter's job on real data) and the robot's mask (to find an unobscured
-first frame). Only episodes the expert completed become records.
+Two drivers. The scripted expert ("oracle": privileged object knowledge, allowed only for collecting
+demonstrations) builds memories. RAM itself ("ram": its perception over another memory, the paper's
+automatic data collection) gathers its own successful episodes, for policy learning
+(`ram-drake export lerobot`) and optionally as further records. Both drive the same control stack.
+Each episode is recorded as a robot episode (ram_drake.memory.sources.robot): camera frames,
+intrinsics and extrinsics, the end-effector position and gripper closedness, the measured joint
+positions and velocities, the commanded joint torques and the hand's opening per step, the
+instruction, the object's mask from the simulator's label image (a segmenter's job on real data) and
+the robot's mask (to find an unobscured first frame). Only successful episodes are kept.
 """
 
 from __future__ import annotations
@@ -24,7 +29,12 @@ from ram_drake.evaluation.episode import TaskEpisodeRun, find_task, instance_lab
 from ram_drake.geometry import object_crop
 from ram_drake.memory.record import CameraInfo
 from ram_drake.memory.sources.extraction import ExtractedRecord, SourceDataError, waypoints_until_image_exit
-from ram_drake.memory.sources.robot import RobotEpisode, extract_robot_record, save_robot_episode
+from ram_drake.memory.sources.robot import (
+    RobotEpisode,
+    extract_robot_record,
+    load_robot_episode,
+    save_robot_episode,
+)
 from ram_drake.memory.store import MemoryStore
 from ram_drake.station.scenario import Scenario, camera_intrinsics, camera_pose_in_world
 from ram_drake.systems.perception import OBJECT_CROP_MARGIN, OBJECT_CROP_SIZE
@@ -33,15 +43,28 @@ ROBOT_INSTANCES = ("panda", "hand")
 
 
 class EpisodeRecorder:
-    """An episode observer sampling camera0 and the robot every `period` seconds of simulated time."""
+    """An episode observer sampling camera0 and the robot every `period` seconds of simulated time.
+
+    Per sample: the camera's colour and label images, the TCP position (from the measured joints),
+    the commanded gripper closedness, the measured joint positions and velocities
+    (panda.state_estimated), the torques the controller commands (panda.torque_commanded) and the
+    measured hand opening (hand.state_measured).
+    """
 
     def __init__(self, camera: str = "camera0", period: float = 0.2):
+        if period <= 0:
+            raise ValueError(f"the recording period must be positive, got {period} s")
         self.camera = camera
         self.period = period
         self.frames: list[np.ndarray] = []
         self.labels: list[np.ndarray] = []
+        self.times: list[float] = []
         self.p_WE: list[np.ndarray] = []
         self.gripper: list[float] = []
+        self.q: list[np.ndarray] = []
+        self.dq: list[np.ndarray] = []
+        self.tau_commanded: list[np.ndarray] = []
+        self.hand_width: list[float] = []
         self._next = 0.0
         self._episode_facts: dict | None = None
 
@@ -51,6 +74,7 @@ class EpisodeRecorder:
         self._next += self.period
         if self._episode_facts is None:
             self._episode_facts = self._facts(run)
+        self.times.append(t)
         self.frames.append(np.asarray(run.station_output(f"{self.camera}.rgb_image").data)[:, :, :3].copy())
         self.labels.append(np.asarray(run.station_output(f"{self.camera}.label_image").data)[:, :, 0].copy())
         plant = run.plant
@@ -58,6 +82,19 @@ class EpisodeRecorder:
         # Proprioception: the TCP from the measured joints (what DROID logs as the end-effector).
         self.p_WE.append(
             plant.GetFrameByName("panda_tcp").CalcPoseInWorld(plant_context).translation().copy()
+        )
+        state = np.array(run.station_output("panda.state_estimated"), dtype=float)
+        self.q.append(state[: panda.NUM_JOINTS])
+        self.dq.append(state[panda.NUM_JOINTS :])
+        self.hand_width.append(float(run.station_output("hand.state_measured")[0]))
+        controller = run.diagram.GetSubsystemByName("controller")
+        self.tau_commanded.append(
+            np.array(
+                controller.GetOutputPort("panda.torque_commanded").Eval(
+                    controller.GetMyContextFromRoot(run.context)
+                ),
+                dtype=float,
+            )
         )
         sequencer = run.diagram.GetSubsystemByName("sequencer")
         width_commanded = sequencer.GetOutputPort("hand.position_commanded").Eval(
@@ -95,6 +132,11 @@ class EpisodeRecorder:
             task=facts["task"],
             object_name=facts["object_name"],
             robot_mask=np.isin(labels, facts["robot_labels"]),
+            time=np.asarray(self.times),
+            q=np.stack(self.q),
+            dq=np.stack(self.dq),
+            tau_commanded=np.stack(self.tau_commanded),
+            hand_width=np.asarray(self.hand_width),
         )
 
 
@@ -125,13 +167,22 @@ class CollectionOutcome:
     task: str
     seed: int
     record_id: str | None = None
-    reason: str = ""  # why no record was added
+    reason: str = ""  # why no record was added (or, without a store, why no episode was kept)
     episode_file: str | None = None
     extra: dict = field(default_factory=dict)
 
 
+COLLECTORS = ("oracle", "ram")
+
+
+def episode_name(task: str, split: str, seed: int, affordance: str = "oracle") -> str:
+    """The name of a collected episode (its file stem and its records' provenance "episode")."""
+    name = f"{task.replace(' ', '_')}_{split}_{seed:03d}"
+    return name if affordance == "oracle" else f"{name}_{affordance}"
+
+
 def collect_demonstrations(
-    store: MemoryStore,
+    store: MemoryStore | None,
     tasks: Iterable[str],
     episodes_per_task: int,
     split: str = "memory",
@@ -139,49 +190,98 @@ def collect_demonstrations(
     scenario: Scenario | None = None,
     episodes_dir: str | Path | None = None,
     progress: Callable[[str], None] | None = None,
+    affordance: str = "oracle",
+    perception=None,
+    record_period: float = 0.2,
 ) -> list[CollectionOutcome]:
-    """Run the scripted expert on `split` objects and append a record per completed episode.
+    """Run episodes on `split` objects and keep the successful ones: a record appended to `store` (if
+    given) and a robot-episode .npz in `episodes_dir` (if given; for add-robot, sharing or
+    `ram-drake export lerobot`).
 
-    episodes_dir: also keep each recording as a robot-episode .npz there (for add-robot or sharing).
-    Episodes already in the store (by their episode name in the records' provenance) are skipped, so
-    an interrupted collection resumes where it stopped.
+    affordance: "oracle" (the scripted expert) or "ram" (RAM's own perception: `perception`, a
+    RamPerception over another memory, reused across episodes).
+    record_period: seconds of simulated time between recorded samples.
+    Collection resumes where it stopped: an episode already in the store (by the episode name in its
+    records' provenance) is skipped, and one already in episodes_dir is read back instead of run again.
     """
+    if affordance not in COLLECTORS:
+        raise ValueError(f"unknown collector {affordance!r}; use one of {list(COLLECTORS)}")
+    if store is None and episodes_dir is None:
+        raise ValueError("collecting needs a memory store or an episodes directory to keep what succeeds")
+    if affordance == "ram" and perception is None:
+        raise ValueError("collecting with RAM needs its perception (a memory and a feature backend)")
     tasks = [find_task(task).name for task in tasks]
     total = len(tasks) * episodes_per_task
-    collected = {record.provenance.get("episode"): record.record_id for record in store.records()}
+    collected = {} if store is None else {r.provenance.get("episode"): r.record_id for r in store.records()}
+    driver = "the expert" if affordance == "oracle" else "RAM"
     outcomes: list[CollectionOutcome] = []
     for task in tasks:
         for seed in range(first_seed, first_seed + episodes_per_task):
-            name = f"{task.replace(' ', '_')}_{split}_{seed:03d}"
-            if name in collected:  # collected by an earlier run: collection resumes where it stopped
-                outcomes.append(CollectionOutcome(task, seed, collected[name], reason="already collected"))
-                if progress is not None:
-                    progress(f"[{len(outcomes)}/{total}] {name}: already in the memory as {collected[name]}")
-                continue
-            recorder = EpisodeRecorder()
-            result = run_task_episode(task, seed=seed, split=split, scenario=scenario, observers=(recorder,))
+            name = episode_name(task, split, seed, affordance)
+            path = None if episodes_dir is None else Path(episodes_dir) / f"{name}.npz"
             outcome = CollectionOutcome(task, seed)
-            if not result["success"]:
-                outcome.reason = (
-                    f"the expert failed ({result['sequencer']['reason'] or result['monitor']['criterion']})"
-                )
+            if path is not None and path.is_file():
+                outcome.episode_file = str(path)
+            if name in collected:  # collected by an earlier run: collection resumes where it stopped
+                outcome.record_id, outcome.reason = collected[name], "already collected"
+                done = f"already in the memory as {collected[name]}"
+            elif outcome.episode_file is not None:
+                done = "recorded earlier"
+                if store is not None:
+                    _add_record(store, load_robot_episode(path), name, split, seed, affordance, outcome)
+                    done += f"; {_outcome_text(outcome)}"
             else:
-                try:
+                recorder = EpisodeRecorder(period=record_period)
+                result = run_task_episode(
+                    task,
+                    seed=seed,
+                    split=split,
+                    affordance=affordance,
+                    scenario=scenario,
+                    perception=perception,
+                    observers=(recorder,),
+                )
+                if not result["success"]:
+                    why = result["sequencer"]["reason"] or result["monitor"]["criterion"]
+                    outcome.reason = f"{driver} failed ({why})"
+                else:
                     episode = recorder.robot_episode()
-                    if episodes_dir is not None:
-                        path = Path(episodes_dir) / f"{name}.npz"
+                    if path is not None:
                         path.parent.mkdir(parents=True, exist_ok=True)
                         save_robot_episode(path, episode)
                         outcome.episode_file = str(path)
-                    record = object_centric(extract_robot_record(episode, episode_name=name))
-                    record.provenance.update(
-                        {"collected_by": "ram-drake collect", "split": split, "seed": seed}
-                    )
-                    outcome.record_id = record.append_to(store).record_id
-                except SourceDataError as error:
-                    outcome.reason = f"extraction: {error}"
+                    if store is not None:
+                        _add_record(store, episode, name, split, seed, affordance, outcome)
+                done = _outcome_text(outcome)
             outcomes.append(outcome)
             if progress is not None:
-                done = f"added {outcome.record_id}" if outcome.record_id else f"skipped: {outcome.reason}"
                 progress(f"[{len(outcomes)}/{total}] {name}: {done}")
     return outcomes
+
+
+def _add_record(
+    store: MemoryStore,
+    episode: RobotEpisode,
+    name: str,
+    split: str,
+    seed: int,
+    affordance: str,
+    outcome: CollectionOutcome,
+) -> None:
+    try:
+        record = object_centric(extract_robot_record(episode, episode_name=name))
+    except SourceDataError as error:
+        outcome.reason = f"extraction: {error}"
+        return
+    record.provenance.update(
+        {"collected_by": "ram-drake collect", "split": split, "seed": seed, "affordance": affordance}
+    )
+    outcome.record_id = record.append_to(store).record_id
+
+
+def _outcome_text(outcome: CollectionOutcome) -> str:
+    if outcome.record_id is not None:
+        return f"added {outcome.record_id}"
+    if outcome.episode_file is not None and not outcome.reason:
+        return f"kept {outcome.episode_file}"
+    return f"skipped: {outcome.reason}"

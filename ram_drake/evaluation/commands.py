@@ -43,9 +43,27 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
     collect = subparsers.add_parser(
         "collect",
-        help="automatic data collection: a scripted expert performs tasks, recordings become memory records",
+        help="automatic data collection: the scripted expert (or RAM) performs tasks; successful "
+        "recordings become memory records and/or robot episodes",
     )
-    collect.add_argument("memory", type=Path, help="memory store directory (created if absent)")
+    collect.add_argument(
+        "memory",
+        type=Path,
+        nargs="?",
+        help="memory store directory for the records (created if absent; optional with --affordance ram "
+        "and --keep-episodes)",
+    )
+    collect.add_argument(
+        "--affordance",
+        default="oracle",
+        choices=("oracle", "ram"),
+        help="who acts: oracle (the scripted expert, privileged object knowledge) or ram (RAM's own "
+        "perception over --perception-memory)",
+    )
+    collect.add_argument(
+        "--perception-memory", type=Path, metavar="SRC", help="the memory RAM perceives with (for ram)"
+    )
+    collect.add_argument("--backend", default="default", help="feature backend for --affordance ram")
     collect.add_argument(
         "--task",
         action="append",
@@ -61,9 +79,33 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     collect.add_argument("--first-seed", type=int, default=0)
     collect.add_argument(
-        "--keep-episodes", type=Path, help="also save each recording as a robot-episode .npz here"
+        "--keep-episodes", type=Path, help="also save each successful recording as a robot-episode .npz here"
+    )
+    collect.add_argument(
+        "--record-period", type=float, default=0.2, help="simulated seconds between recorded samples"
     )
     collect.set_defaults(handler=run_collect)
+
+    export = subparsers.add_parser("export", help="write recorded episodes in another tool's format")
+    formats = export.add_subparsers(dest="export_format", metavar="FORMAT", required=True)
+    lerobot = formats.add_parser(
+        "lerobot",
+        help="robot episodes (.npz) as a LeRobot dataset (format v3.0): frames, joint state, actions, task",
+    )
+    lerobot.add_argument(
+        "episodes", type=Path, nargs="+", metavar="EPISODES", help="episode .npz files or directories of them"
+    )
+    lerobot.add_argument("out", type=Path, metavar="OUT", help="the dataset directory to create")
+    lerobot.add_argument(
+        "--action",
+        default="joint_position",
+        choices=("joint_position", "torque"),
+        help="action: the next step's joint positions (default) or the commanded joint torques; "
+        "plus the gripper command",
+    )
+    lerobot.add_argument("--camera", default="camera0", help="camera name in the feature key")
+    lerobot.add_argument("--robot-type", default="franka_panda", help="info.json's robot_type")
+    lerobot.set_defaults(handler=run_export_lerobot)
 
     benchmark = subparsers.add_parser(
         "benchmark", help="success rates per task over evaluation episodes (resumable), with a plot"
@@ -169,7 +211,20 @@ def run_collect(args: argparse.Namespace) -> int:
 
     if args.episodes < 1:
         raise CommandError(f"--episodes must be at least 1, got {args.episodes}")
-    store = MemoryStore.open(args.memory, create=True)
+    if args.record_period <= 0:
+        raise CommandError(f"--record-period must be positive, got {args.record_period}")
+    perception = None
+    if args.affordance == "ram":
+        if args.perception_memory is None:
+            raise CommandError("--affordance ram needs --perception-memory SRC, the memory it perceives with")
+        if args.memory is None and args.keep_episodes is None:
+            raise CommandError("give MEMORY or --keep-episodes DIR (or both): otherwise nothing is kept")
+        perception = load_perception(args.perception_memory, args.backend)
+    elif args.memory is None:
+        raise CommandError("collecting with the expert needs MEMORY, the store the records go to")
+    elif args.perception_memory is not None:
+        raise CommandError("--perception-memory is for --affordance ram")
+    store = None if args.memory is None else MemoryStore.open(args.memory, create=True)
     outcomes = collect_demonstrations(
         store,
         args.tasks or list(TASKS),
@@ -178,9 +233,17 @@ def run_collect(args: argparse.Namespace) -> int:
         first_seed=args.first_seed,
         episodes_dir=args.keep_episodes,
         progress=print,
+        affordance=args.affordance,
+        perception=perception,
+        record_period=args.record_period,
     )
-    recorded = sum(outcome.record_id is not None for outcome in outcomes)
     print(collection_table(outcomes, store))
+    kept = sum(outcome.episode_file is not None for outcome in outcomes)
+    if args.keep_episodes is not None:
+        print(f"{kept} of {len(outcomes)} episodes are kept in {args.keep_episodes}")
+    if store is None:
+        return 0 if kept else 1
+    recorded = sum(outcome.record_id is not None for outcome in outcomes)
     print(
         f"{recorded} of {len(outcomes)} episodes are records in {args.memory} ({len(store)} records in all)"
     )
@@ -194,20 +257,42 @@ def run_collect(args: argparse.Namespace) -> int:
 
 
 def collection_table(outcomes, store) -> str:
-    """Per task: expert episodes run, how many became records, and the task's records in the store."""
+    """Per task: episodes run and how many became records and the task's records in the store, or
+    (without a store) how many were kept as robot episodes."""
     in_store: dict[str, int] = {}
-    for record in store.records():
+    for record in [] if store is None else store.records():
         in_store[record.task] = in_store.get(record.task, 0) + 1
     rows: dict[str, list[int]] = {}
     for outcome in outcomes:
         row = rows.setdefault(outcome.task, [0, 0])
         row[0] += 1
-        row[1] += outcome.record_id is not None
+        row[1] += (outcome.record_id if store is not None else outcome.episode_file) is not None
     width = max(len(task) for task in rows)
+    if store is None:
+        lines = [f"{'task':<{width}}  episodes  kept"]
+        lines += [f"{task:<{width}}  {episodes:8d}  {kept:4d}" for task, (episodes, kept) in rows.items()]
+        return "\n".join(lines)
     lines = [f"{'task':<{width}}  episodes  records  in memory"]
     for task, (episodes, records) in rows.items():
         lines.append(f"{task:<{width}}  {episodes:8d}  {records:7d}  {in_store.get(task, 0):9d}")
     return "\n".join(lines)
+
+
+def run_export_lerobot(args: argparse.Namespace) -> None:
+    from ram_drake.evaluation.export import export_lerobot
+
+    dataset = export_lerobot(
+        args.episodes,
+        args.out,
+        action=args.action,
+        camera=args.camera,
+        robot_type=args.robot_type,
+        progress=print,
+    )
+    print(
+        f"wrote {dataset.episodes} episodes, {dataset.frames} frames at {dataset.fps} fps, "
+        f"{len(dataset.tasks)} tasks as a LeRobot v3.0 dataset in {dataset.root}"
+    )
 
 
 def run_benchmark_command(args: argparse.Namespace) -> None:

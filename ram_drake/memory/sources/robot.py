@@ -17,6 +17,16 @@ Episode format: one .npz file per episode (write one with `save_robot_episode`) 
     robot_mask   (T, H, W) bool, optional   the robot's pixels per frame (e.g. a simulator's label
                                       image), used to decide whether the object is obscured
 
+Optional proprioception and commands, for policy learning (`ram-drake export lerobot`); files
+without them (older recordings) still load and still become records:
+
+    time           (T,) float, optional      sample times, s, strictly increasing
+    q              (T, N) float, optional    measured joint positions, rad (N joints: 7 for the Panda)
+    dq             (T, N) float, optional    measured joint velocities, rad/s
+    tau_commanded  (T, N) float, optional    joint torques commanded at each step, Nm (what the
+                                      controller sent; gravity is compensated by the robot)
+    hand_width     (T,) float, optional      measured finger opening, m
+
 An object mask is required: retrieval compares object-centric images and their masked dense features,
 and no stand-in (a box around the trajectory, the whole image) is good enough for that. Segment the
 first frames of a real episode (any segmenter, or by hand) and store the mask in the file.
@@ -58,7 +68,7 @@ from ram_drake.memory.sources.extraction import (
 )
 
 _REQUIRED_KEYS = ("rgb", "K", "X_WC", "p_WE", "gripper", "object_mask", "instruction")
-_OPTIONAL_KEYS = ("task", "object_name", "robot_mask")
+_OPTIONAL_KEYS = ("task", "object_name", "robot_mask", "time", "q", "dq", "tau_commanded", "hand_width")
 _TEXT_KEYS = ("instruction", "task", "object_name")
 
 
@@ -76,6 +86,11 @@ class RobotEpisode:
     task: str | None = None
     object_name: str | None = None
     robot_mask: np.ndarray | None = None
+    time: np.ndarray | None = None
+    q: np.ndarray | None = None
+    dq: np.ndarray | None = None
+    tau_commanded: np.ndarray | None = None
+    hand_width: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         rgb = np.asarray(self.rgb)
@@ -91,6 +106,16 @@ class RobotEpisode:
         }
         if self.robot_mask is not None:
             shapes["robot_mask"] = ((steps, height, width),)
+        for name in ("time", "hand_width"):
+            if getattr(self, name) is not None:
+                shapes[name] = ((steps,),)
+        if self.q is not None:
+            q_shape = np.shape(self.q)
+            if len(q_shape) != 2 or q_shape[0] != steps or q_shape[1] == 0:
+                raise SourceDataError(f"q must have shape (T, N) = ({steps}, joints), got {q_shape}")
+            for name in ("dq", "tau_commanded"):
+                if getattr(self, name) is not None:
+                    shapes[name] = (q_shape,)
         for name, allowed in shapes.items():
             shape = np.shape(getattr(self, name))
             if shape not in allowed:
@@ -98,6 +123,14 @@ class RobotEpisode:
                 raise SourceDataError(f"{name} must have shape {expected} for {steps} frames, got {shape}")
         if not str(self.instruction).strip():
             raise SourceDataError("instruction is empty")
+        if (self.dq is not None or self.tau_commanded is not None) and self.q is None:
+            raise SourceDataError("dq and tau_commanded need q (the joint positions they belong to)")
+        for name in ("time", "q", "dq", "tau_commanded", "hand_width"):
+            value = getattr(self, name)
+            if value is not None and not np.all(np.isfinite(np.asarray(value, dtype=float))):
+                raise SourceDataError(f"{name} contains NaN or inf")
+        if self.time is not None and np.any(np.diff(np.asarray(self.time, dtype=float)) <= 0):
+            raise SourceDataError("time must increase strictly from step to step")
 
     @property
     def steps(self) -> int:
