@@ -11,7 +11,7 @@ const state = {
   end: null,          // [u, v]
   maskUpload: null,   // a mask file's upload: {id, name, width, height}
   maskPainted: false, // the mask canvas was painted or erased since the photo (or mask file) came
-  painting: false,
+  painting: null,     // while the pointer paints: the last [u, v] painted
 };
 
 function showStatus(text, kind) {
@@ -134,15 +134,24 @@ function drawMarks() {
 }
 
 function paintAt(event) {
+  // A stroke from the last painted pixel (round caps and a dot at the start): a fast drag leaves no gaps.
   const canvas = $("mask");
   const context = canvas.getContext("2d");
   const [u, v] = pixelAt(event);
-  const radius = ($("brush").value / 2) * (canvas.width / canvas.getBoundingClientRect().width);
+  const [u0, v0] = state.painting || [u, v];
+  const width = $("brush").value * (canvas.width / canvas.getBoundingClientRect().width);
   context.globalCompositeOperation = tool() === "erase" ? "destination-out" : "source-over";
-  context.fillStyle = "#ff0000";
+  context.fillStyle = context.strokeStyle = "#ff0000";
+  context.lineCap = "round";
+  context.lineWidth = width;
   context.beginPath();
-  context.arc(u + 0.5, v + 0.5, radius, 0, 2 * Math.PI);
+  context.arc(u + 0.5, v + 0.5, width / 2, 0, 2 * Math.PI);
   context.fill();
+  context.beginPath();
+  context.moveTo(u0 + 0.5, v0 + 0.5);
+  context.lineTo(u + 0.5, v + 0.5);
+  context.stroke();
+  state.painting = [u, v];
   state.maskPainted = true;
 }
 
@@ -158,7 +167,6 @@ marks.addEventListener("pointerdown", (event) => {
       state.end = uv;
     }
   } else {
-    state.painting = true;
     marks.setPointerCapture(event.pointerId);
     paintAt(event);
   }
@@ -169,7 +177,7 @@ marks.addEventListener("pointermove", (event) => {
 });
 marks.addEventListener("pointerup", () => {
   if (state.painting) drawMarks();
-  state.painting = false;
+  state.painting = null;
 });
 
 function clearMask() {
@@ -273,7 +281,7 @@ function recordCard(record) {
   const [width, height] = record.image_size;
   const svg = document.createElementNS(SVG, "svg");
   svg.setAttribute("viewBox", `0 0 ${width} ${height}`);
-  svg.setAttribute("preserveAspectRatio", "none");
+  svg.setAttribute("preserveAspectRatio", "xMidYMid meet"); // letterboxed as the image (contain)
   const line = document.createElementNS(SVG, "polyline");
   line.setAttribute("points", record.waypoints.map(([u, v]) => `${u + 0.5},${v + 0.5}`).join(" "));
   line.setAttribute("fill", "none");
