@@ -271,3 +271,28 @@ def test_the_api_refuses_cross_site_writes_foreign_hosts_and_malformed_annotatio
     status_code, _ = request(server, "GET", "/api/records/nope/image")
     assert status_code == 404
     assert len(MemoryStore.open(store_path)) == 1
+
+
+def test_the_command_serves_until_interrupted(tmp_path):
+    import signal
+    import subprocess
+    import sys
+
+    process = subprocess.Popen(
+        [sys.executable, "-m", "ram_drake.cli", "memory", "serve", str(tmp_path / "memory"), "--port", "0"],
+        stdout=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        line = process.stdout.readline()
+        assert line.startswith(f"serving the memory {tmp_path / 'memory'} at http://127.0.0.1:")
+        port = int(line.rsplit(":", 1)[1].split("/")[0])
+        connection = http.client.HTTPConnection("127.0.0.1", port, timeout=5)
+        connection.request("GET", "/")
+        response = connection.getresponse()
+        assert response.status == 200 and b"Annotate a photo" in response.read()
+        connection.close()
+    finally:
+        process.send_signal(signal.SIGINT)
+        assert process.wait(timeout=10) == 0
+    assert MemoryStore.open(tmp_path / "memory").records() == []  # created, empty
