@@ -179,6 +179,9 @@ def test_execution_diagnostics_measure_the_grasp_against_contact_and_part():
     )
     result = execution_diagnostics(failed, [drawer_handle()], False)
     assert result["grasp"] == {"found": False, "ik": False, "reason": failed.reason}
+    push = SimpleNamespace(X_WG_grasp=X_WG, candidate=None, candidates_tried=0, contact="push")
+    result = execution_diagnostics(SimpleNamespace(**{**vars(status), "plan": push}), [drawer_handle()], True)
+    assert result["grasp"]["kind"] == "push"  # a push plan has no grasp candidate
 
 
 def test_summaries_give_per_task_medians_and_rates():

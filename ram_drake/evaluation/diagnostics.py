@@ -302,7 +302,7 @@ def execution_diagnostics(
         grasp.update(
             {
                 "ik": True,
-                "kind": plan.candidate.kind,
+                "kind": plan.candidate.kind if plan.candidate is not None else plan.contact,
                 "candidates_tried": int(plan.candidates_tried),
                 "distance_to_contact_m": float(np.linalg.norm(p_WG - affordance.p_WC)),
                 "distance_to_part_m": min(part.distance(p_WG) for part in parts),
