@@ -40,6 +40,21 @@ def test_an_expert_episode_becomes_a_robot_record(collected):
     assert record.waypoints[-1][1] > record.waypoints[0][1]
 
 
+def test_worker_processes_collect_the_same_records_in_seed_order(collected, tmp_path):
+    store, outcomes, _ = collected
+    parallel = MemoryStore.open(tmp_path / "memory", create=True)
+    lines = []
+    again = collect_demonstrations(parallel, ["open the drawer"], 2, progress=lines.append, workers=2)
+    assert [outcome.seed for outcome in again] == [0, 1] and all(o.record_id for o in again), again
+    assert [line.split(":")[0] for line in lines] == [
+        "[1/2] open_the_drawer_memory_000",
+        "[2/2] open_the_drawer_memory_001",
+    ]
+    first, second = (parallel.get(outcome.record_id) for outcome in again)
+    assert first.provenance["seed"] == 0 and second.provenance["seed"] == 1
+    assert np.allclose(first.waypoints, store.get(outcomes[0].record_id).waypoints)
+
+
 def test_the_saved_episode_extracts_to_the_same_record(collected):
     store, outcomes, _ = collected
     episode = load_robot_episode(outcomes[0].episode_file)

@@ -71,6 +71,7 @@ def test_collect_with_ram_keeps_episodes_without_a_memory(monkeypatch, capsys, t
 
     monkeypatch.setattr(collect, "collect_demonstrations", run)
     monkeypatch.setattr(commands, "load_perception", lambda memory, backend: ("perception", memory, backend))
+    monkeypatch.setattr(commands, "perception_spec", lambda memory, backend: ("spec", memory, backend))
     arguments = ["collect", "--affordance", "ram", "--perception-memory", str(tmp_path / "src")]
     arguments += [
         "--task",

@@ -18,6 +18,7 @@ the robot's mask (to find an unobscured first frame). Only successful episodes a
 
 from __future__ import annotations
 
+import tempfile
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -26,6 +27,7 @@ import numpy as np
 
 from ram_drake import panda
 from ram_drake.evaluation.episode import TaskEpisodeRun, find_task, instance_labels, run_task_episode
+from ram_drake.evaluation.executors import PerceptionSpec, run_jobs, worker_perception
 from ram_drake.geometry import object_crop
 from ram_drake.memory.record import CameraInfo
 from ram_drake.memory.sources.extraction import ExtractedRecord, SourceDataError, waypoints_until_image_exit
@@ -181,6 +183,44 @@ def episode_name(task: str, split: str, seed: int, affordance: str = "oracle") -
     return name if affordance == "oracle" else f"{name}_{affordance}"
 
 
+@dataclass(frozen=True)
+class RecordingJob:
+    """One collection episode, in a form a worker process can receive: run it with an
+    EpisodeRecorder and, if it succeeds, save the recording as a robot episode at `path`."""
+
+    task: str
+    seed: int
+    split: str
+    affordance: str
+    path: str
+    record_period: float = 0.2
+    perception: PerceptionSpec | None = None
+    scenario: Scenario | None = None
+
+
+def record_episode(job: RecordingJob, perception=None) -> dict:
+    """Run a RecordingJob (perception: a RamPerception already built here, else the worker's own from
+    job.perception); {"success": bool, "reason": str}."""
+    recorder = EpisodeRecorder(period=job.record_period)
+    if perception is None and job.perception is not None:
+        perception = worker_perception(job.perception)
+    result = run_task_episode(
+        job.task,
+        seed=job.seed,
+        split=job.split,
+        affordance=job.affordance,
+        scenario=job.scenario,
+        perception=perception,
+        observers=(recorder,),
+    )
+    if not result["success"]:
+        return {"success": False, "reason": result["sequencer"]["reason"] or result["monitor"]["criterion"]}
+    path = Path(job.path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    save_robot_episode(path, recorder.robot_episode())
+    return {"success": True, "reason": ""}
+
+
 def collect_demonstrations(
     store: MemoryStore | None,
     tasks: Iterable[str],
@@ -193,6 +233,8 @@ def collect_demonstrations(
     affordance: str = "oracle",
     perception=None,
     record_period: float = 0.2,
+    workers: int = 1,
+    perception_spec: PerceptionSpec | None = None,
 ) -> list[CollectionOutcome]:
     """Run episodes on `split` objects and keep the successful ones: a record appended to `store` (if
     given) and a robot-episode .npz in `episodes_dir` (if given; for add-robot, sharing or
@@ -201,6 +243,9 @@ def collect_demonstrations(
     affordance: "oracle" (the scripted expert) or "ram" (RAM's own perception: `perception`, a
     RamPerception over another memory, reused across episodes).
     record_period: seconds of simulated time between recorded samples.
+    workers: episodes run at once in worker processes (ram_drake.evaluation.executors); with RAM they
+    build their perception from perception_spec. Records are appended in task and seed order whatever
+    the workers' order, so the memory is the same for any worker count.
     Collection resumes where it stopped: an episode already in the store (by the episode name in its
     records' provenance) is skipped, and one already in episodes_dir is read back instead of run again.
     """
@@ -208,55 +253,87 @@ def collect_demonstrations(
         raise ValueError(f"unknown collector {affordance!r}; use one of {list(COLLECTORS)}")
     if store is None and episodes_dir is None:
         raise ValueError("collecting needs a memory store or an episodes directory to keep what succeeds")
-    if affordance == "ram" and perception is None:
+    if affordance == "ram" and perception is None and perception_spec is None:
         raise ValueError("collecting with RAM needs its perception (a memory and a feature backend)")
+    if affordance == "ram" and workers > 1 and perception_spec is None:
+        raise ValueError("collecting with RAM in worker processes needs a perception_spec to build it from")
     tasks = [find_task(task).name for task in tasks]
-    total = len(tasks) * episodes_per_task
     collected = {} if store is None else {r.provenance.get("episode"): r.record_id for r in store.records()}
-    driver = "the expert" if affordance == "oracle" else "RAM"
-    outcomes: list[CollectionOutcome] = []
-    for task in tasks:
-        for seed in range(first_seed, first_seed + episodes_per_task):
-            name = episode_name(task, split, seed, affordance)
-            path = None if episodes_dir is None else Path(episodes_dir) / f"{name}.npz"
-            outcome = CollectionOutcome(task, seed)
-            if path is not None and path.is_file():
-                outcome.episode_file = str(path)
-            if name in collected:  # collected by an earlier run: collection resumes where it stopped
-                outcome.record_id, outcome.reason = collected[name], "already collected"
-                done = f"already in the memory as {collected[name]}"
-            elif outcome.episode_file is not None:
-                done = "recorded earlier"
-                if store is not None:
-                    _add_record(store, load_robot_episode(path), name, split, seed, affordance, outcome)
-                    done += f"; {_outcome_text(outcome)}"
-            else:
-                recorder = EpisodeRecorder(period=record_period)
-                result = run_task_episode(
-                    task,
-                    seed=seed,
-                    split=split,
-                    affordance=affordance,
-                    scenario=scenario,
-                    perception=perception,
-                    observers=(recorder,),
-                )
-                if not result["success"]:
-                    why = result["sequencer"]["reason"] or result["monitor"]["criterion"]
-                    outcome.reason = f"{driver} failed ({why})"
+    with tempfile.TemporaryDirectory(prefix="ram-drake-collect-") as scratch:
+        outcomes, jobs = [], {}
+        for task in tasks:
+            for seed in range(first_seed, first_seed + episodes_per_task):
+                name = episode_name(task, split, seed, affordance)
+                outcome = CollectionOutcome(task, seed)
+                path = None if episodes_dir is None else Path(episodes_dir) / f"{name}.npz"
+                if path is not None and path.is_file():
+                    outcome.episode_file = str(path)
+                elif name not in collected:
+                    spec = perception_spec if affordance == "ram" else None
+                    target = path if path is not None else Path(scratch) / f"{name}.npz"
+                    jobs[len(outcomes)] = RecordingJob(
+                        task, seed, split, affordance, str(target), record_period, spec, scenario
+                    )
+                outcomes.append(outcome)
+        driver = "the expert" if affordance == "oracle" else "RAM"
+        finished: dict[int, dict] = {}
+        reported = 0
+
+        def report_ready() -> None:
+            """Records and progress lines for every outcome whose episode (if any) has finished, in order."""
+            nonlocal reported
+            while reported < len(outcomes) and (reported not in jobs or reported in finished):
+                index, outcome = reported, outcomes[reported]
+                name = episode_name(outcome.task, split, outcome.seed, affordance)
+                if index in jobs:
+                    done = _finish_episode(
+                        store, jobs[index], finished.pop(index), episodes_dir, name, driver, outcome
+                    )
+                elif name in collected:  # collected by an earlier run: collection resumes where it stopped
+                    outcome.record_id, outcome.reason = collected[name], "already collected"
+                    done = f"already in the memory as {collected[name]}"
                 else:
-                    episode = recorder.robot_episode()
-                    if path is not None:
-                        path.parent.mkdir(parents=True, exist_ok=True)
-                        save_robot_episode(path, episode)
-                        outcome.episode_file = str(path)
+                    done = "recorded earlier"
                     if store is not None:
-                        _add_record(store, episode, name, split, seed, affordance, outcome)
-                done = _outcome_text(outcome)
-            outcomes.append(outcome)
-            if progress is not None:
-                progress(f"[{len(outcomes)}/{total}] {name}: {done}")
+                        episode = load_robot_episode(outcome.episode_file)
+                        _add_record(store, episode, name, split, outcome.seed, affordance, outcome)
+                        done += f"; {_outcome_text(outcome)}"
+                reported += 1
+                if progress is not None:
+                    progress(f"[{reported}/{len(outcomes)}] {name}: {done}")
+
+        report_ready()
+        if workers == 1:
+            for index, job in jobs.items():
+                finished[index] = record_episode(job, perception)
+                report_ready()
+        else:
+            index_of = {id(job): index for index, job in jobs.items()}
+            for job, result in run_jobs(list(jobs.values()), workers, run=record_episode):
+                finished[index_of[id(job)]] = result
+                report_ready()
     return outcomes
+
+
+def _finish_episode(
+    store: MemoryStore | None,
+    job: RecordingJob,
+    result: dict,
+    episodes_dir: str | Path | None,
+    name: str,
+    driver: str,
+    outcome: CollectionOutcome,
+) -> str:
+    """Turn a finished RecordingJob into the outcome (and a record); the progress text."""
+    if not result["success"]:
+        outcome.reason = f"{driver} failed ({result['reason']})"
+        return _outcome_text(outcome)
+    if episodes_dir is not None:
+        outcome.episode_file = job.path
+    if store is not None:
+        episode = load_robot_episode(job.path)
+        _add_record(store, episode, name, job.split, job.seed, job.affordance, outcome)
+    return _outcome_text(outcome)
 
 
 def _add_record(

@@ -84,6 +84,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     collect.add_argument(
         "--record-period", type=float, default=0.2, help="simulated seconds between recorded samples"
     )
+    collect.add_argument(
+        "--workers",
+        type=int,
+        help="episodes run at once, in worker processes (default: the cores available; the memory is "
+        "the same for any count)",
+    )
     collect.set_defaults(handler=run_collect)
 
     export = subparsers.add_parser("export", help="write recorded episodes in another tool's format")
@@ -207,6 +213,7 @@ def load_perception(memory: Path | None, backend: str):
 def run_collect(args: argparse.Namespace) -> int:
     from ram_drake.cli import CommandError
     from ram_drake.evaluation.collect import collect_demonstrations
+    from ram_drake.evaluation.executors import available_cores
     from ram_drake.memory.store import MemoryStore
     from ram_drake.tasks.registry import TASKS
 
@@ -214,13 +221,17 @@ def run_collect(args: argparse.Namespace) -> int:
         raise CommandError(f"--episodes must be at least 1, got {args.episodes}")
     if args.record_period <= 0:
         raise CommandError(f"--record-period must be positive, got {args.record_period}")
-    perception = None
+    if args.workers is not None and args.workers < 1:
+        raise CommandError(f"--workers must be at least 1, got {args.workers}")
+    workers = available_cores() if args.workers is None else args.workers
+    perception = spec = None
     if args.affordance == "ram":
         if args.perception_memory is None:
             raise CommandError("--affordance ram needs --perception-memory SRC, the memory it perceives with")
         if args.memory is None and args.keep_episodes is None:
             raise CommandError("give MEMORY or --keep-episodes DIR (or both): otherwise nothing is kept")
-        perception = load_perception(args.perception_memory, args.backend)
+        spec = perception_spec(args.perception_memory, args.backend)
+        perception = load_perception(args.perception_memory, args.backend)  # feature caches filled once
     elif args.memory is None:
         raise CommandError("collecting with the expert needs MEMORY, the store the records go to")
     elif args.perception_memory is not None:
@@ -237,6 +248,8 @@ def run_collect(args: argparse.Namespace) -> int:
         affordance=args.affordance,
         perception=perception,
         record_period=args.record_period,
+        workers=workers,
+        perception_spec=spec,
     )
     print(collection_table(outcomes, store))
     kept = sum(outcome.episode_file is not None for outcome in outcomes)

@@ -86,6 +86,11 @@ class _WorkerState:
 _WORKER = _WorkerState()  # one per process: the perception stacks this process has loaded
 
 
+def worker_perception(spec: PerceptionSpec | None):
+    """The perception stack built from spec in this process (built on first use, then reused)."""
+    return _WORKER.perception(spec)
+
+
 def run_job(job: EpisodeJob) -> dict[str, Any]:
     """Run one episode and return its benchmark row (in whatever process calls it)."""
     from ram_drake.evaluation.benchmark import episode_row
