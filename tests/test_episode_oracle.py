@@ -83,7 +83,8 @@ def test_planning_failure_ends_the_episode_with_its_reason(monkeypatch):
         raise grasp_planner.GraspError("no candidate (forced by the test)")
 
     monkeypatch.setattr(grasp_planner, "sample_grasp_cloud", no_grasps)
-    result = run_task_episode("open the drawer", seed=0, time_limit=1.0)
+    # It plans once the arm is in its perception posture (2.3 s in), so 3 s are enough to fail.
+    result = run_task_episode("open the drawer", seed=0, time_limit=3.0)
     assert not result["success"]
     assert result["sequencer"]["phase"] == "failed"
     assert "forced by the test" in result["sequencer"]["reason"]

@@ -14,6 +14,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 from pydrake.multibody.plant import MultibodyPlant
 
+from ram_drake import panda
 from ram_drake.control.grasp import (
     HAND_REACH,
     GraspCandidate,
@@ -137,15 +138,22 @@ def _first_reachable(
             continue  # IK just failed on nearly this pose: try a different approach instead
         tried += 1
         failed_poses.append(candidate.X_WG)
+        # Both twins of the symmetric hand, IK near the home posture; the one with the most room to
+        # each joint limit wins (a wrist at its limit cannot follow a door's arc: fridges stalled
+        # after 0.2 m with joint 5 at its limit when the first twin that IK reached was taken).
+        solutions = []
         for X_WG in _symmetric_variants(candidate.X_WG):
             X_WG_pregrasp = X_WG.copy()
             X_WG_pregrasp[:3, 3] -= config.pregrasp_distance * X_WG[:3, 2]
             try:
-                q_pregrasp = solve_tcp_ik(plant, X_WG_pregrasp, q_current, settings=config.ik)
+                q_pregrasp = solve_tcp_ik(plant, X_WG_pregrasp, q_current, panda.Q_HOME, config.ik)
                 q_grasp = solve_tcp_ik(plant, X_WG, q_pregrasp, settings=config.ik)
             except IKError as error:
                 failures.append(f"candidate {k}: {error}")
                 continue
+            solutions.append((X_WG_pregrasp, X_WG, q_pregrasp, q_grasp))
+        if solutions:
+            X_WG_pregrasp, X_WG, q_pregrasp, q_grasp = max(solutions, key=lambda s: joint_limit_room(s[3]))
             return (
                 GraspPlan(X_WG_pregrasp, X_WG, q_pregrasp, q_grasp, candidate.width, candidate, tried),
                 tried,
@@ -169,6 +177,12 @@ def _similar(X_a: np.ndarray, X_b: np.ndarray, config: GraspPlannerConfig) -> bo
         np.linalg.norm(X_a[:3, 3] - X_b[:3, 3]) <= config.similar_distance
         and X_a[:3, 2] @ X_b[:3, 2] >= np.cos(config.similar_approach_angle)
     )
+
+
+def joint_limit_room(q: np.ndarray) -> float:
+    """The smallest distance of any joint to its nearer limit, as a fraction of that joint's range."""
+    q = np.asarray(q, dtype=float)
+    return float(np.min(np.minimum(q - panda.Q_MIN, panda.Q_MAX - q) / (panda.Q_MAX - panda.Q_MIN)))
 
 
 def _symmetric_variants(X_WG: np.ndarray) -> list[np.ndarray]:

@@ -55,7 +55,7 @@ AFFORDANCES = ("oracle", "ram")
 # guided across it the way a grasped handle is (softer, it drifted sideways off drawer fronts: memory
 # drawers 0/4 at 100 N/m, 2/4 at 300 N/m, 3/4 at 600 N/m, doors 4/4 at 300 and 600 N/m).
 POST_CONTACT = {
-    "open": SequencerConfig(post_contact_distance=0.30, release_after=True),
+    "open": SequencerConfig(post_contact_distance=0.40, release_after=True),
     "close": SequencerConfig(
         post_contact_distance=0.60,
         release_after=True,

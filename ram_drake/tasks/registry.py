@@ -133,6 +133,9 @@ DRAWER_CLOSE_POSES = PoseRange(x=(0.74, 0.8), y=(-0.1, 0.1), yaw_deg=(-15.0, 15.
 # A dishwasher door folds down towards the robot, bringing its handle ~0.25 m nearer: stand it back.
 DISHWASHER_POSES = PoseRange(x=(0.68, 0.74), y=(-0.08, 0.08), yaw_deg=(-10.0, 10.0))
 # A trashcan lid's handle is grasped from above and rises away as it opens: bring the can closer.
+# A refrigerator door's handle swings ~0.3 m towards the robot by 45 deg: nearer, the arm folded onto
+# its own base and the pull stalled after 0.21-0.23 m (0/3 at x 0.62-0.7).
+FRIDGE_POSES = PoseRange(x=(0.76, 0.82), y=(-0.1, 0.1), yaw_deg=(-15.0, 15.0))
 TRASHCAN_POSES = PoseRange(x=(0.45, 0.55), y=(-0.1, 0.1), yaw_deg=(-20.0, 20.0))
 TABLETOP_POSES = PoseRange(x=(0.45, 0.62), y=(-0.15, 0.15), yaw_deg=(-45.0, 45.0))
 CLOSE_FROM = (0.5, 0.9)
@@ -208,7 +211,14 @@ _TASK_LIST = [
         "deg",
         poses=DISHWASHER_POSES,
     ),
-    _articulated("open", "refrigerator", ("open the fridge", "open the refrigerator door"), 45.0, "deg"),
+    _articulated(
+        "open",
+        "refrigerator",
+        ("open the fridge", "open the refrigerator door"),
+        45.0,
+        "deg",
+        poses=FRIDGE_POSES,
+    ),
     _articulated(
         "open", "trashcan", ("lift the trash can lid", "open the bin"), 30.0, "deg", poses=TRASHCAN_POSES
     ),

@@ -147,9 +147,7 @@ def sample_parameters(category: str, instance_seed: int) -> dict[str, Any]:
             width=u(0.4, 0.5),
             depth=u(0.36, 0.4),
             height=u(0.75, 0.9),
-            # hinged on the robot's right: the handle, on the free edge, stays on camera0's side, where
-            # the arm in its home pose cannot hide it
-            hinge="right",
+            hinge="left",
             door_width_fraction=1.0,
             door_thickness=0.05,
             door_density=300.0,
