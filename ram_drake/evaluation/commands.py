@@ -108,7 +108,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     lerobot.set_defaults(handler=run_export_lerobot)
 
     benchmark = subparsers.add_parser(
-        "benchmark", help="success rates per task over evaluation episodes (resumable), with a plot"
+        "benchmark",
+        help="success rates per task and method over evaluation episodes (resumable): the paper's "
+        "Table 1, its ablations (Table 3, Fig. 6), and comparisons of result directories",
+        description="Runs every method on the same episodes and writes OUT/episodes.jsonl, "
+        "OUT/summary.json, OUT/table.md and OUT/success.png (with --ablation also OUT/ablation.md "
+        "and OUT/data_amount.png). --compare A B prints per-task differences of two result "
+        "directories; --table DIR... --out OUT rebuilds the tables from result directories.",
     )
     benchmark.add_argument("--task", action="append", dest="tasks", help="a task (repeat; default: all 13)")
     benchmark.add_argument("--seeds", type=int, default=3, help="episodes per task (seeds FIRST..FIRST+N-1)")
@@ -119,10 +125,29 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         choices=("evaluation", "memory"),
         help="object instances: evaluation (reported figures) or memory (tuning on unseen memory seeds 5-9)",
     )
-    benchmark.add_argument("--affordance", default="oracle", choices=("oracle", "ram"))
-    benchmark.add_argument("--memory", type=Path, help="affordance memory directory (for --affordance ram)")
-    benchmark.add_argument("--backend", default="default", help="feature backend for --affordance ram")
-    benchmark.add_argument("--out", type=Path, required=True, help="output directory (resumes if present)")
+    benchmark.add_argument(
+        "--affordance",
+        metavar="METHOD[,METHOD...]",
+        help="methods, comma-separated: ram, roboabc (Robo-ABC-style baseline), random (random contact "
+        "and direction), oracle (ground truth); default oracle. ram and roboabc need --memory",
+    )
+    benchmark.add_argument(
+        "--ablation",
+        metavar="all|NAME[,NAME...]",
+        help="RAM's ablations (default tasks: open the drawer, cabinet, microwave): no-task-retrieval, "
+        "no-semantic-filter, no-geometric-retrieval, cross-task, backend-NAME, memory-FRACTION; all: "
+        "every one (backends whose weights are missing are skipped), with ablation.md and data_amount.png",
+    )
+    benchmark.add_argument(
+        "--memory-fraction",
+        type=float,
+        default=1.0,
+        metavar="F",
+        help="keep this share of each task's memory records (a fixed subset; 0 < F <= 1)",
+    )
+    benchmark.add_argument("--memory", type=Path, help="affordance memory directory (for ram, roboabc)")
+    benchmark.add_argument("--backend", default="default", help="feature backend for ram and roboabc")
+    benchmark.add_argument("--out", type=Path, help="output directory (resumes if present)")
     benchmark.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     benchmark.add_argument(
         "--workers", type=int, help="episodes run at once, in worker processes (default: the cores available)"
@@ -134,6 +159,20 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="worker processes here, or Ray tasks",
     )
     benchmark.add_argument("--ray-address", help="a Ray cluster to run on (default: a local Ray instance)")
+    benchmark.add_argument(
+        "--compare",
+        nargs=2,
+        type=Path,
+        metavar=("DIR_A", "DIR_B"),
+        help="print B's success minus A's per task",
+    )
+    benchmark.add_argument(
+        "--table",
+        nargs="+",
+        type=Path,
+        metavar="DIR",
+        help="rebuild the tables of these result directories in --out",
+    )
     benchmark.set_defaults(handler=run_benchmark_command)
 
 
@@ -190,7 +229,10 @@ def perception_spec(memory: Path | None, backend: str):
     from ram_drake.memory.store import MemoryStore
 
     if memory is None:
-        raise CommandError("--affordance ram needs --memory DIR (build one with `ram-drake collect`)")
+        raise CommandError(
+            "--affordance ram (and roboabc, --ablation) needs --memory DIR "
+            "(build one with `ram-drake collect`)"
+        )
     MemoryStore.open(memory)  # a missing or corrupt memory fails now, with the store's message
     return PerceptionSpec(str(memory.resolve()), backend)
 
@@ -298,21 +340,61 @@ def run_export_lerobot(args: argparse.Namespace) -> None:
 
 def run_benchmark_command(args: argparse.Namespace) -> None:
     from ram_drake.cli import CommandError
-    from ram_drake.evaluation.benchmark import format_table, run_benchmark
+    from ram_drake.evaluation import benchmark as bench
+    from ram_drake.evaluation import tables
 
+    if args.compare is not None:
+        try:
+            rows = bench.compare_results(*args.compare)
+        except bench.BenchmarkError as error:
+            raise CommandError(str(error)) from None
+        print(json.dumps(rows) if args.json else tables.comparison_text(rows, *map(str, args.compare)))
+        return
+    if args.out is None:
+        raise CommandError("give --out DIR (or --compare DIR_A DIR_B)")
+    if args.table is not None:
+        try:
+            rows = bench.combine_results(args.table)
+        except bench.BenchmarkError as error:
+            raise CommandError(str(error)) from None
+        summary = bench.summarise_methods(rows)
+        summary["tasks"] = list(dict.fromkeys(row["task"] for row in rows))
+        summary["seeds"] = sorted({row["seed"] for row in rows})
+        args.out.mkdir(parents=True, exist_ok=True)
+        bench.write_outputs(args.out, summary, ablation=any(":" in name for name in summary["methods"]))
+        _print_benchmark(args, summary)
+        return
     if args.seeds < 1:
         raise CommandError(f"--seeds must be at least 1, got {args.seeds}")
     if args.first_seed < 0:
         raise CommandError(f"--first-seed must be at least 0, got {args.first_seed}")
     if args.workers is not None and args.workers < 1:
         raise CommandError(f"--workers must be at least 1, got {args.workers}")
-    perception = perception_spec(args.memory, args.backend) if args.affordance == "ram" else None
-    summary = run_benchmark(
+    if not 0.0 < args.memory_fraction <= 1.0:
+        raise CommandError(f"--memory-fraction must be in (0, 1], got {args.memory_fraction}")
+    names = (args.affordance or ("ram" if args.ablation else "oracle")).split(",")
+    if args.ablation and names != ["ram"]:
+        raise CommandError("--ablation varies RAM: leave out --affordance (or give --affordance ram)")
+    needs_memory = bool(args.ablation) or any(name in bench.PERCEIVED_METHODS for name in names)
+    perception = perception_spec(args.memory, args.backend) if needs_memory else None
+    tasks = args.tasks
+    try:
+        if args.ablation:
+            variants = args.ablation.split(",")
+            if variants == ["all"]:
+                variants = bench.ablation_names(args.backend)
+            methods = [bench.ablation_method(name, perception) for name in ["full", *variants]]
+            tasks = tasks or list(bench.ABLATION_TASKS)
+        else:
+            methods = bench.methods_from_names(names, perception)
+        methods = list(dict.fromkeys(bench.with_memory_fraction(m, args.memory_fraction) for m in methods))
+    except bench.BenchmarkError as error:
+        raise CommandError(str(error)) from None
+    summary = bench.run_benchmark(
         args.out,
-        args.tasks,
+        tasks,
         args.seeds,
-        args.affordance,
-        perception,
+        methods,
         progress=lambda line: print(line, file=sys.stderr if args.json else sys.stdout, flush=True),
         split=args.split,
         first_seed=args.first_seed,
@@ -320,10 +402,20 @@ def run_benchmark_command(args: argparse.Namespace) -> None:
         executor=args.executor,
         ray_address=args.ray_address,
         progress_bar=sys.stderr.isatty(),
+        ablation=bool(args.ablation),
     )
+    _print_benchmark(args, summary)
+
+
+def _print_benchmark(args: argparse.Namespace, summary: dict) -> None:
+    from ram_drake.evaluation import tables
+
     if args.json:
         print(json.dumps(summary))
         return
-    print(format_table(summary))
-    for name in ("episodes.jsonl", "summary.json", "success.png"):
-        print(f"{name}: {args.out / name}")
+    print(tables.results_markdown(summary))
+    names = ["episodes.jsonl", "summary.json", "table.md", "success.png"]
+    names += ["ablation.md", "data_amount.png"] if (args.out / "ablation.md").exists() else []
+    for name in names:
+        if (args.out / name).exists():
+            print(f"{name}: {args.out / name}")

@@ -166,9 +166,9 @@ class SceneTruth:
 class PerceivedAffordance:
     """What RAM perceived, in camera0's full-image pixels and its camera frame C."""
 
-    record_id: str
-    record_task: str
-    record_object: str
+    record_id: str | None  # None: the affordance came from no memory record (random baseline)
+    record_task: str | None
+    record_object: str | None
     contact_uv: np.ndarray  # (2,) full image
     direction_uv: np.ndarray  # (2,) unit, full image
     waypoints_uv: np.ndarray  # (K, 2) transferred waypoints, full image
@@ -200,9 +200,9 @@ class PerceivedAffordance:
         a2, a3, record = result.affordance_2d, result.affordance_3d, result.record
         direction = a2.direction_uv / np.array(crop.scale)
         return PerceivedAffordance(
-            record.record_id,
-            record.task,
-            record.object_name,
+            None if record is None else record.record_id,
+            None if record is None else record.task,
+            None if record is None else record.object_name,
             crop.from_crop(a2.contact_uv),
             direction / np.linalg.norm(direction),
             crop.from_crop(a2.waypoints_uv),
@@ -246,12 +246,13 @@ def perception_diagnostics(perceived: PerceivedAffordance, truth: SceneTruth) ->
     dtm_image, _ = contact_distance_to_parts(
         perceived.contact_uv, truth.parts, truth.intrinsics, truth.X_WC, truth.depth
     )
+    retrieved = perceived.record_id is not None  # False: a source without a memory (random)
     retrieval = {
         "record": perceived.record_id,
         "record_task": perceived.record_task,
         "record_object": perceived.record_object,
-        "task_match": perceived.record_task == truth.task,
-        "object_match": perceived.record_object == truth.category,
+        "task_match": perceived.record_task == truth.task if retrieved else None,
+        "object_match": perceived.record_object == truth.category if retrieved else None,
     }
     if perceived.contact_C is not None:
         p_W = transform_points(truth.X_WC, perceived.contact_C)
@@ -338,7 +339,8 @@ def first_failed_stage(
         if "error" in perception:
             return "perception"
         retrieval, transfer, lifting = perception["retrieval"], perception["transfer"], perception["lifting"]
-        if not (retrieval["task_match"] and retrieval["object_match"]):
+        retrieved = retrieval["task_match"] is not None  # None: no record was retrieved (random)
+        if retrieved and not (retrieval["task_match"] and retrieval["object_match"]):
             return "retrieval"
         if not (transfer["contact_on_part"] and transfer["direction_2d_right"]):
             return "transfer"

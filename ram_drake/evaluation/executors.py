@@ -8,8 +8,9 @@
 An episode is a deterministic function of its job (task, seed, split, affordance and perception
 settings), so the rows are the same whatever runs them and in whatever order they finish. A
 perception stack is built once per worker process from its PerceptionSpec (the memory's feature
-caches are filled once by the caller, building it before the workers start, never by them) and reused
-for every episode that worker runs.
+caches are filled once by the caller, prepare_perceptions before the workers start, never by them)
+and reused for every episode that worker runs; specs that differ only in retrieval or transfer
+settings (the baselines, the ablations) share one loaded backend.
 
 Executors:
 - "process": `workers` processes (spawned, so the parent's rendering and torch state never leak into
@@ -38,67 +39,110 @@ class ExecutorError(RuntimeError):
 
 @dataclass(frozen=True)
 class PerceptionSpec:
-    """How to build RAM's perception in any process: a memory directory and a feature backend."""
+    """How to build RAM's perception in any process: a memory directory, a feature backend and the
+    RetrievalConfig / TransferConfig settings that differ from their defaults ((name, value) pairs)."""
 
     memory: str
     backend: str = "default"
     backend_options: tuple[tuple[str, Any], ...] = ()
+    retrieval_options: tuple[tuple[str, Any], ...] = ()
+    transfer_options: tuple[tuple[str, Any], ...] = ()
 
-    def build(self, progress: Callable[[int, int], None] | None = None):
-        """A RamPerception over the memory (fills missing feature caches; progress(done, total))."""
-        from ram_drake.memory.store import MemoryStore
+    @property
+    def backend_key(self) -> tuple[str, tuple[tuple[str, Any], ...]]:
+        return (self.backend, self.backend_options)
+
+    def make_backend(self):
         from ram_drake.perception.features import make_backend
-        from ram_drake.perception.pipeline import RamPerception
 
-        backend = make_backend(self.backend, **dict(self.backend_options))
-        return RamPerception(MemoryStore.open(Path(self.memory)), backend, progress=progress)
+        return make_backend(self.backend, **dict(self.backend_options))
+
+    def build(self, progress: Callable[[int, int], None] | None = None, backend=None):
+        """A RamPerception over the memory (fills missing feature caches; progress(done, total)).
+        backend: this spec's backend already loaded (default: loaded here)."""
+        from ram_drake.memory.store import MemoryStore
+        from ram_drake.perception.pipeline import RamPerception
+        from ram_drake.perception.retrieval import RetrievalConfig
+        from ram_drake.perception.transfer import TransferConfig
+
+        return RamPerception(
+            MemoryStore.open(Path(self.memory)),
+            backend if backend is not None else self.make_backend(),
+            retrieval=RetrievalConfig(**dict(self.retrieval_options)),
+            transfer=TransferConfig(**dict(self.transfer_options)),
+            progress=progress,
+        )
 
 
 @dataclass(frozen=True)
 class EpisodeJob:
-    """One benchmark episode: what run_task_episode needs, in a form any process can receive."""
+    """One benchmark episode: what run_task_episode needs, in a form any process can receive.
+
+    affordance: the source run_task_episode gets ("oracle", "ram", "roboabc", "random"); perception:
+    the spec of its RamPerception ("ram", "roboabc"); method: the name its rows are kept and
+    summarised under (an ablation's "ram:cross-task"; default: the affordance).
+    """
 
     task: str
     seed: int
     split: str
     affordance: str
     perception: PerceptionSpec | None = None
+    method: str | None = None
+
+    @property
+    def method_name(self) -> str:
+        return self.method or self.affordance
 
     @property
     def key(self) -> tuple[str, int, str, str]:
-        return (self.task, self.seed, self.split, self.affordance)
+        return (self.task, self.seed, self.split, self.method_name)
 
 
 @dataclass
 class _WorkerState:
-    """What a worker process keeps between episodes: the perception stacks it has built."""
+    """What a worker process keeps between episodes: the backends and perception stacks it built."""
 
+    backends: dict[tuple, Any] = field(default_factory=dict)
     perceptions: dict[PerceptionSpec, Any] = field(default_factory=dict)
 
-    def perception(self, spec: PerceptionSpec | None):
+    def perception(self, spec: PerceptionSpec | None, progress: Callable[[int, int], None] | None = None):
         if spec is None:
             return None
         if spec not in self.perceptions:
-            self.perceptions[spec] = spec.build()
+            if spec.backend_key not in self.backends:
+                self.backends[spec.backend_key] = spec.make_backend()
+            self.perceptions[spec] = spec.build(progress, self.backends[spec.backend_key])
         return self.perceptions[spec]
 
 
 _WORKER = _WorkerState()  # one per process: the perception stacks this process has loaded
 
 
+def prepare_perceptions(
+    specs: Iterable[PerceptionSpec], progress: Callable[[int, int], None] | None = None
+) -> None:
+    """Build each spec's perception in this process (once per run, before any worker starts): fills
+    the memories' feature caches (progress(done, total) while records are encoded) and keeps the
+    stacks for the episodes that run here."""
+    for spec in dict.fromkeys(specs):
+        _WORKER.perception(spec, progress)
+
+
 def run_job(job: EpisodeJob) -> dict[str, Any]:
     """Run one episode and return its benchmark row (in whatever process calls it)."""
+    from ram_drake.evaluation.baselines import RandomAffordance
     from ram_drake.evaluation.benchmark import episode_row
     from ram_drake.evaluation.episode import run_task_episode
 
+    if job.affordance == "random":
+        perception = RandomAffordance(job.seed)  # seeded by the episode
+    else:
+        perception = _WORKER.perception(job.perception)
     result = run_task_episode(
-        job.task,
-        seed=job.seed,
-        split=job.split,
-        affordance=job.affordance,
-        perception=_WORKER.perception(job.perception),
+        job.task, seed=job.seed, split=job.split, affordance=job.affordance, perception=perception
     )
-    return episode_row(result)
+    return {"method": job.method_name, **episode_row(result)}
 
 
 def available_cores() -> int:
@@ -114,13 +158,12 @@ def run_jobs(
     workers: int | None = None,
     executor: str = "process",
     ray_address: str | None = None,
-    preloaded: dict[PerceptionSpec, Any] | None = None,
     run: Callable[[EpisodeJob], dict[str, Any]] = run_job,
 ) -> Iterator[tuple[EpisodeJob, dict[str, Any]]]:
     """(job, run(job)) for every job, as each finishes; an exception in any job is raised here.
 
-    workers: processes for the "process" executor (default: the cores available; 1: this process).
-    preloaded: perception stacks already built in this process (used when episodes run here).
+    workers: processes for the "process" executor (default: the cores available; 1: this process,
+    with the perception stacks prepare_perceptions built here).
     run: what to do with a job, a module-level function (workers receive it by reference).
     """
     jobs = list(jobs)
@@ -133,7 +176,6 @@ def run_jobs(
     if workers < 1:
         raise ExecutorError(f"workers must be at least 1, got {workers}")
     if workers == 1 or len(jobs) <= 1:
-        _WORKER.perceptions.update(preloaded or {})
         for job in jobs:
             yield job, run(job)
         return

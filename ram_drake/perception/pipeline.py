@@ -36,11 +36,12 @@ OBJECT_CROP_SIZE = 384
 @dataclass
 class PerceptionResult:
     """retrieval ranks the memory; record is the one whose affordance was transferred (the best-ranked
-    one unless TransferConfig.candidate_records > 1 chose another: source_choice says why)."""
+    one unless TransferConfig.candidate_records > 1 chose another: source_choice says why). The three
+    are None for an affordance source without a memory (the benchmark's random baseline)."""
 
-    retrieval: RetrievalResult
-    record: AffordanceRecord
-    source_choice: SourceChoice
+    retrieval: RetrievalResult | None
+    record: AffordanceRecord | None
+    source_choice: SourceChoice | None
     affordance_2d: Affordance2D
     affordance_3d: Affordance3D | None  # None when no depth was given
     stage_ms: dict[str, float] = field(default_factory=dict)

@@ -10,11 +10,15 @@
 3. Geometric retrieval: Instance Matching Distance IMD(S, T) = mean over source mask samples p of
    min_q ||F_S(p) - F_T(q)||_2 over the target's mask cells (one-directional), optionally combined with
    the silhouette overlap of the two masks (REFERENCE section 4: it does as well or better than IMD).
-Each stage can be switched off for the paper's ablations.
+Each stage can be switched off for the paper's ablations, the memory cut to a fraction of each
+task's records (the data-amount curve), and the semantic score reduced to the image similarity alone
+(with the filter's bounds opened, Robo-ABC's retrieval: the memory ranked by image similarity).
 """
 
 from __future__ import annotations
 
+import hashlib
+import math
 import re
 import time
 from collections.abc import Sequence
@@ -77,6 +81,14 @@ class RetrievalConfig:
     max_candidates: int = 30
     imd_bfloat16: bool | None = None  # bf16 IMD products; None: when the CPU has bf16 matrix units
     silhouette_weight: float = 1.0  # 0: IMD alone; cost = IMD / max IMD + w (1 - silhouette IoU)
+    # Ablations beyond the stage switches: False scores records by cos(v_S, v_T) alone (no image-text
+    # term); memory_fraction keeps that share of each task's records (memory_subset), 1.0 all.
+    semantic_text_score: bool = True
+    memory_fraction: float = 1.0
+
+    def __post_init__(self) -> None:
+        if not 0.0 < self.memory_fraction <= 1.0:
+            raise PerceptionError(f"memory_fraction must be in (0, 1], got {self.memory_fraction}")
 
 
 @dataclass
@@ -189,6 +201,22 @@ def silhouette_iou(a: np.ndarray, b: np.ndarray) -> float:
     return float(np.logical_and(a, b).sum() / union) if union else 0.0
 
 
+def memory_subset(records: Sequence[AffordanceRecord], fraction: float) -> list[int]:
+    """Positions of the records kept when each task keeps ceil(fraction * its count) of its records
+    (at least one): those first in the order of a hash of their ids, so the subset is the same in
+    every run and a smaller fraction's subset lies inside a larger one's."""
+    if fraction >= 1.0:
+        return list(range(len(records)))
+    by_task: dict[str, list[int]] = {}
+    for position, record in enumerate(records):
+        by_task.setdefault(record.task, []).append(position)
+    kept = []
+    for positions in by_task.values():
+        ranked = sorted(positions, key=lambda i: hashlib.sha1(records[i].record_id.encode()).digest())
+        kept += ranked[: max(1, math.ceil(fraction * len(positions) - 1e-9))]
+    return sorted(kept)
+
+
 def retrieve(
     backend: FeatureBackend,
     memory: MemoryFeatures,
@@ -201,12 +229,14 @@ def retrieve(
     clock = time.perf_counter()
     records = memory.records
     parsed = parse_instruction(instruction, sorted({r.object_name for r in records}))
+    considered = memory_subset(records, config.memory_fraction)
     if config.use_task_retrieval:
-        tasks, cross = retrieve_tasks(backend, sorted({r.task for r in records}), parsed.task, config)
+        memory_tasks = sorted({records[i].task for i in considered})
+        tasks, cross = retrieve_tasks(backend, memory_tasks, parsed.task, config)
         task_set = {task for task, _ in tasks}
-        positions = [i for i, r in enumerate(records) if r.task in task_set]
+        positions = [i for i in considered if records[i].task in task_set]
     else:
-        tasks, cross, positions = [], False, list(range(len(records)))
+        tasks, cross, positions = [], False, considered
     if not positions:
         raise PerceptionError("the memory holds no records: add demonstrations before querying it")
     result = RetrievalResult(parsed, tasks, cross, [records[i].record_id for i in positions], {}, [])
@@ -215,8 +245,9 @@ def retrieve(
 
     embeddings = memory.global_embeddings[positions]
     image_similarity = embeddings @ np.asarray(target_embedding, dtype=np.float32)
-    text_score = backend.score_semantic_many(memory.semantic_vectors[positions], parsed.object_name)
-    scores = image_similarity * text_score
+    scores = image_similarity
+    if config.semantic_text_score:
+        scores = scores * backend.score_semantic_many(memory.semantic_vectors[positions], parsed.object_name)
     result.semantic_scores = {records[i].record_id: float(s) for i, s in zip(positions, scores, strict=True)}
     if config.use_semantic_filter:
         threshold = config.semantic_threshold

@@ -116,12 +116,13 @@ class RamPerceptionSystem(LeafSystem):
         lifted = result.affordance_3d
         p_WC = transform_points(self._X_WC, lifted.contact_C)
         direction_W = self._X_WC[:3, :3] @ lifted.direction_C
-        record = result.record  # the record whose affordance was transferred
+        record = result.record  # the record whose affordance was transferred (None: no memory used)
+        ranking = [] if result.retrieval is None else result.retrieval.geometric[:RANKING_KEPT]
         info = {
-            "retrieved_record": record.record_id,
-            "retrieved_task": record.task,
-            "retrieved_object": record.object_name,
-            "ranking": [list(row) for row in result.retrieval.geometric[:RANKING_KEPT]],
+            "retrieved_record": None if record is None else record.record_id,
+            "retrieved_task": None if record is None else record.task,
+            "retrieved_object": None if record is None else record.object_name,
+            "ranking": [list(row) for row in ranking],
             "crop": [crop.u0, crop.v0, crop.box_width, crop.box_height, crop.width, crop.height],
             "contact_2d": crop.from_crop(result.affordance_2d.contact_uv).tolist(),
             "direction_2d": _unit(result.affordance_2d.direction_uv / np.array(crop.scale)).tolist(),
