@@ -171,6 +171,10 @@ def test_a_spec_builds_ram_perception_with_its_settings(memory):
     assert perception.retrieval_config.memory_fraction == 0.5
     assert not perception.retrieval_config.use_task_retrieval
     assert perception.transfer_config.candidate_records == 1
+    # Another method's spec over the same memory and backend shares the loaded stack.
+    ram = PerceptionSpec(str(store.root)).configured(perception)
+    assert ram.memory is perception.memory and ram.backend is perception.backend
+    assert ram.retrieval_config == RetrievalConfig() and perception.retrieval_config.memory_fraction == 0.5
 
 
 def test_a_random_episode_has_no_retrieval_stage_to_fail():

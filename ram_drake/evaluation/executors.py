@@ -10,7 +10,7 @@ settings), so the rows are the same whatever runs them and in whatever order the
 perception stack is built once per worker process from its PerceptionSpec (the memory's feature
 caches are filled once by the caller, prepare_perceptions before the workers start, never by them)
 and reused for every episode that worker runs; specs that differ only in retrieval or transfer
-settings (the baselines, the ablations) share one loaded backend.
+settings (the Robo-ABC-style baseline, the ablations) share one loaded backend and memory.
 
 Executors:
 - "process": `workers` processes (spawned, so the parent's rendering and torch state never leak into
@@ -22,6 +22,7 @@ Executors:
 
 from __future__ import annotations
 
+import copy
 import multiprocessing
 import os
 from collections.abc import Callable, Iterable, Iterator
@@ -62,16 +63,24 @@ class PerceptionSpec:
         backend: this spec's backend already loaded (default: loaded here)."""
         from ram_drake.memory.store import MemoryStore
         from ram_drake.perception.pipeline import RamPerception
+
+        perception = RamPerception(
+            MemoryStore.open(Path(self.memory)),
+            backend if backend is not None else self.make_backend(),
+            progress=progress,
+        )
+        return self.configured(perception)
+
+    def configured(self, perception):
+        """A shallow copy of a RamPerception over this spec's memory and backend, with this spec's
+        retrieval and transfer settings (sharing the loaded backend and memory features)."""
         from ram_drake.perception.retrieval import RetrievalConfig
         from ram_drake.perception.transfer import TransferConfig
 
-        return RamPerception(
-            MemoryStore.open(Path(self.memory)),
-            backend if backend is not None else self.make_backend(),
-            retrieval=RetrievalConfig(**dict(self.retrieval_options)),
-            transfer=TransferConfig(**dict(self.transfer_options)),
-            progress=progress,
-        )
+        configured = copy.copy(perception)
+        configured.retrieval_config = RetrievalConfig(**dict(self.retrieval_options))
+        configured.transfer_config = TransferConfig(**dict(self.transfer_options))
+        return configured
 
 
 @dataclass(frozen=True)
@@ -101,18 +110,20 @@ class EpisodeJob:
 
 @dataclass
 class _WorkerState:
-    """What a worker process keeps between episodes: the backends and perception stacks it built."""
+    """What a worker process keeps between episodes: one RamPerception per memory and backend (models
+    and memory features loaded once), and each spec's configured copy of it."""
 
-    backends: dict[tuple, Any] = field(default_factory=dict)
+    stacks: dict[tuple, Any] = field(default_factory=dict)
     perceptions: dict[PerceptionSpec, Any] = field(default_factory=dict)
 
     def perception(self, spec: PerceptionSpec | None, progress: Callable[[int, int], None] | None = None):
         if spec is None:
             return None
         if spec not in self.perceptions:
-            if spec.backend_key not in self.backends:
-                self.backends[spec.backend_key] = spec.make_backend()
-            self.perceptions[spec] = spec.build(progress, self.backends[spec.backend_key])
+            key = (spec.memory, spec.backend_key)
+            if key not in self.stacks:
+                self.stacks[key] = spec.build(progress)
+            self.perceptions[spec] = spec.configured(self.stacks[key])
         return self.perceptions[spec]
 
 

@@ -87,7 +87,8 @@ def results_markdown(summary: dict[str, Any]) -> str:
     lines = [
         "# Benchmark",
         "",
-        f"{len(tasks)} tasks x {len(seeds) or '?'} episodes ({summary.get('split', 'evaluation')} split"
+        f"{len(tasks)} task(s), {len(seeds) or '?'} episode(s) per task and method "
+        f"({summary.get('split', 'evaluation')} split"
         + (f", seeds {seeds[0]}-{seeds[-1]}" if seeds else "")
         + "), every method on the same episodes.",
         "",
@@ -192,54 +193,75 @@ def _method_rows(method: dict[str, Any], tasks: Sequence[str]) -> tuple[list[str
     return header, rows
 
 
+def ablation_tasks(summary: dict[str, Any]) -> list[str]:
+    """The tasks every RAM variant ran (RAM itself may have run more, for Table 1), in task order."""
+    methods = summary["methods"]
+    variants = [m for name, m in methods.items() if name == "ram" or name.startswith("ram:")]
+    tasks = list(
+        summary.get("tasks") or dict.fromkeys(t for m in variants for t in m["success_rate_percent"])
+    )
+    return [task for task in tasks if all(task in m["success_rate_percent"] for m in variants)]
+
+
+def _variant_figures(method: dict[str, Any], tasks: Sequence[str]) -> tuple[float | None, float | None]:
+    """(SR %, DTM px) over `tasks`: the per-task success rates and median DTMs averaged over the tasks
+    (every task weighs the same, as in the paper's averages)."""
+    rates = [method["success_rate_percent"][task] for task in tasks if task in method["success_rate_percent"]]
+    diagnostics = method.get("diagnostics") or {}
+    dtms = [diagnostics.get(task, {}).get("median_dtm_crop_px") for task in tasks]
+    dtms = [value for value in dtms if value is not None]
+    return (sum(rates) / len(rates) if rates else None, sum(dtms) / len(dtms) if dtms else None)
+
+
 def ablation_rows(summary: dict[str, Any]) -> list[dict[str, Any]]:
-    """Table 3's rows from a summary: each RAM variant's task-average SR and median DTM, with the
+    """Table 3's rows from a summary: each RAM variant's SR and DTM on the ablation tasks, with the
     paper's where it has the row; the full pipeline last, as the paper prints it."""
     methods = summary["methods"]
+    tasks = ablation_tasks(summary)
     names = [name for name in methods if name.startswith("ram:") and not name.startswith("ram:memory-")]
     names += ["ram"] if "ram" in methods else []
     rows = []
     for name in names:
         method = methods[name]
-        overall = method.get("overall_diagnostics") or {}
+        success, dtm = _variant_figures(method, tasks)
         variant = name.partition(":")[2]
         rows.append(
             {
                 "method": name,
                 "title": ABLATION_TITLES.get(name, f"backend {variant.removeprefix('backend-')}"),
-                "success_rate_percent": method["average_success_rate_percent"],
-                "per_task": method["success_rate_percent"],
-                "median_dtm_crop_px": overall.get("median_dtm_crop_px"),
+                "success_rate_percent": success,
+                "dtm_crop_px": dtm,
+                "per_task": {task: method["success_rate_percent"].get(task) for task in tasks},
                 "paper": PAPER_TABLE3.get(name),
             }
         )
     return rows
 
 
-def data_amount_rows(summary: dict[str, Any]) -> list[tuple[float, float, float | None]]:
-    """(memory fraction, task-average SR, median DTM) of RAM on each memory fraction run, ascending."""
+def data_amount_rows(summary: dict[str, Any]) -> list[tuple[float, float | None, float | None]]:
+    """(memory fraction, SR %, DTM px) of RAM on each memory fraction run, on the ablation tasks."""
+    tasks = ablation_tasks(summary)
     points = []
     for name, method in summary["methods"].items():
         if name == "ram" or name.startswith("ram:memory-"):
             fraction = 1.0 if name == "ram" else float(name.removeprefix("ram:memory-"))
-            dtm = (method.get("overall_diagnostics") or {}).get("median_dtm_crop_px")
-            points.append((fraction, method["average_success_rate_percent"], dtm))
+            points.append((fraction, *_variant_figures(method, tasks)))
     return sorted(points)
 
 
 def ablation_markdown(summary: dict[str, Any]) -> str:
     """Table 3 and the data-amount figures as Markdown."""
     rows = ablation_rows(summary)
-    tasks = summary.get("tasks") or []
+    tasks = ablation_tasks(summary)
     seeds = summary.get("seeds") or []
     lines = [
         "# Ablations (the paper's Table 3 and Fig. 6)",
         "",
         f"RAM on {', '.join(tasks)}, {len(seeds)} episodes each "
-        f"({summary.get('split', 'evaluation')} split), "
-        "the same episodes for every row. SR: success rate averaged over the tasks. DTM: median distance "
-        "of the transferred contact to the part's mask (384 px object-centric crop). The paper's "
-        "figures come from its harness (IsaacGym, DIFT features; its DTM in its own image pixels).",
+        f"({summary.get('split', 'evaluation')} split), the same episodes for every row. SR: success "
+        "rate, DTM: median distance of the transferred contact to the part's mask (384 px "
+        "object-centric crop), each averaged over the tasks. The paper's figures come from its "
+        "harness (IsaacGym, DIFT features, 20 episodes per task; its DTM in its own image pixels).",
         "",
     ]
     header = ["ablation", "SR %", "DTM px", *(task_header(task) for task in tasks), "paper SR %", "paper DTM"]
@@ -247,7 +269,7 @@ def ablation_markdown(summary: dict[str, Any]) -> str:
         [
             row["title"],
             _cell(row["success_rate_percent"]),
-            _cell(row["median_dtm_crop_px"], 2),
+            _cell(row["dtm_crop_px"], 2),
             *(_cell(row["per_task"].get(task), 0) for task in tasks),
             _cell(row["paper"][0] if row["paper"] else None),
             _cell(row["paper"][1] if row["paper"] else None, 2),
@@ -287,7 +309,7 @@ def plot_success(summary: dict[str, Any], path: Path) -> None:
         summary.get("tasks") or dict.fromkeys(t for m in methods.values() for t in m["success_rate_percent"])
     )
     width = 0.8 / max(len(methods), 1)
-    fig, ax = plt.subplots(figsize=(max(4.0, (0.35 + 0.2 * len(methods)) * len(tasks) + 2.0), 3.8))
+    fig, ax = plt.subplots(figsize=(min(16.0, max(6.0, 0.25 * len(methods) * len(tasks) + 4.0)), 4.0))
     for index, (name, method) in enumerate(methods.items()):
         rates = [method["success_rate_percent"].get(task, 0.0) for task in tasks]
         offsets = [t + (index - (len(methods) - 1) / 2) * width for t in range(len(tasks))]
@@ -298,7 +320,9 @@ def plot_success(summary: dict[str, Any], path: Path) -> None:
     )
     ax.set_ylim(0, 100)
     ax.set_ylabel("success rate (%)")
-    ax.legend(fontsize=7, title="average over tasks", title_fontsize=7)
+    ax.legend(
+        fontsize=7, title="average over tasks", title_fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0)
+    )
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
@@ -309,7 +333,8 @@ def plot_data_amount(summary: dict[str, Any], path: Path) -> None:
     plt = _pyplot()
     points = data_amount_rows(summary)
     fig, ax = plt.subplots(figsize=(4.5, 3.2))
-    ax.plot([p[0] for p in points], [p[1] for p in points], "o-", color="tab:blue", label="SR")
+    rates = [(p[0], p[1]) for p in points if p[1] is not None]
+    ax.plot([r[0] for r in rates], [r[1] for r in rates], "o-", color="tab:blue")
     ax.set_xlabel("fraction of each task's memory records")
     ax.set_ylabel("success rate (%)", color="tab:blue")
     ax.set_ylim(0, 100)
