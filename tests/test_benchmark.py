@@ -240,6 +240,8 @@ def test_ablations_write_table_3_and_the_data_amount_curve(tmp_path, memory_dir,
         main(["benchmark", "--ablation", "no-lifting", "--memory", str(memory_dir), "--out", str(out)]) == 2
     )
     assert main(["benchmark", "--ablation", "all", "--affordance", "oracle", "--out", str(out)]) == 2
+    assert main([*argv, "--memory-fraction", "0.5", "--out", str(out)]) == 2
+    assert main(["benchmark", "--memory-fraction", "0", "--out", str(out)]) == 2
 
 
 def test_an_ablation_whose_backend_cannot_load_is_left_out_and_named(monkeypatch):

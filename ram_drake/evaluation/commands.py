@@ -375,6 +375,8 @@ def run_benchmark_command(args: argparse.Namespace) -> None:
     names = (args.affordance or ("ram" if args.ablation else "oracle")).split(",")
     if args.ablation and names != ["ram"]:
         raise CommandError("--ablation varies RAM: leave out --affordance (or give --affordance ram)")
+    if args.ablation and args.memory_fraction < 1.0:
+        raise CommandError("--ablation runs its own memory fractions (memory-F): leave out --memory-fraction")
     needs_memory = bool(args.ablation) or any(name in bench.PERCEIVED_METHODS for name in names)
     perception = perception_spec(args.memory, args.backend) if needs_memory else None
     tasks = args.tasks
