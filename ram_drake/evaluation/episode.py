@@ -4,7 +4,8 @@
     result["success"]      # the task's own success predicate
 
 Affordance sources: "oracle" (simulation-only ground truth: the handle's centre and the joint's
-motion; an upper bound) or "ram" (RAM's perception on camera0's images with a memory). The
+motion; an upper bound), "ram" (RAM's perception on camera0's images with a memory) or "oneshot"
+(RAM's transfer from one demonstration, retrieval skipped: perception.oneshot). The
 post-contact motion's length and whether the hand lets go afterwards depend on the kind of task
 (open / close: pull or push, then release and retreat; pickup: lift and hold), never on the object.
 """
@@ -45,7 +46,8 @@ from ram_drake.tasks.registry import Task, TaskError, get_task, resolve_task
 from ram_drake.tasks.user_tasks import available_tasks
 
 DEFAULT_SCENARIO_FILE = Path(__file__).resolve().parents[2] / "diagrams" / "default.yaml"
-AFFORDANCES = ("oracle", "ram")
+AFFORDANCES = ("oracle", "ram", "oneshot")
+PERCEIVED_AFFORDANCES = ("ram", "oneshot")  # RAM's perception on camera0 (a RamPerception)
 
 # Post-contact motion per kind of task: how far to move along the affordance, whether to let go, and
 # for a push (close) how hard: lead * stiffness_along bounds the force (0.03 m * 600 N/m = 18 N). A
@@ -148,12 +150,20 @@ def prepare_task_episode(
     """Build the episode's diagram and simulator, objects in their initial state.
 
     perception: a ram_drake.perception.pipeline.RamPerception (memory and backend loaded), needed for
-    affordance="ram"; reuse one across episodes so the memory's features load once.
+    affordance="ram", or a perception.oneshot.OneShotPerception for "oneshot"; reuse one across
+    episodes so the memory's features load once.
     """
     if affordance not in AFFORDANCES:
         raise ValueError(f"unknown affordance source {affordance!r}; use one of {list(AFFORDANCES)}")
-    if affordance == "ram" and perception is None:
-        raise ValueError("the ram affordance needs a RamPerception (a memory and a feature backend)")
+    if affordance in PERCEIVED_AFFORDANCES and perception is None:
+        raise ValueError(
+            f"the {affordance} affordance needs a RamPerception (a memory and a feature backend)"
+        )
+    if affordance == "oneshot":
+        from ram_drake.perception.oneshot import OneShotPerception
+
+        if not isinstance(perception, OneShotPerception):
+            raise ValueError("the oneshot affordance needs a OneShotPerception (its demonstration)")
     task_ = find_task(task)
     episode = task_.make_episode(seed, split)
     scenario = scenario or load_scenario(DEFAULT_SCENARIO_FILE)
@@ -235,7 +245,7 @@ def run_task_episode(
     """
     run = prepare_task_episode(task, seed, split, affordance, scenario, perception, record_meshcat)
     # Ground truth as RAM will see it, for the stage diagnostics after the episode (never fed to RAM).
-    truth = capture_scene_truth(run, render=affordance == "ram")
+    truth = capture_scene_truth(run, render=affordance in PERCEIVED_AFFORDANCES)
     monitor = run.episode.make_success_monitor()
     plant_context = run.plant.GetMyContextFromRoot(run.context)
 

@@ -14,7 +14,7 @@ import numpy as np
 from ram_drake.geometry import CameraIntrinsics, ImageCrop, object_crop
 from ram_drake.memory.record import AffordanceRecord
 from ram_drake.perception.errors import PerceptionError
-from ram_drake.perception.features.base import FeatureBackend, check_image, check_mask
+from ram_drake.perception.features.base import DenseFeatures, FeatureBackend, check_image, check_mask
 from ram_drake.perception.lifting import Affordance3D, LiftingConfig, lift_affordance
 from ram_drake.perception.memory_features import IMD_GRID, MemoryFeatures, ensure_memory_features
 from ram_drake.perception.retrieval import RetrievalConfig, RetrievalResult, retrieve
@@ -102,9 +102,7 @@ class RamPerception:
         stage_ms["encode"] = 1e3 * (time.perf_counter() - start)
 
         start = time.perf_counter()
-        retrieval = retrieve(
-            self.backend, self.memory, instruction, target_embedding, target_grid, self.retrieval_config
-        )
+        retrieval = self.retrieve_records(instruction, target_embedding, target_grid)
         stage_ms["retrieval"] = 1e3 * (time.perf_counter() - start)
 
         start = time.perf_counter()
@@ -130,6 +128,15 @@ class RamPerception:
             stage_ms["lifting"] = 1e3 * (time.perf_counter() - start)
         record = candidates[choice.index]
         return PerceptionResult(retrieval, record, choice, affordance_2d, affordance_3d, stage_ms)
+
+    def retrieve_records(
+        self, instruction: str, target_embedding: np.ndarray, target_grid: DenseFeatures
+    ) -> RetrievalResult:
+        """The memory ranked for this view (hierarchical retrieval); its ranked_ids are the records
+        whose transfer is tried. One-shot imitation (perception.oneshot) fixes the record instead."""
+        return retrieve(
+            self.backend, self.memory, instruction, target_embedding, target_grid, self.retrieval_config
+        )
 
     def source_affordance(self, record: AffordanceRecord) -> SourceAffordance:
         """What transfer needs of a memory record, from the cached features."""

@@ -1,0 +1,120 @@
+"""One-shot visual imitation: the robot does what one demonstration shows, retrieval skipped.
+
+Two demonstrations on the same chest of two drawers, seen in another pose (memory seed 10: the same
+instance as seed 0, placed elsewhere), one clicking the top drawer's handle and one the bottom's,
+must make the simulated Panda plan its grasp on the top and on the bottom drawer of seed 0's chest.
+The episodes run only until the grasp is planned (the end of the perception posture, about 2.3 s).
+"""
+
+import numpy as np
+import pytest
+from test_perception_support import default_backend
+
+from ram_drake.evaluation.episode import run_task_episode
+from ram_drake.geometry import invert_pose, object_crop, project_points, transform_points
+from ram_drake.memory.sources.extraction import SourceDataError
+from ram_drake.memory.store import MemoryStore
+from ram_drake.perception.errors import PerceptionError
+from ram_drake.perception.oneshot import OneShotPerception, add_demonstration_image, one_shot_perception
+from ram_drake.perception.pipeline import OBJECT_CROP_MARGIN, OBJECT_CROP_SIZE
+
+TASK = "open the drawer"
+TARGET_SEED, DEMO_SEED = 0, 10  # memory split, both the chest of drawers of instance 0
+PLANNED_BY_S = 2.6  # s: the grasp is planned once the perception posture is reached (2.3 s)
+
+
+@pytest.fixture(scope="module")
+def demonstrations(tmp_path_factory):
+    """{drawer joint: one-record store}: a two-click demonstration per drawer of the demo scene, in
+    the object-centric crop (the contact on the handle's centre, the end 15 cm along the pull)."""
+    from ram_drake.evaluation.perception_harness import render_scene
+
+    scene = render_scene(TASK, DEMO_SEED, "memory")
+    truth = scene.truth
+    crop = object_crop(scene.mask, OBJECT_CROP_MARGIN, OBJECT_CROP_SIZE)
+    image, mask = crop.apply(truth.rgb), crop.apply(scene.mask, nearest=True)
+    X_CW = invert_pose(truth.X_WC)
+    stores = {}
+    for part in truth.parts:
+        p_W = part.X_WP[:3, 3]
+        start, end = project_points(
+            crop.intrinsics(truth.intrinsics),
+            transform_points(X_CW, np.stack([p_W, p_W + 0.15 * part.motion_at(p_W)])),
+        )
+        store = MemoryStore.open(tmp_path_factory.mktemp("demo"), create=True)
+        add_demonstration_image(store, image, TASK, start, end, mask)
+        stores[part.name.split("::")[1]] = store
+    assert set(stores) == {"drawer0_slide", "drawer1_slide"}  # bottom and top
+    return stores
+
+
+def planned_grasp(store, tmp_path):
+    """Run the one-shot episode until its grasp is planned: (result, grasp TCP position in W)."""
+    perception = OneShotPerception(store, store.records()[0].record_id, default_backend())
+    plans = []
+
+    def watch(t, run):
+        if run.sequencer_status().plan is not None and not plans:
+            plans.append(run.sequencer_status().plan)
+
+    result = run_task_episode(
+        TASK,
+        TARGET_SEED,
+        "memory",
+        "oneshot",
+        out_dir=tmp_path,
+        time_limit=PLANNED_BY_S,
+        perception=perception,
+        observers=(watch,),
+    )
+    assert plans, result["sequencer"]
+    return result, np.asarray(plans[0].X_WG_grasp)[:3, 3]
+
+
+def test_two_demonstrations_on_one_chest_lead_to_grasps_on_their_own_drawers(demonstrations, tmp_path):
+    grasps = {}
+    for joint, store in demonstrations.items():
+        result, p_WG = planned_grasp(store, tmp_path / joint)
+        assert result["affordance"] == "oneshot"
+        assert result["affordance_world"]["retrieved_record"] == store.records()[0].record_id
+        diagnostics = result["diagnostics"]
+        # The same diagnostics and panel as a RAM episode; the demonstration is the "retrieved" record.
+        assert diagnostics["perception"]["retrieval"]["task_match"]
+        assert diagnostics["perception"]["retrieval"]["object_match"]
+        assert diagnostics["execution"]["grasp"]["found"]
+        assert (tmp_path / joint / "perception.png").stat().st_size > 10_000
+        assert diagnostics["perception"]["lifting"]["part"] == f"drawer::{joint}"
+        grasps[joint] = p_WG
+    # The top drawer's handle is 16 cm above the bottom one's; the grasps follow the demonstrations.
+    assert grasps["drawer1_slide"][2] - grasps["drawer0_slide"][2] > 0.1
+
+
+def test_a_demonstration_image_becomes_a_one_record_memory(tmp_path):
+    from PIL import Image
+
+    image = np.zeros((48, 64, 3), np.uint8)
+    image[10:40, 10:50] = 200
+    Image.fromarray(image).save(tmp_path / "demo.png")
+    backend = default_backend()
+    perception = one_shot_perception(
+        backend, TASK, str(tmp_path / "demo.png"), start_uv=(20, 20), end_uv=(30, 20), scratch=tmp_path / "m"
+    )
+    record = perception.demonstration
+    assert (record.task, record.object_name, record.source) == (TASK, "drawer", "custom")
+    assert np.allclose(record.waypoints[[0, -1]], [[20, 20], [30, 20]])
+    # Whatever the view shows, the demonstration is the one record transferred from.
+    retrieval = perception.retrieve_records("open the cabinet", np.zeros(4), None)
+    assert retrieval.ranked_ids == [record.record_id] and retrieval.best is record
+
+
+def test_one_shot_arguments_are_checked(tmp_path):
+    backend = default_backend()
+    store = MemoryStore.open(tmp_path / "m", create=True)
+    with pytest.raises(PerceptionError, match="needs the memory"):
+        one_shot_perception(backend, TASK, "000000-abc")
+    with pytest.raises(PerceptionError, match="both its contact and its end"):
+        one_shot_perception(backend, TASK, "demo.png", start_uv=(1, 1), scratch=tmp_path / "s")
+    with pytest.raises(KeyError, match="no record '000000-abc'"):
+        one_shot_perception(backend, TASK, "000000-abc", memory=store.root)
+    with pytest.raises(SourceDataError, match="same pixel"):
+        add_demonstration_image(store, np.zeros((8, 8, 3), np.uint8), TASK, (2, 2), (2, 2))
