@@ -118,3 +118,66 @@ def test_one_shot_arguments_are_checked(tmp_path):
         one_shot_perception(backend, TASK, "000000-abc", memory=store.root)
     with pytest.raises(SourceDataError, match="same pixel"):
         add_demonstration_image(store, np.zeros((8, 8, 3), np.uint8), TASK, (2, 2), (2, 2))
+
+
+@pytest.fixture
+def cached_backend(monkeypatch):
+    """`make_backend("default")` returns the session's backend (no reload inside cli.main)."""
+    import ram_drake.perception.features as features
+
+    backend = default_backend()
+    monkeypatch.setattr(features, "make_backend", lambda name, **options: backend)
+
+
+def test_transfer_from_a_demonstration_image_carries_its_clicks_by_the_view_shift(
+    tmp_path, cached_backend, capsys
+):
+    import json
+
+    from PIL import Image
+
+    from ram_drake import cli
+    from ram_drake.perception.synthetic import draw_synthetic_object
+
+    demo = draw_synthetic_object("drawer", 7, 160, 120)
+    shift = np.array([9, 6])  # the target view: the demonstration's image moved 9 px right, 6 px down
+    target = np.roll(demo.image, tuple(shift[::-1]), axis=(0, 1))
+    target_mask = np.roll(demo.mask, tuple(shift[::-1]), axis=(0, 1))
+    Image.fromarray(demo.image).save(tmp_path / "demo.png")
+    Image.fromarray(demo.mask.astype(np.uint8) * 255).save(tmp_path / "demo_mask.png")
+    Image.fromarray(target).save(tmp_path / "rgb.png")
+    Image.fromarray(target_mask.astype(np.uint8) * 255).save(tmp_path / "mask.png")
+    pull = demo.waypoints[-1] - demo.waypoints[0]
+    start = np.round(demo.waypoints[0])
+    end = np.round(start + 30.0 * pull / np.linalg.norm(pull))  # two clicks: the contact and 30 px on
+    argv = ["transfer", "--rgb", str(tmp_path / "rgb.png"), "--mask", str(tmp_path / "mask.png"),
+            "--instruction", "open the drawer", "--demo", str(tmp_path / "demo.png"),
+            "--demo-start", f"{start[0]:.0f},{start[1]:.0f}", "--demo-end", f"{end[0]:.0f},{end[1]:.0f}",
+            "--demo-mask", str(tmp_path / "demo_mask.png"), "--out", str(tmp_path / "out")]  # fmt: skip
+    assert cli.main(argv) == 0
+    assert "transferred from the demonstration" in capsys.readouterr().out
+    result = json.loads((tmp_path / "out" / "result.json").read_text())
+    assert np.abs(np.array(result["contact_2d"]) - (start + shift)).max() <= 2.0
+    expected = (end - start) / np.linalg.norm(end - start)
+    assert np.degrees(np.arccos(np.clip(np.dot(result["direction_2d"], expected), -1, 1))) < 10.0
+    demonstration = result["demonstration"]
+    assert demonstration["memory"] is None and demonstration["provenance"]["mask"] == "given"
+    assert result["scores"]["geometric"] == [] and (tmp_path / "out" / "transfer.png").is_file()
+
+    # The same demonstration as a record of a memory: --demo RECORD_ID --memory MEM.
+    store = MemoryStore.open(tmp_path / "memory", create=True)
+    other = draw_synthetic_object("drawer", 8, 160, 120)  # a record retrieval might have preferred
+    add_demonstration_image(store, other.image, "open the drawer", other.waypoints[0], other.waypoints[-1])
+    record = add_demonstration_image(store, demo.image, "open the drawer", start, end, demo.mask)
+    argv = ["transfer", "--rgb", str(tmp_path / "rgb.png"), "--mask", str(tmp_path / "mask.png"),
+            "--instruction", "open the drawer", "--demo", record.record_id, "--memory", str(store.root),
+            "--out", str(tmp_path / "by_id")]  # fmt: skip
+    assert cli.main(argv) == 0
+    by_id = json.loads((tmp_path / "by_id" / "result.json").read_text())
+    assert by_id["retrieved_record"] == record.record_id and by_id["contact_2d"] == result["contact_2d"]
+    assert by_id["demonstration"]["memory"] == str(store.root)
+    # A retrieval flag makes no sense without retrieval; a lone click is no demonstration.
+    assert cli.main([*argv, "--no-semantic-filter"]) == 2
+    assert "do not apply to --demo" in capsys.readouterr().err
+    assert cli.main([*argv[:-6], "--demo-start", "3,4", "--out", str(tmp_path / "x")]) == 2
+    assert "go with --demo IMAGE" in capsys.readouterr().err

@@ -5,6 +5,7 @@ import json
 import sys
 from pathlib import Path
 
+from ram_drake.perception.commands import add_demo_arguments
 from ram_drake.station.commands import add_scenario_arguments
 
 
@@ -26,13 +27,17 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     simulate.add_argument(
         "--affordance",
-        default="oracle",
         choices=("oracle", "ram"),
         help="affordance source: ram (RAM's perception, needs --memory) or oracle (simulation-only "
-        "ground truth, an upper bound)",
+        "ground truth, an upper bound; the default without --demo)",
     )
-    simulate.add_argument("--memory", type=Path, help="affordance memory directory (for --affordance ram)")
-    simulate.add_argument("--backend", default="default", help="feature backend for --affordance ram")
+    simulate.add_argument(
+        "--memory", type=Path, help="affordance memory directory (for --affordance ram, or --demo RECORD_ID)"
+    )
+    simulate.add_argument(
+        "--backend", default="default", help="feature backend for --affordance ram or --demo"
+    )
+    add_demo_arguments(simulate)
     simulate.add_argument("--out", type=Path, default=Path("out/simulate"), help="output directory")
     simulate.add_argument(
         "--duration", type=float, help="simulated seconds (default: scenario or task limit)"
@@ -152,19 +157,7 @@ def run_simulate(args: argparse.Namespace) -> None:
             f"TCP drift: {1000 * result['tcp_drift_m']:.3f} mm",
         ]
     else:
-        from ram_drake.evaluation.episode import run_task_episode
-
-        result = run_task_episode(
-            args.task,
-            seed=args.seed,
-            split=args.split,
-            affordance=args.affordance,
-            scenario=scenario,
-            out_dir=args.out,
-            record_meshcat=not args.no_meshcat,
-            time_limit=args.duration,
-            perception=load_perception(args.memory, args.backend) if args.affordance == "ram" else None,
-        )
+        result = simulate_task_episode(args, scenario)
         monitor = result["monitor"]
         summary = [
             f"{result['task']} (seed {result['seed']}, {result['split']} instance, {result['affordance']} "
@@ -181,6 +174,40 @@ def run_simulate(args: argparse.Namespace) -> None:
     print("\n".join(summary))
     for name, path in result["outputs"].items():
         print(f"{name}: {path}")
+
+
+def simulate_task_episode(args: argparse.Namespace, scenario) -> dict:
+    """`simulate --task`: one episode with the oracle, RAM over --memory, or one-shot imitation of --demo."""
+    import tempfile
+
+    from ram_drake.cli import CommandError
+    from ram_drake.evaluation.episode import run_task_episode
+    from ram_drake.perception.commands import demo_perception, uses_demo
+
+    def run(affordance: str, perception) -> dict:
+        return run_task_episode(
+            args.task,
+            seed=args.seed,
+            split=args.split,
+            affordance=affordance,
+            scenario=scenario,
+            out_dir=args.out,
+            record_meshcat=not args.no_meshcat,
+            time_limit=args.duration,
+            perception=perception,
+        )
+
+    if not uses_demo(args):
+        affordance = args.affordance or "oracle"
+        return run(affordance, load_perception(args.memory, args.backend) if affordance == "ram" else None)
+    if args.affordance is not None:
+        raise CommandError("--demo is its own affordance source (one-shot imitation): drop --affordance")
+    from ram_drake.perception.features import make_backend
+    from ram_drake.perception.memory_features import stderr_progress
+
+    with tempfile.TemporaryDirectory(prefix="ram-drake-demo-") as scratch:
+        backend = make_backend(args.backend)
+        return run("oneshot", demo_perception(args, backend, args.task, scratch, progress=stderr_progress))
 
 
 def perception_spec(memory: Path | None, backend: str):

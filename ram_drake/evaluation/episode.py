@@ -286,6 +286,8 @@ def run_task_episode(
             "direction": affordance_used.direction_W,
             **affordance_used.info,
         }
+    if affordance == "oneshot":
+        summary["demonstration"] = perception.demonstration_info()
     summary["diagnostics"] = episode_diagnostics(
         truth, status, bool(monitor.success), summary["monitor"]["dof_value"]
     )

@@ -23,7 +23,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     transfer.add_argument("--depth", help="depth image: .npy float32 metres, or 16-bit PNG in millimetres")
     transfer.add_argument("--intrinsics", help="fx,fy,cx,cy in pixels (needed with --depth)")
     transfer.add_argument("--instruction", required=True, help='e.g. "open the drawer"')
-    transfer.add_argument("--memory", required=True, help="memory store directory")
+    transfer.add_argument(
+        "--memory",
+        help="memory store directory (with --demo IMAGE ... there is none: the image is the memory)",
+    )
     transfer.add_argument(
         "--mask",
         help="object mask PNG (nonzero = object); default: cut out of --depth by --segmenter (without "
@@ -65,6 +68,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         default=1.0,
         help="weight of the silhouette overlap beside IMD (0: IMD alone)",
     )
+    add_demo_arguments(transfer)
     transfer.add_argument("--out", required=True, help="output directory")
     transfer.set_defaults(handler=run_transfer)
 
@@ -97,6 +101,56 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 class TransferArgumentError(ValueError):
     """A `ram-drake transfer` argument is malformed."""
+
+
+def add_demo_arguments(parser: argparse.ArgumentParser) -> None:
+    """One-shot imitation's arguments (`transfer` and `simulate`): --demo and its clicks."""
+    demo = parser.add_argument_group(
+        "one-shot imitation (retrieval skipped: the affordance is transferred from this demonstration)"
+    )
+    demo.add_argument(
+        "--demo",
+        metavar="RECORD_ID|IMAGE",
+        help="a record id of --memory, or (with --demo-start and --demo-end) an image showing the task",
+    )
+    demo.add_argument(
+        "--demo-start", metavar="U,V", help="the demonstration's contact pixel (u right, v down)"
+    )
+    demo.add_argument("--demo-end", metavar="U,V", help="the pixel the demonstrated motion goes to")
+    demo.add_argument(
+        "--demo-mask", metavar="M", help="the demonstrated object's mask PNG (nonzero = object)"
+    )
+
+
+def demo_perception(
+    args: argparse.Namespace, backend, instruction: str, scratch: str, seed: int = 0, progress=None
+):
+    """The OneShotPerception that --demo names (a record of args.memory, or an image made into a
+    one-record memory in the empty directory `scratch`, which must outlive its use); seed: RANSAC's
+    and KMeans'."""
+    from ram_drake.perception.oneshot import one_shot_perception
+
+    start = parse_numbers(args.demo_start, 2, "--demo-start", "u,v")
+    end = parse_numbers(args.demo_end, 2, "--demo-end", "u,v")
+    if args.demo is None:
+        raise TransferArgumentError("--demo-start, --demo-end and --demo-mask go with --demo IMAGE")
+    return one_shot_perception(
+        backend,
+        instruction,
+        args.demo,
+        memory=args.memory,
+        start_uv=start,
+        end_uv=end,
+        mask_path=args.demo_mask,
+        scratch=scratch,
+        seed=seed,
+        progress=progress,
+    )
+
+
+def uses_demo(args: argparse.Namespace) -> bool:
+    """Whether the command line asks for one-shot imitation."""
+    return any(value is not None for value in (args.demo, args.demo_start, args.demo_end, args.demo_mask))
 
 
 def parse_intrinsics(text: str, width: int, height: int):
@@ -179,20 +233,16 @@ def save_mask(mask, path) -> None:
 
 
 def run_transfer(args: argparse.Namespace) -> None:
-    import json
     import sys
+    import tempfile
     from pathlib import Path
 
-    import numpy as np
-
     from ram_drake.geometry import load_depth_image
-    from ram_drake.memory.store import MemoryStore
-    from ram_drake.perception.features import make_backend, parse_backend_options
-    from ram_drake.perception.memory_features import stderr_progress
-    from ram_drake.perception.pipeline import RamPerception
-    from ram_drake.perception.retrieval import RetrievalConfig
-    from ram_drake.perception.visualization import transfer_figure
 
+    if args.memory is None and not uses_demo(args):
+        raise TransferArgumentError(
+            "give --memory DIR to retrieve from, or --demo to transfer from one demonstration"
+        )
     rgb = read_rgb(args.rgb)
     height, width = rgb.shape[:2]
     depth = intrinsics = None
@@ -219,7 +269,21 @@ def run_transfer(args: argparse.Namespace) -> None:
         print(
             "ram-drake transfer: no --mask given: the whole image is treated as the object", file=sys.stderr
         )
-    store = MemoryStore.open(args.memory)
+    out = Path(args.out)
+    with tempfile.TemporaryDirectory(prefix="ram-drake-demo-") as scratch:
+        perception = transfer_perception(args, scratch)
+        result = perception(rgb, depth, intrinsics, args.instruction, mask)
+        write_transfer_outputs(args, out, perception, result, rgb, segmenter, segmentation)
+
+
+def transfer_perception(args: argparse.Namespace, scratch: str):
+    """RAM's perception over --memory, or one-shot imitation's over --demo (scratch: see demo_perception)."""
+    from ram_drake.memory.store import MemoryStore
+    from ram_drake.perception.features import make_backend, parse_backend_options
+    from ram_drake.perception.memory_features import stderr_progress
+    from ram_drake.perception.pipeline import RamPerception
+    from ram_drake.perception.retrieval import RetrievalConfig
+
     retrieval_config = RetrievalConfig(
         use_task_retrieval=not args.no_task_retrieval,
         use_semantic_filter=not args.no_semantic_filter,
@@ -227,16 +291,28 @@ def run_transfer(args: argparse.Namespace) -> None:
         cross_task=args.cross_task,
         silhouette_weight=args.silhouette_weight,
     )
-    perception = RamPerception(
-        store,
+    if uses_demo(args):
+        if retrieval_config != RetrievalConfig():
+            raise TransferArgumentError("the retrieval flags do not apply to --demo: it skips retrieval")
+        backend = make_backend(args.backend, **parse_backend_options(args.backend_option))
+        return demo_perception(args, backend, args.instruction, scratch, args.seed, stderr_progress)
+    return RamPerception(
+        MemoryStore.open(args.memory),
         make_backend(args.backend, **parse_backend_options(args.backend_option)),
         retrieval=retrieval_config,
         seed=args.seed,
         progress=stderr_progress,
     )
-    result = perception(rgb, depth, intrinsics, args.instruction, mask)
 
-    out = Path(args.out)
+
+def write_transfer_outputs(args, out, perception, result, rgb, segmenter, segmentation) -> None:
+    """OUT/result.json, transfer.png (and mask.png when a segmenter made the mask)."""
+    import json
+
+    import numpy as np
+
+    from ram_drake.perception.visualization import transfer_figure
+
     out.mkdir(parents=True, exist_ok=True)
     retrieval, a2, a3, record = result.retrieval, result.affordance_2d, result.affordance_3d, result.record
     summary = {
@@ -268,15 +344,17 @@ def run_transfer(args: argparse.Namespace) -> None:
         "stage_ms": {**result.stage_ms, **retrieval.stage_ms},
         "backend": perception.backend.settings_key,
     }
+    if uses_demo(args):  # one-shot imitation: retrieval skipped, the record is the demonstration
+        summary["demonstration"] = {**perception.demonstration_info(), "memory": args.memory}
     if segmentation is not None:
         summary["segmentation"] = segmentation.details
         save_mask(segmentation.mask, out / "mask.png")
     (out / "result.json").write_text(json.dumps(summary, indent=2) + "\n")
-    figure = transfer_figure(record, store.load_image(record), rgb, a2)
+    figure = transfer_figure(record, perception.store.load_image(record), rgb, a2)
     figure.save(out / "transfer.png")
+    source = "transferred from the demonstration" if uses_demo(args) else "retrieved"
     print(
-        f"retrieved {record.record_id} ({record.task}); wrote {out / 'result.json'} and "
-        f"{out / 'transfer.png'}"
+        f"{source} {record.record_id} ({record.task}); wrote {out / 'result.json'} and {out / 'transfer.png'}"
     )
 
 

@@ -33,7 +33,7 @@ class OneShotPerception(RamPerception):
     """RamPerception whose retrieval is replaced by one fixed record of the store, the demonstration.
 
     The PerceptionResult is a RAM one: its retrieval names the demonstration as the only candidate
-    (task_candidates = semantic_candidates = [its id], no geometric ranking, no stage timings), so
+    (task_candidates = [its id], no semantic or geometric ranking, no stage timings), so
     RamPerceptionSystem, the episode diagnostics and the perception panel read it unchanged.
     """
 
@@ -52,6 +52,18 @@ class OneShotPerception(RamPerception):
         self.demonstration: AffordanceRecord = store.get(record_id)
         super().__init__(store, backend, None, transfer, lifting, seed, progress)
 
+    def demonstration_info(self) -> dict:
+        """The demonstration as a result names it (JSON-ready): record id, task, object, source and
+        provenance (for an image given on the command line: its path and the two clicks)."""
+        record = self.demonstration
+        return {
+            "record": record.record_id,
+            "task": record.task,
+            "object": record.object_name,
+            "source": record.source,
+            "provenance": record.provenance,
+        }
+
     def retrieve_records(
         self, instruction: str, target_embedding: np.ndarray, target_grid: DenseFeatures
     ) -> RetrievalResult:
@@ -63,7 +75,7 @@ class OneShotPerception(RamPerception):
             cross_task=False,
             task_candidates=[record.record_id],
             semantic_scores={},
-            semantic_candidates=[record.record_id],
+            semantic_candidates=[],
             best=record,
         )
 
