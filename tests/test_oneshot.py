@@ -23,28 +23,35 @@ TARGET_SEED, DEMO_SEED = 0, 10  # memory split, both the chest of drawers of ins
 PLANNED_BY_S = 2.6  # s: the grasp is planned once the perception posture is reached (2.3 s)
 
 
-@pytest.fixture(scope="module")
-def demonstrations(tmp_path_factory):
-    """{drawer joint: one-record store}: a two-click demonstration per drawer of the demo scene, in
-    the object-centric crop (the contact on the handle's centre, the end 15 cm along the pull)."""
+def drawer_demonstrations():
+    """The demo scene's object-centric view (rgb, mask) and, per drawer joint, two clicks on it: the
+    contact on the handle's centre and the end 15 cm along the pull (pixels (u, v) of the crop)."""
     from ram_drake.evaluation.perception_harness import render_scene
 
     scene = render_scene(TASK, DEMO_SEED, "memory")
     truth = scene.truth
     crop = object_crop(scene.mask, OBJECT_CROP_MARGIN, OBJECT_CROP_SIZE)
-    image, mask = crop.apply(truth.rgb), crop.apply(scene.mask, nearest=True)
     X_CW = invert_pose(truth.X_WC)
-    stores = {}
+    clicks = {}
     for part in truth.parts:
         p_W = part.X_WP[:3, 3]
-        start, end = project_points(
+        clicks[part.name.split("::")[1]] = project_points(
             crop.intrinsics(truth.intrinsics),
             transform_points(X_CW, np.stack([p_W, p_W + 0.15 * part.motion_at(p_W)])),
         )
+    assert set(clicks) == {"drawer0_slide", "drawer1_slide"}  # bottom and top
+    return crop.apply(truth.rgb), crop.apply(scene.mask, nearest=True), clicks
+
+
+@pytest.fixture(scope="module")
+def demonstrations(tmp_path_factory):
+    """{drawer joint: a one-record store of its two-click demonstration}."""
+    image, mask, clicks = drawer_demonstrations()
+    stores = {}
+    for joint, (start, end) in clicks.items():
         store = MemoryStore.open(tmp_path_factory.mktemp("demo"), create=True)
         add_demonstration_image(store, image, TASK, start, end, mask)
-        stores[part.name.split("::")[1]] = store
-    assert set(stores) == {"drawer0_slide", "drawer1_slide"}  # bottom and top
+        stores[joint] = store
     return stores
 
 
@@ -71,6 +78,7 @@ def planned_grasp(store, tmp_path):
     return result, np.asarray(plans[0].X_WG_grasp)[:3, 3]
 
 
+@pytest.mark.slow
 def test_two_demonstrations_on_one_chest_lead_to_grasps_on_their_own_drawers(demonstrations, tmp_path):
     grasps = {}
     for joint, store in demonstrations.items():

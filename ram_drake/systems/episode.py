@@ -25,6 +25,7 @@ from ram_drake.control.grasp_planner import GraspPlannerConfig
 from ram_drake.control.sequencing import SequencerConfig
 from ram_drake.station.scenario import Scenario, camera_intrinsics, camera_pose_in_world
 from ram_drake.station.station import MakeArmControllerPlant, MakeStation
+from ram_drake.systems.affordance_visualizer import AffordanceVisualizer
 from ram_drake.systems.controller import ImpedanceController
 from ram_drake.systems.grasp_planner import GraspPlannerSystem
 from ram_drake.systems.sequencer import Sequencer
@@ -47,7 +48,8 @@ def build_episode_diagram(
     config: EpisodeConfig | None = None,
     meshcat: Meshcat | None = None,
 ) -> Diagram:
-    """The whole episode diagram; subsystems are named station, controller, sequencer, grasp_planner."""
+    """The whole episode diagram; subsystems are named station, controller, sequencer, grasp_planner
+    (and, with meshcat, affordance_visualizer: the affordance and the grasp drawn in the scene)."""
     config = config or EpisodeConfig()
     if config.camera not in scenario.cameras:
         raise ValueError(f"the episode looks through camera {config.camera!r}, which the scenario lacks")
@@ -94,6 +96,10 @@ def build_episode_diagram(
         station.GetOutputPort("panda.position_measured"), planner.GetInputPort("panda.position_measured")
     )
     builder.Connect(planner.GetOutputPort("grasp_plan"), sequencer.GetInputPort("grasp_plan"))
+
+    if meshcat is not None:  # the affordance and the chosen grasp, drawn beside the robot
+        visualizer = builder.AddNamedSystem("affordance_visualizer", AffordanceVisualizer(meshcat))
+        builder.Connect(sequencer.GetOutputPort("status"), visualizer.GetInputPort("status"))
 
     torque_log = builder.AddNamedSystem(
         "torque_log", VectorLogSink(panda.NUM_JOINTS, publish_period=scenario.controller.control_period)
