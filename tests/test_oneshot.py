@@ -15,7 +15,7 @@ from ram_drake.geometry import invert_pose, object_crop, project_points, transfo
 from ram_drake.memory.sources.extraction import SourceDataError
 from ram_drake.memory.store import MemoryStore
 from ram_drake.perception.errors import PerceptionError
-from ram_drake.perception.oneshot import OneShotPerception, add_demonstration_image, one_shot_perception
+from ram_drake.perception.oneshot import OneShotPerception, add_demonstration_image, demonstration_store
 from ram_drake.perception.pipeline import OBJECT_CROP_MARGIN, OBJECT_CROP_SIZE
 
 TASK = "open the drawer"
@@ -103,10 +103,10 @@ def test_a_demonstration_image_becomes_a_one_record_memory(tmp_path):
     image = np.zeros((48, 64, 3), np.uint8)
     image[10:40, 10:50] = 200
     Image.fromarray(image).save(tmp_path / "demo.png")
-    backend = default_backend()
-    perception = one_shot_perception(
-        backend, TASK, str(tmp_path / "demo.png"), start_uv=(20, 20), end_uv=(30, 20), scratch=tmp_path / "m"
+    store, record_id = demonstration_store(
+        TASK, str(tmp_path / "demo.png"), start_uv=(20, 20), end_uv=(30, 20), scratch=tmp_path / "m"
     )
+    perception = OneShotPerception(store, record_id, default_backend())
     record = perception.demonstration
     assert (record.task, record.object_name, record.source) == (TASK, "drawer", "custom")
     assert np.allclose(record.waypoints[[0, -1]], [[20, 20], [30, 20]])
@@ -116,14 +116,15 @@ def test_a_demonstration_image_becomes_a_one_record_memory(tmp_path):
 
 
 def test_one_shot_arguments_are_checked(tmp_path):
-    backend = default_backend()
     store = MemoryStore.open(tmp_path / "m", create=True)
     with pytest.raises(PerceptionError, match="needs the memory"):
-        one_shot_perception(backend, TASK, "000000-abc")
+        demonstration_store(TASK, "000000-abc")
     with pytest.raises(PerceptionError, match="both its contact and its end"):
-        one_shot_perception(backend, TASK, "demo.png", start_uv=(1, 1), scratch=tmp_path / "s")
+        demonstration_store(TASK, "demo.png", start_uv=(1, 1), scratch=tmp_path / "s")
     with pytest.raises(KeyError, match="no record '000000-abc'"):
-        one_shot_perception(backend, TASK, "000000-abc", memory=store.root)
+        demonstration_store(TASK, "000000-abc", memory=store.root)
+    with pytest.raises(FileNotFoundError, match="nowhere.png does not exist"):
+        demonstration_store(TASK, "nowhere.png", start_uv=(1, 1), end_uv=(2, 2), scratch=tmp_path / "s")
     with pytest.raises(SourceDataError, match="same pixel"):
         add_demonstration_image(store, np.zeros((8, 8, 3), np.uint8), TASK, (2, 2), (2, 2))
 
@@ -189,3 +190,22 @@ def test_transfer_from_a_demonstration_image_carries_its_clicks_by_the_view_shif
     assert "do not apply to --demo" in capsys.readouterr().err
     assert cli.main([*argv[:-6], "--demo-start", "3,4", "--out", str(tmp_path / "x")]) == 2
     assert "go with --demo IMAGE" in capsys.readouterr().err
+
+
+def test_simulate_demo_arguments_fail_in_one_line_before_any_model_loads(tmp_path, monkeypatch, capsys):
+    import ram_drake.perception.features as features
+    from ram_drake import cli
+
+    def no_backend(name, **options):
+        raise AssertionError("a model was loaded before the arguments were checked")
+
+    monkeypatch.setattr(features, "make_backend", no_backend)
+    base = ["simulate", "--task", TASK, "--out", str(tmp_path), "--no-meshcat"]
+    assert cli.main([*base, "--demo", "000000-abc"]) == 2
+    assert "needs the memory holding it" in capsys.readouterr().err
+    assert cli.main([*base, "--demo", "000000-abc", "--memory", str(tmp_path / "nowhere")]) == 2
+    assert "does not exist" in capsys.readouterr().err
+    assert cli.main([*base, "--demo", "demo.png", "--affordance", "ram"]) == 2
+    assert "drop --affordance" in capsys.readouterr().err
+    assert cli.main([*base, "--demo", "demo.png", "--demo-start", "1,2", "--demo-end", "3"]) == 2
+    assert "--demo-end must be 2 comma-separated pixel coordinates u,v" in capsys.readouterr().err

@@ -182,7 +182,7 @@ def simulate_task_episode(args: argparse.Namespace, scenario) -> dict:
 
     from ram_drake.cli import CommandError
     from ram_drake.evaluation.episode import run_task_episode
-    from ram_drake.perception.commands import demo_perception, uses_demo
+    from ram_drake.perception.commands import demo_store, uses_demo
 
     def run(affordance: str, perception) -> dict:
         return run_task_episode(
@@ -204,10 +204,12 @@ def simulate_task_episode(args: argparse.Namespace, scenario) -> dict:
         raise CommandError("--demo is its own affordance source (one-shot imitation): drop --affordance")
     from ram_drake.perception.features import make_backend
     from ram_drake.perception.memory_features import stderr_progress
+    from ram_drake.perception.oneshot import OneShotPerception
 
     with tempfile.TemporaryDirectory(prefix="ram-drake-demo-") as scratch:
-        backend = make_backend(args.backend)
-        return run("oneshot", demo_perception(args, backend, args.task, scratch, progress=stderr_progress))
+        store, record_id = demo_store(args, args.task, scratch)
+        perception = OneShotPerception(store, record_id, make_backend(args.backend), progress=stderr_progress)
+        return run("oneshot", perception)
 
 
 def perception_spec(memory: Path | None, backend: str):

@@ -122,30 +122,16 @@ def add_demo_arguments(parser: argparse.ArgumentParser) -> None:
     )
 
 
-def demo_perception(
-    args: argparse.Namespace, backend, instruction: str, scratch: str, seed: int = 0, progress=None
-):
-    """The OneShotPerception that --demo names (a record of args.memory, or an image made into a
-    one-record memory in the empty directory `scratch`, which must outlive its use); seed: RANSAC's
-    and KMeans'."""
-    from ram_drake.perception.oneshot import one_shot_perception
+def demo_store(args: argparse.Namespace, instruction: str, scratch: str):
+    """The (store, record id) that --demo names: a record of args.memory, or an image made into a
+    one-record memory in the empty directory `scratch`, which must outlive its use."""
+    from ram_drake.perception.oneshot import demonstration_store
 
     start = parse_numbers(args.demo_start, 2, "--demo-start", "u,v")
     end = parse_numbers(args.demo_end, 2, "--demo-end", "u,v")
     if args.demo is None:
         raise TransferArgumentError("--demo-start, --demo-end and --demo-mask go with --demo IMAGE")
-    return one_shot_perception(
-        backend,
-        instruction,
-        args.demo,
-        memory=args.memory,
-        start_uv=start,
-        end_uv=end,
-        mask_path=args.demo_mask,
-        scratch=scratch,
-        seed=seed,
-        progress=progress,
-    )
+    return demonstration_store(instruction, args.demo, args.memory, start, end, args.demo_mask, scratch)
 
 
 def uses_demo(args: argparse.Namespace) -> bool:
@@ -277,10 +263,11 @@ def run_transfer(args: argparse.Namespace) -> None:
 
 
 def transfer_perception(args: argparse.Namespace, scratch: str):
-    """RAM's perception over --memory, or one-shot imitation's over --demo (scratch: see demo_perception)."""
+    """RAM's perception over --memory, or one-shot imitation's over --demo (scratch: see demo_store)."""
     from ram_drake.memory.store import MemoryStore
     from ram_drake.perception.features import make_backend, parse_backend_options
     from ram_drake.perception.memory_features import stderr_progress
+    from ram_drake.perception.oneshot import OneShotPerception
     from ram_drake.perception.pipeline import RamPerception
     from ram_drake.perception.retrieval import RetrievalConfig
 
@@ -294,8 +281,9 @@ def transfer_perception(args: argparse.Namespace, scratch: str):
     if uses_demo(args):
         if retrieval_config != RetrievalConfig():
             raise TransferArgumentError("the retrieval flags do not apply to --demo: it skips retrieval")
+        store, record_id = demo_store(args, args.instruction, scratch)
         backend = make_backend(args.backend, **parse_backend_options(args.backend_option))
-        return demo_perception(args, backend, args.instruction, scratch, args.seed, stderr_progress)
+        return OneShotPerception(store, record_id, backend, seed=args.seed, progress=stderr_progress)
     return RamPerception(
         MemoryStore.open(args.memory),
         make_backend(args.backend, **parse_backend_options(args.backend_option)),

@@ -104,8 +104,7 @@ def add_demonstration_image(
     return extracted.append_to(store)
 
 
-def one_shot_perception(
-    backend: FeatureBackend,
+def demonstration_store(
     instruction: str,
     demo: str,
     memory: str | Path | None = None,
@@ -113,14 +112,14 @@ def one_shot_perception(
     end_uv: tuple[float, float] | None = None,
     mask_path: str | Path | None = None,
     scratch: str | Path | None = None,
-    seed: int = 0,
-    progress: Callable[[int, int], None] | None = None,
-) -> OneShotPerception:
-    """The one-shot perception a command line asks for (`--demo`, `--demo-start`, ...).
+) -> tuple[MemoryStore, str]:
+    """The (store, record id) of the demonstration a command line names (`--demo`, `--demo-start`, ...),
+    checked before any model loads.
 
     With start_uv and end_uv, demo is an image file (mask_path its optional object mask), stored as
     a one-record memory in the empty or absent directory `scratch`; without them demo is a record
-    id of the memory at `memory`. PerceptionError when the arguments do not fit either form.
+    id of the memory at `memory`. PerceptionError when the arguments fit neither form,
+    UnknownRecordError when the memory lacks the record, SourceDataError for a bad image or clicks.
     """
     from ram_drake.memory.sources.custom import load_mask_image, load_rgb_image
 
@@ -135,16 +134,15 @@ def one_shot_perception(
                 "image with its contact and end pixels"
             )
         store = MemoryStore.open(memory)
-        return OneShotPerception(store, demo, backend, seed=seed, progress=progress)
+        return store, store.get(demo).record_id
     if scratch is None:
         raise PerceptionError("a demonstration image needs a scratch directory for its one-record memory")
     if memory is not None:
         raise PerceptionError("a demonstration image replaces the memory: give one or the other")
+    image = load_rgb_image(demo)
+    mask = None if mask_path is None else load_mask_image(mask_path)
     store = MemoryStore.open(scratch, create=True)
     if len(store):
         raise PerceptionError(f"the demonstration's scratch memory {scratch} is not empty")
-    mask = None if mask_path is None else load_mask_image(mask_path)
-    record = add_demonstration_image(
-        store, load_rgb_image(demo), instruction, start_uv, end_uv, mask, image_name=str(demo)
-    )
-    return OneShotPerception(store, record.record_id, backend, seed=seed, progress=progress)
+    record = add_demonstration_image(store, image, instruction, start_uv, end_uv, mask, image_name=str(demo))
+    return store, record.record_id
