@@ -4,9 +4,10 @@
     result["success"]      # the task's own success predicate
 
 Affordance sources: "oracle" (simulation-only ground truth: the handle's centre and the joint's
-motion; an upper bound), "ram" (RAM's perception on camera0's images with a memory), or the
-benchmark's baselines "roboabc" and "random" (ram_drake.evaluation.baselines), which perceive the same
-images through the same system with another perception object. The
+motion; an upper bound), "ram" (RAM's perception on camera0's images with a memory), "oneshot"
+(RAM's transfer from one demonstration, retrieval skipped: perception.oneshot), or the benchmark's
+baselines "roboabc" and "random" (ram_drake.evaluation.baselines), which perceive the same images
+through the same system with another perception object. The
 post-contact motion's length and whether the hand lets go afterwards depend on the kind of task
 (open / close: pull or push, then release and retreat; pickup: lift and hold), never on the object.
 """
@@ -47,7 +48,7 @@ from ram_drake.tasks.registry import Task, TaskError, get_task, resolve_task
 from ram_drake.tasks.user_tasks import available_tasks
 
 DEFAULT_SCENARIO_FILE = Path(__file__).resolve().parents[2] / "diagrams" / "default.yaml"
-AFFORDANCES = ("oracle", "ram", "roboabc", "random")
+AFFORDANCES = ("oracle", "ram", "oneshot", "roboabc", "random")
 
 # Post-contact motion per kind of task: how far to move along the affordance, whether to let go, and
 # for a push (close) how hard: lead * stiffness_along bounds the force (0.03 m * 600 N/m = 18 N). A
@@ -151,7 +152,8 @@ def prepare_task_episode(
 
     perception: a ram_drake.perception.pipeline.RamPerception (memory and backend loaded), needed for
     every affordance but "oracle" (for "roboabc" one with the baseline's settings, for "random" a
-    baselines.RandomAffordance); reuse one across episodes so the memory's features load once.
+    baselines.RandomAffordance, for "oneshot" a perception.oneshot.OneShotPerception); reuse one
+    across episodes so the memory's features load once.
     """
     if affordance not in AFFORDANCES:
         raise ValueError(f"unknown affordance source {affordance!r}; use one of {list(AFFORDANCES)}")
@@ -159,6 +161,11 @@ def prepare_task_episode(
         raise ValueError(
             f"the {affordance} affordance needs its perception (see ram_drake.evaluation.baselines)"
         )
+    if affordance == "oneshot":
+        from ram_drake.perception.oneshot import OneShotPerception
+
+        if not isinstance(perception, OneShotPerception):
+            raise ValueError("the oneshot affordance needs a OneShotPerception (its demonstration)")
     task_ = find_task(task)
     episode = task_.make_episode(seed, split)
     scenario = scenario or load_scenario(DEFAULT_SCENARIO_FILE)
@@ -281,6 +288,8 @@ def run_task_episode(
             "direction": affordance_used.direction_W,
             **affordance_used.info,
         }
+    if affordance == "oneshot":
+        summary["demonstration"] = perception.demonstration_info()
     summary["diagnostics"] = episode_diagnostics(
         truth, status, bool(monitor.success), summary["monitor"]["dof_value"]
     )
