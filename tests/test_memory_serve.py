@@ -126,8 +126,14 @@ def drop_photo(page, name: str, pixels: np.ndarray, task: str, object_name: str)
 
 
 def save_and_wait(page, outcome: str) -> str:
+    """Click save and wait for the page's answer (a new status: the last one may be of the same kind)."""
+    before = status(page)[0]
     page.click("#save")
-    page.wait_for_function("(kind) => document.querySelector('#status').className === kind", arg=outcome)
+    page.wait_for_function(
+        "([kind, before]) => { const s = document.querySelector('#status');"
+        " return s.className === kind && s.innerText !== before; }",
+        arg=[outcome, before],
+    )
     return status(page)[0]
 
 
