@@ -139,13 +139,22 @@ def depth_to_point_cloud(
     return back_project(intrinsics, uv, depth[v, u]), uv
 
 
+# A .npy whose typical depth is beyond this many metres is in millimetres (a tabletop RGB-D camera sees
+# 0.2-10 m; the same scene in millimetres reads 200-10000).
+NPY_MILLIMETRE_MEDIAN_M = 20.0
+
+
 def load_depth_image(path: str, depth_scale: float = 0.001) -> np.ndarray:
-    """Read a depth image: a .npy of float metres, or a 16-bit PNG scaled by depth_scale (m per unit)."""
+    """Read a depth image: a .npy of float metres, or a 16-bit PNG scaled by depth_scale (m per unit).
+
+    A GeometryError names the file and what is wrong: an unreadable .npy, one of non-numbers (object or
+    string dtype), or one whose values look like millimetres (median of the valid pixels above 20).
+    """
     path = Path(path)
     if not path.exists():
         raise FileNotFoundError(f"depth image {path} does not exist")
     if path.suffix.lower() == ".npy":
-        depth = np.load(path).astype(np.float32)
+        depth = _load_depth_npy(path)
     else:
         from PIL import Image, UnidentifiedImageError
 
@@ -163,6 +172,32 @@ def load_depth_image(path: str, depth_scale: float = 0.001) -> np.ndarray:
         depth = raw.astype(np.float32) * depth_scale
     if depth.ndim != 2:
         raise GeometryError(f"depth image {path} must be single-channel, got shape {depth.shape}")
+    return depth
+
+
+def _load_depth_npy(path: Path) -> np.ndarray:
+    """A .npy depth image as float32 metres, checked (load_depth_image)."""
+    try:
+        raw = np.load(path, allow_pickle=False)
+    except (ValueError, OSError, EOFError) as error:  # a bad header, an object array, a truncated file
+        raise GeometryError(
+            f"depth image {path} is not a readable .npy array ({error}); save depth with "
+            "np.save(path, depth_in_metres.astype(np.float32))"
+        ) from None
+    if not isinstance(raw, np.ndarray):  # an .npz archive named .npy
+        raw.close()
+        raise GeometryError(f"depth image {path} is an .npz archive; a depth .npy holds one (H, W) array")
+    if raw.dtype.kind not in "fiu":
+        raise GeometryError(
+            f"depth image {path} holds {raw.dtype} values; a depth .npy holds numbers (float metres)"
+        )
+    depth = raw.astype(np.float32)
+    valid = depth[np.isfinite(depth) & (depth > 0)]
+    if valid.size and float(np.median(valid)) > NPY_MILLIMETRE_MEDIAN_M:
+        raise GeometryError(
+            f"depth image {path} looks like millimetres (median {np.median(valid):.0f} over its valid "
+            "pixels); a depth .npy holds metres: divide it by 1000, or save it as a 16-bit PNG in mm"
+        )
     return depth
 
 

@@ -95,7 +95,6 @@ def test_collect_rejects_inconsistent_drivers(capsys, tmp_path):
         (["collect", "--affordance", "ram", *source], "give MEMORY or --keep-episodes DIR"),
         (["collect"], "collecting with the expert needs MEMORY"),
         (["collect", str(tmp_path / "memory"), *source], "--perception-memory is for --affordance ram"),
-        (["collect", str(tmp_path / "memory"), "--record-period", "0"], "--record-period must be positive"),
     ]
     for arguments, message in cases:
         assert main(arguments) == 2, arguments

@@ -95,16 +95,16 @@ def test_add_custom_with_a_bad_click_fails_with_one_line(tmp_path, capsys):
     assert "start pixel (2, 2) is not on the object mask" in err and err.count("\n") == 1
 
 
-def test_add_robot_reports_each_episode_and_exits_nonzero_when_nothing_is_added(tmp_path, capsys):
+def test_add_robot_reports_each_episode_and_exits_nonzero_when_one_is_skipped(tmp_path, capsys):
     write_episode(tmp_path / "episode_0001.npz")
     write_episode(tmp_path / "episode_0002.npz", gripper_closes=False)
     memory = tmp_path / "memory"
     assert main(["memory", "add-robot", str(memory), str(tmp_path / "episode_0001.npz"),
-                 str(tmp_path / "episode_0002.npz")]) == 0  # fmt: skip
+                 str(tmp_path / "episode_0002.npz")]) == 1  # fmt: skip
     lines = capsys.readouterr().out.splitlines()
     assert lines[0].startswith("[1/2] episode_0001: added 000000-")
     assert lines[1].startswith("[2/2] episode_0002: skipped: the gripper never closes")
-    assert lines[2] == f"added 1 of 2 episodes to {memory}"
+    assert lines[2] == f"added 1 of 2 episodes to {memory} (1 skipped)"
     record = MemoryStore.open(memory).records()[0]
     np.testing.assert_allclose(record.waypoints[:3], [[20, 15], [22, 15], [24, 15]], atol=1e-9)
     assert record.object_name == "drawer"
@@ -185,3 +185,44 @@ def test_add_robot_with_a_npy_file_skips_it_with_a_reason(tmp_path, capsys):
     assert main(["memory", "add-robot", str(tmp_path / "memory"), str(tmp_path / "episode.npy")]) == 1
     out = capsys.readouterr().out
     assert "[1/1] episode: skipped: " in out and "is not a readable episode .npz" in out
+
+
+@pytest.mark.parametrize("damage", ["truncated", "zeroed"])
+def test_add_robot_skips_a_corrupt_npz_and_goes_on_with_the_rest(tmp_path, capsys, damage):
+    write_episode(tmp_path / "good.npz")
+    write_episode(tmp_path / "good2.npz")
+    data = (tmp_path / "good.npz").read_bytes()
+    if damage == "truncated":
+        data = data[: len(data) // 2]
+    else:  # the archive's directory intact, the compressed bytes of the first array overwritten
+        data = data[:60] + bytes(200) + data[260:]
+    (tmp_path / "bad.npz").write_bytes(data)
+    memory = tmp_path / "memory"
+    files = [str(tmp_path / name) for name in ("good.npz", "bad.npz", "good2.npz")]
+    assert main(["memory", "add-robot", str(memory), *files]) == 1
+    lines = capsys.readouterr().out.splitlines()
+    assert lines[1].startswith(f"[2/3] bad: skipped: {tmp_path / 'bad.npz'} is not a readable episode .npz")
+    assert lines[2].startswith("[3/3] good2: added ")
+    assert lines[3] == f"added 2 of 3 episodes to {memory} (1 skipped)"
+    assert len(MemoryStore.open(memory)) == 2
+
+
+def test_add_hoi_skips_a_corrupt_npz_and_goes_on_with_the_rest(tmp_path, capsys):
+    (tmp_path / "broken.npz").write_bytes(b"PK\x03\x04 not really a zip")
+    keypoints = np.full((3, 21, 2), np.nan)
+    keypoints[:, 0] = [[15, 12], [20, 12], [25, 12]]
+    sequence = HoiSequence(
+        rgb=np.zeros((3, HEIGHT, WIDTH, 3), np.uint8),
+        hand_keypoints=keypoints,
+        object_masks=np.repeat(object_mask()[None], 3, axis=0),
+        segment=(0, 3),
+        task="pick up the mug",
+    )
+    save_hoi_sequence(tmp_path / "mug.npz", sequence)
+    memory = tmp_path / "memory"
+    assert (
+        main(["memory", "add-hoi", str(memory), str(tmp_path / "broken.npz"), str(tmp_path / "mug.npz")]) == 1
+    )
+    out = capsys.readouterr().out
+    assert "[1/2] broken: skipped: " in out and "is not a readable sequence .npz" in out
+    assert "[2/2] mug: added " in out and f"added 1 of 2 sequences to {memory} (1 skipped)" in out

@@ -5,6 +5,7 @@ import json
 import sys
 from pathlib import Path
 
+from ram_drake import arguments
 from ram_drake.station.commands import add_scenario_arguments
 
 
@@ -17,7 +18,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     add_scenario_arguments(simulate)
     simulate.add_argument("--task", help='a task name ("open the drawer") or a free instruction')
-    simulate.add_argument("--seed", type=int, default=0, help="episode seed (object, pose, initial state)")
+    simulate.add_argument(
+        "--seed", type=arguments.seed, default=0, help="episode seed (object, pose, initial state)"
+    )
     simulate.add_argument(
         "--split",
         default="evaluation",
@@ -33,9 +36,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     simulate.add_argument("--memory", type=Path, help="affordance memory directory (for --affordance ram)")
     simulate.add_argument("--backend", default="default", help="feature backend for --affordance ram")
-    simulate.add_argument("--out", type=Path, default=Path("out/simulate"), help="output directory")
     simulate.add_argument(
-        "--duration", type=float, help="simulated seconds (default: scenario or task limit)"
+        "--out", type=arguments.output_directory, default=Path("out/simulate"), help="output directory"
+    )
+    simulate.add_argument(
+        "--duration",
+        type=arguments.positive_float,
+        help="simulated seconds (default: scenario or task limit)",
     )
     simulate.add_argument("--no-meshcat", action="store_true", help="skip Meshcat (no server, no recording)")
     simulate.add_argument("--json", action="store_true", help="print the result as one JSON object")
@@ -77,12 +84,17 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         choices=("memory", "evaluation"),
         help="object instances to use (memory: never seen in evaluation)",
     )
-    collect.add_argument("--first-seed", type=int, default=0)
+    collect.add_argument("--first-seed", type=arguments.seed, default=0)
     collect.add_argument(
-        "--keep-episodes", type=Path, help="also save each successful recording as a robot-episode .npz here"
+        "--keep-episodes",
+        type=arguments.output_directory,
+        help="also save each successful recording as a robot-episode .npz here",
     )
     collect.add_argument(
-        "--record-period", type=float, default=0.2, help="simulated seconds between recorded samples"
+        "--record-period",
+        type=arguments.positive_float,
+        default=0.2,
+        help="simulated seconds between recorded samples",
     )
     collect.set_defaults(handler=run_collect)
 
@@ -112,7 +124,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     benchmark.add_argument("--task", action="append", dest="tasks", help="a task (repeat; default: all 13)")
     benchmark.add_argument("--seeds", type=int, default=3, help="episodes per task (seeds FIRST..FIRST+N-1)")
-    benchmark.add_argument("--first-seed", type=int, default=0, help="the first episode seed")
+    benchmark.add_argument("--first-seed", type=arguments.seed, default=0, help="the first episode seed")
     benchmark.add_argument(
         "--split",
         default="evaluation",
@@ -122,7 +134,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     benchmark.add_argument("--affordance", default="oracle", choices=("oracle", "ram"))
     benchmark.add_argument("--memory", type=Path, help="affordance memory directory (for --affordance ram)")
     benchmark.add_argument("--backend", default="default", help="feature backend for --affordance ram")
-    benchmark.add_argument("--out", type=Path, required=True, help="output directory (resumes if present)")
+    benchmark.add_argument(
+        "--out", type=arguments.output_directory, required=True, help="output directory (resumes if present)"
+    )
     benchmark.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     benchmark.add_argument(
         "--workers", type=int, help="episodes run at once, in worker processes (default: the cores available)"
@@ -212,8 +226,6 @@ def run_collect(args: argparse.Namespace) -> int:
 
     if args.episodes < 1:
         raise CommandError(f"--episodes must be at least 1, got {args.episodes}")
-    if args.record_period <= 0:
-        raise CommandError(f"--record-period must be positive, got {args.record_period}")
     perception = None
     if args.affordance == "ram":
         if args.perception_memory is None:
@@ -302,8 +314,6 @@ def run_benchmark_command(args: argparse.Namespace) -> None:
 
     if args.seeds < 1:
         raise CommandError(f"--seeds must be at least 1, got {args.seeds}")
-    if args.first_seed < 0:
-        raise CommandError(f"--first-seed must be at least 0, got {args.first_seed}")
     if args.workers is not None and args.workers < 1:
         raise CommandError(f"--workers must be at least 1, got {args.workers}")
     perception = perception_spec(args.memory, args.backend) if args.affordance == "ram" else None

@@ -12,6 +12,7 @@ post-contact motion's length and whether the hand lets go afterwards depend on t
 from __future__ import annotations
 
 import json
+import math
 from collections.abc import Callable
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -232,7 +233,10 @@ def run_task_episode(
     """Simulate one episode and return its result (also written to out_dir/result.json if given).
 
     observers are called as observer(t, run) every 0.05 s of simulated time, t = 0 included.
+    time_limit: simulated seconds (None: the task's limit).
     """
+    if time_limit is not None and not (math.isfinite(time_limit) and time_limit > 0):
+        raise ValueError(f"time_limit must be a positive number of seconds, got {time_limit}")
     run = prepare_task_episode(task, seed, split, affordance, scenario, perception, record_meshcat)
     # Ground truth as RAM will see it, for the stage diagnostics after the episode (never fed to RAM).
     truth = capture_scene_truth(run, render=affordance == "ram")
@@ -250,7 +254,9 @@ def run_task_episode(
     if run.meshcat is not None:
         run.meshcat.StartRecording()
     watch(0.0)
-    result = run_episode(run.simulator, time_limit or run.task.time_limit, watch, step=0.05)
+    result = run_episode(
+        run.simulator, run.task.time_limit if time_limit is None else time_limit, watch, step=0.05
+    )
     summary = {
         "task": run.task.name,
         "instruction": task,

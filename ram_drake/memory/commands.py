@@ -209,7 +209,8 @@ def add_hoi(args: argparse.Namespace) -> int:
 def _ingest(
     store_path: Path, paths: list[Path], extract: Callable[[Path], ExtractedRecord], what: str
 ) -> int:
-    """Append what each file yields, print one line per file; exit status 1 if nothing was added."""
+    """Append what each file yields, print one line per file and a summary; an unreadable or unusable
+    file is skipped with its reason and the rest go on. Exit status 1 if any file was not added."""
     from ram_drake.memory.sources.extraction import ingest_files
     from ram_drake.memory.store import MemoryStore
 
@@ -219,5 +220,6 @@ def _ingest(
 
     outcomes = ingest_files(MemoryStore.open(store_path, create=True), paths, extract, on_outcome=report)
     added = sum(outcome.added for outcome in outcomes)
-    print(f"added {added} of {len(outcomes)} {what} to {store_path}")
-    return 0 if added else 1
+    skipped = f" ({len(outcomes) - added} skipped)" if added < len(outcomes) else ""
+    print(f"added {added} of {len(outcomes)} {what} to {store_path}{skipped}")
+    return 0 if added == len(outcomes) else 1

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 
+from ram_drake import arguments
 from ram_drake.perception.features import BACKEND_NAMES
 
 BACKEND_OPTION_HELP = (
@@ -49,7 +50,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     transfer.add_argument(
         "--backend-option", action="append", default=[], metavar="KEY=VALUE", help=BACKEND_OPTION_HELP
     )
-    transfer.add_argument("--seed", type=int, default=0, help="RANSAC and KMeans seed")
+    transfer.add_argument("--seed", type=arguments.seed, default=0, help="RANSAC and KMeans seed")
     ablations = transfer.add_argument_group("retrieval stages (the paper's ablations)")
     ablations.add_argument("--no-task-retrieval", action="store_true", help="search every task's records")
     ablations.add_argument("--no-semantic-filter", action="store_true")
@@ -61,11 +62,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     ablations.add_argument(
         "--silhouette-weight",
-        type=float,
+        type=arguments.non_negative_float,
         default=1.0,
         help="weight of the silhouette overlap beside IMD (0: IMD alone)",
     )
-    transfer.add_argument("--out", required=True, help="output directory")
+    transfer.add_argument("--out", type=arguments.output_directory, required=True, help="output directory")
     transfer.set_defaults(handler=run_transfer)
 
     # `perf` is shared: another area may have created it (and its AREA subparsers) already.
@@ -185,7 +186,7 @@ def run_transfer(args: argparse.Namespace) -> None:
 
     import numpy as np
 
-    from ram_drake.geometry import load_depth_image
+    from ram_drake.geometry import GeometryError, load_depth_image
     from ram_drake.memory.store import MemoryStore
     from ram_drake.perception.features import make_backend, parse_backend_options
     from ram_drake.perception.memory_features import stderr_progress
@@ -199,7 +200,10 @@ def run_transfer(args: argparse.Namespace) -> None:
     if args.depth:
         if not args.intrinsics:
             raise TransferArgumentError("--depth needs --intrinsics fx,fy,cx,cy to lift the affordance to 3D")
-        depth = load_depth_image(args.depth)
+        try:
+            depth = load_depth_image(args.depth)
+        except (GeometryError, FileNotFoundError) as error:
+            raise TransferArgumentError(f"--depth: {error}") from None
         if depth.shape != (height, width):
             raise TransferArgumentError(
                 f"--depth is {depth.shape[1]}x{depth.shape[0]} but --rgb is {width}x{height}; they must match"

@@ -11,5 +11,9 @@ class WeightsNotFoundError(RuntimeError):
     """A feature backend's model weights are not on this machine; the message says what to put where."""
 
 
+class WeightsFileError(RuntimeError):
+    """A weights file exists but is not a checkpoint the backend can load (wrong format or model)."""
+
+
 class DepthError(PerceptionError):
     """Depth is missing or invalid where lifting needs it."""

@@ -9,6 +9,7 @@ Every field is commented with its unit. A model instance named `panda` (the arm)
 """
 
 import dataclasses as dc
+import math
 import typing
 from pathlib import Path
 
@@ -222,20 +223,37 @@ def load_scenario(
     scenario = Scenario()
     if filename is not None:
         filename = Path(filename)
+        if filename.is_dir():
+            files = ", ".join(sorted(path.name for path in filename.glob("*.yaml"))) or "none"
+            raise ScenarioError(f"scenario file {filename} is a directory: name a YAML file in it ({files})")
         if not filename.is_file():
             raise ScenarioError(f"scenario file {filename} does not exist")
         name = scenario_name or DEFAULT_SCENARIO_NAME
         with open(filename) as f:
-            root = yaml.compose(f)
+            root = _compose(f, str(filename))
         if not isinstance(root, yaml.MappingNode) or name not in {k.value for k, _ in root.value}:
             names = [k.value for k, _ in root.value] if isinstance(root, yaml.MappingNode) else []
             raise ScenarioError(f"{filename}: no scenario named {name!r}; the file defines {names}")
         node = next(v for k, v in root.value if k.value == name)
         scenario = _load_layer(scenario, node, f"{filename} [{name}]")
-    overrides = yaml.compose(scenario_text or "{}")
+    overrides = _compose(scenario_text or "{}", "--scenario-text")
     if overrides is not None:
         scenario = _load_layer(scenario, overrides, "--scenario-text")
+    duration = scenario.simulation_duration
+    if not (math.isfinite(duration) and duration > 0):
+        raise ScenarioError(f"simulation_duration must be a positive number of seconds, got {duration}")
     return scenario
+
+
+def _compose(stream: typing.TextIO | str, where: str) -> yaml.Node | None:
+    """The YAML node tree of `stream`; a syntax error is a ScenarioError naming `where` and the line."""
+    try:
+        return yaml.compose(stream)
+    except yaml.YAMLError as error:
+        mark = getattr(error, "problem_mark", None)
+        line = "" if mark is None else f" line {mark.line + 1}, column {mark.column + 1}:"
+        problem = getattr(error, "problem", None) or str(error)
+        raise ScenarioError(f"{where}:{line} not valid YAML ({problem})") from None
 
 
 def save_scenario(scenario: Scenario, path: str | Path) -> None:

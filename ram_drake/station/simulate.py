@@ -1,6 +1,7 @@
 """Run a scenario's station in simulation and write what a user wants to see of it."""
 
 import json
+import math
 import time
 from pathlib import Path
 
@@ -27,9 +28,11 @@ def simulate_station(
 
     Returns the result dictionary (also written to out_dir/result.json).
     """
+    duration = scenario.simulation_duration if duration is None else duration
+    if not (math.isfinite(duration) and duration > 0):
+        raise ValueError(f"the simulated duration must be a positive number of seconds, got {duration}")
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    duration = scenario.simulation_duration if duration is None else duration
     meshcat = Meshcat(MeshcatParams(host="localhost")) if record_meshcat else None
 
     builder = DiagramBuilder()

@@ -18,6 +18,8 @@ import argparse
 import json
 from pathlib import Path
 
+from ram_drake import arguments
+
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     tasks = subparsers.add_parser("tasks", help="list, inspect and add simulation tasks")
@@ -34,7 +36,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
     show = commands.add_parser("show", help="resolve an instruction and print one episode as JSON")
     show.add_argument("task", help='a task name or a free instruction, e.g. "please open the drawer"')
-    show.add_argument("--seed", type=int, default=0, help="episode seed (default 0)")
+    show.add_argument("--seed", type=arguments.seed, default=0, help="episode seed (default 0)")
     show.add_argument("--split", choices=["evaluation", "memory"], default="evaluation")
     show.add_argument("--cache-dir", type=Path, help="where generated models go (default ~/.cache/ram_drake)")
     show.add_argument("--task-dir", type=Path, help="user task directory")

@@ -16,12 +16,16 @@ import numpy as np
 from ram_drake.memory.sources.extraction import ExtractedRecord, SourceDataError, pixel_in_mask
 
 DEFAULT_WAYPOINTS = 10
+# A straight two-click motion needs few points (RAM's records carry about 10); more only bloats the store.
+MAX_WAYPOINTS = 100
 
 
 def interpolate_waypoints(start: np.ndarray, end: np.ndarray, count: int = DEFAULT_WAYPOINTS) -> np.ndarray:
-    """(count, 2) pixels evenly spaced from start to end, both included."""
+    """(count, 2) pixels evenly spaced from start to end, both included (2 <= count <= MAX_WAYPOINTS)."""
     if count < 2:
         raise SourceDataError(f"need at least 2 waypoints, got {count}")
+    if count > MAX_WAYPOINTS:
+        raise SourceDataError(f"at most {MAX_WAYPOINTS} waypoints, got {count}")
     fractions = np.linspace(0.0, 1.0, count)[:, None]
     return (1.0 - fractions) * np.asarray(start, float) + fractions * np.asarray(end, float)
 

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import os
+import zipfile
+import zlib
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -153,7 +155,8 @@ def load_npz_fields(
             raise ValueError("it holds a single .npy array, not named arrays")
         with arrays:
             data = {name: arrays[name] for name in arrays.files}
-    except (ValueError, OSError, EOFError) as error:
+    except (ValueError, OSError, EOFError, zipfile.BadZipFile, zlib.error) as error:
+        # A truncated or corrupt archive (BadZipFile, zlib.error), a bad array header (ValueError).
         raise SourceDataError(f"{path} is not a readable {noun} .npz ({error})") from None
     missing = [name for name in required if name not in data]
     if missing:

@@ -19,7 +19,7 @@ import numpy as np
 import torch
 from torch.nn import functional
 
-from ram_drake.perception.errors import PerceptionError
+from ram_drake.perception.errors import PerceptionError, WeightsFileError, WeightsNotFoundError
 
 
 class LoadCounter:
@@ -192,6 +192,30 @@ class EncodedImage:
             d = np.hypot(flat[:, 0] - um.mean(), flat[:, 1] - vm.mean())
             cell_mask.reshape(-1)[int(np.argmin(d))] = True
         return DenseFeatures(features, box, cell_mask)
+
+
+PICKLE_PROTOCOLS = tuple(bytes([0x80, protocol]) for protocol in range(2, 6))
+
+
+def check_checkpoint_file(path: str | Path, what: str) -> Path:
+    """`path` as an existing checkpoint file, PyTorch (zip or legacy pickle: .pt, .pth, .bin) or
+    safetensors, judged by its first bytes before any model is built; otherwise WeightsNotFoundError
+    (absent) or WeightsFileError (a directory or another kind of file), naming `what` and the file."""
+    path = Path(path)
+    if not path.exists():
+        raise WeightsNotFoundError(f"{what} {path} does not exist")
+    if not path.is_file():
+        raise WeightsFileError(f"{what} {path} is a directory: pass the checkpoint file itself")
+    with open(path, "rb") as file:
+        head = file.read(9)
+    header_bytes = int.from_bytes(head[:8], "little")
+    is_safetensors = head[8:9] == b"{" and 8 + header_bytes <= path.stat().st_size
+    if head[:4] == b"PK\x03\x04" or head[:2] in PICKLE_PROTOCOLS or is_safetensors:
+        return path
+    raise WeightsFileError(
+        f"{what} {path} is not a model checkpoint (its first bytes are {head[:8]!r}): expected a PyTorch "
+        ".pt/.pth/.bin or a .safetensors file"
+    )
 
 
 def local_weights_id(path: str) -> dict[str, str]:

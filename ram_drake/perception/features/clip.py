@@ -12,18 +12,19 @@ Weights: a local checkpoint file (weights_path) or the Hugging Face cache of the
 
 from __future__ import annotations
 
-from pathlib import Path
+import pickle
 
 import numpy as np
 import torch
 from torch.nn import functional
 
-from ram_drake.perception.errors import WeightsNotFoundError
+from ram_drake.perception.errors import WeightsFileError, WeightsNotFoundError
 from ram_drake.perception.features.base import (
     COUNTERS,
     EncodedImage,
     FeatureBackend,
     FeatureLevel,
+    check_checkpoint_file,
     check_mask,
     local_weights_id,
     mask_box,
@@ -56,6 +57,8 @@ class ClipBackend(FeatureBackend):
         pretrained: str = "laion2b_s34b_b88k",
         weights_path: str | None = None,
     ):
+        if weights_path is not None:  # before open_clip (seconds to import) and the model are loaded
+            check_checkpoint_file(weights_path, "open_clip weights_path")
         import open_clip
 
         from_cache = weights_path is None
@@ -68,12 +71,17 @@ class ClipBackend(FeatureBackend):
                     f"them once (`huggingface-cli download {repo.rstrip('/')}`, into the Hugging Face "
                     f"cache) or pass weights_path=FILE (an open_clip checkpoint)"
                 )
-        elif not Path(weights_path).is_file():
-            raise WeightsNotFoundError(f"open_clip checkpoint {weights_path} does not exist")
         # The cache namespace names the release (pretrained) and, for a local checkpoint, the file itself:
         # every cached release's checkpoint has the same generic file name.
         weights = {} if from_cache else {"weights": local_weights_id(weights_path)}
-        self.model = open_clip.create_model(model_name, pretrained=str(weights_path)).eval()
+        try:
+            self.model = open_clip.create_model(model_name, pretrained=str(weights_path)).eval()
+        except (RuntimeError, ValueError, KeyError, IndexError, EOFError, pickle.UnpicklingError) as error:
+            # A damaged file (the unpickler's KeyError/IndexError/EOFError) or another model's parameters.
+            raise WeightsFileError(
+                f"{weights_path} is not an open_clip {model_name} checkpoint "
+                f"({type(error).__name__}: {error})"
+            ) from None
         COUNTERS.model_loads += 1
         self.tokenizer = open_clip.get_tokenizer(model_name)
         self.image_size = self.model.visual.image_size

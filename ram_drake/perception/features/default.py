@@ -23,6 +23,7 @@ from ram_drake.perception.features.base import (
     EncodedImage,
     FeatureBackend,
     FeatureLevel,
+    check_checkpoint_file,
     check_mask,
     grid_points,
     local_weights_id,
@@ -78,6 +79,8 @@ class DefaultBackend(FeatureBackend):
         """max_side: resize the input so its longer side is at most this many pixels (None: native).
         bfloat16: run the backbone under bf16 autocast (measured 1.5x faster on a CPU with amx_bf16,
         features within cosine 0.99 of fp32; slower on CPUs without bf16 support)."""
+        if weights_path is not None:  # checked before local_weights_id reads it and the text model loads
+            check_checkpoint_file(weights_path, "weights_path")
         super().__init__(
             {
                 "max_side": max_side,

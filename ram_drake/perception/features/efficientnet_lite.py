@@ -10,10 +10,14 @@ Inputs are RGB scaled to [-1, 1] ((x - 127) / 128), as in the TensorFlow Lite pr
 from __future__ import annotations
 
 import math
+import pickle
 
 import torch
 from torch import nn
 from torch.nn import functional
+
+from ram_drake.perception.errors import WeightsFileError
+from ram_drake.perception.features.base import check_checkpoint_file
 
 # (expand ratio, kernel, stride of the first repeat, output channels, repeats) per stage.
 LITE0_STAGES: tuple[tuple[int, int, int, int, int], ...] = (
@@ -115,8 +119,16 @@ class EfficientNetLite0(nn.Module):
 
 
 def load_efficientnet_lite0(weights_path: str) -> EfficientNetLite0:
-    """The network in eval mode with the given state dict (strict: every parameter must match)."""
+    """The network in eval mode with the given state dict (strict: every parameter must match); a file
+    that is not an EfficientNet-Lite0 checkpoint is a WeightsFileError naming it."""
+    check_checkpoint_file(weights_path, "EfficientNet-Lite0 weights_path")
     model = EfficientNetLite0()
-    state = torch.load(weights_path, map_location="cpu", weights_only=True)
-    model.load_state_dict(state, strict=True)
+    try:
+        state = torch.load(weights_path, map_location="cpu", weights_only=True)
+        model.load_state_dict(state, strict=True)
+    except (RuntimeError, ValueError, KeyError, IndexError, EOFError, pickle.UnpicklingError) as error:
+        # A damaged file (the unpickler's KeyError/IndexError/EOFError) or another model's parameters.
+        raise WeightsFileError(
+            f"{weights_path} is not an EfficientNet-Lite0 checkpoint ({type(error).__name__}: {error})"
+        ) from None
     return model.eval()
