@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
 
 from ram_drake import __version__
@@ -54,6 +55,11 @@ def main(argv: list[str] | None = None) -> int:
         return 1
     try:
         result = args.handler(args)
+        sys.stdout.flush()  # here, so that a closed pipe is met below and not at interpreter exit
+    except BrokenPipeError:
+        # The reader went away (`ram-drake memory inspect DIR | head`): stop quietly, as cat does.
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 1
     except (CommandError, FileNotFoundError, ValueError, RuntimeError) as error:
         # Library errors are typed and say what is wrong; show them without a traceback.
         print(f"ram-drake {args.command}: error: {error}", file=sys.stderr)

@@ -1,12 +1,17 @@
 """`ram-drake memory ...` run in-process through ram_drake.cli.main."""
 
 import json
+import os
+import subprocess
+import sys
+import time
 
 import numpy as np
 import pytest
 from PIL import Image
 
 from ram_drake.cli import main
+from ram_drake.memory import store as store_module
 from ram_drake.memory.contact_sheet import CONTACT_COLOUR
 from ram_drake.memory.sources.hoi import HoiSequence, save_hoi_sequence
 from ram_drake.memory.sources.robot import RobotEpisode, save_robot_episode
@@ -226,3 +231,53 @@ def test_add_hoi_skips_a_corrupt_npz_and_goes_on_with_the_rest(tmp_path, capsys)
     out = capsys.readouterr().out
     assert "[1/2] broken: skipped: " in out and "is not a readable sequence .npz" in out
     assert "[2/2] mug: added " in out and f"added 1 of 2 sequences to {memory} (1 skipped)" in out
+
+
+def test_inspect_reports_and_repair_removes_what_a_killed_add_left(tmp_path, capsys, monkeypatch):
+    write_image_and_mask(tmp_path)
+    memory = tmp_path / "memory"
+    add = ["memory", "add-custom", str(memory), "--image", str(tmp_path / "photo.png"), "--task", "open it",
+           "--object", "drawer", "--start", "12,10", "--end", "30,10"]  # fmt: skip
+    assert main(add) == 0
+    # Killed after writing the image and the mask, before the record's line (store.py, step 2).
+    with monkeypatch.context() as patch:
+        patch.setattr(store_module, "_append_line", lambda path, line: 1 / 0)
+        with pytest.raises(ZeroDivisionError):
+            main(add)
+    (memory / "images" / ".000002-0badf00d.png.1234abcd.tmp").write_bytes(b"half a png")
+    features = memory / "features" / "default-0123"
+    features.mkdir(parents=True)
+    old, young = features / ".000000-aa.npz.00000000.tmp", features / ".000000-aa.npz.11111111.tmp"
+    old.write_bytes(b"x")
+    young.write_bytes(b"x")
+    os.utime(old, (time.time() - 7200, time.time() - 7200))
+    capsys.readouterr()
+
+    assert main(["memory", "inspect", str(memory)]) == 0  # the store itself is intact
+    out = capsys.readouterr().out
+    orphans = [line.removeprefix("orphan file: ") for line in out.splitlines() if line.startswith("orphan")]
+    assert len(orphans) == 5 and sum(name.startswith(("images/0", "masks/0")) for name in orphans) == 2
+    assert f"`ram-drake memory repair {memory}` removes them" in out
+
+    assert main(["memory", "repair", str(memory)]) == 0
+    assert f"removed 4 orphan files from {memory} (1 records)" in capsys.readouterr().out
+    store = MemoryStore.open(memory)
+    assert store.orphan_files() == [young.relative_to(memory).as_posix()]  # a cache may be being written
+    assert store.load_image(store.records()[0]).shape == (HEIGHT, WIDTH, 3)
+
+
+def test_inspect_into_a_closed_pipe_ends_without_a_traceback(tmp_path):
+    write_image_and_mask(tmp_path)
+    memory = tmp_path / "memory"
+    for number in range(30):
+        main(["memory", "add-custom", str(memory), "--image", str(tmp_path / "photo.png"), "--task",
+              f"task number {number}", "--object", "drawer", "--start", "1,1", "--end", "5,5"])  # fmt: skip
+    reader = subprocess.Popen(
+        [sys.executable, "-m", "ram_drake.cli", "memory", "inspect", str(memory)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+    )
+    reader.stdout.close()  # as `| head` does once it has its lines
+    err = reader.stderr.read().decode()
+    assert reader.wait() == 1
+    assert "Traceback" not in err and "BrokenPipeError" not in err, err

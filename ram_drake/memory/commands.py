@@ -1,6 +1,7 @@
 """`ram-drake memory ...`: inspect an affordance memory and add records from the three sources.
 
     ram-drake memory inspect DIR [--json] [--sheet OUT.png] [--limit N]
+    ram-drake memory repair DIR
     ram-drake memory add-custom DIR --image IMG --task TEXT --object NAME --start U,V --end U,V [--mask M]
     ram-drake memory add-robot DIR EPISODE.npz... [--task TEXT] [--object NAME]
     ram-drake memory add-hoi DIR SEQUENCE.npz... [--object NAME]
@@ -37,6 +38,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "--limit", type=positive_int, default=48, help="records on the contact sheet (default 48)"
     )
     inspect.set_defaults(handler=inspect_store)
+
+    repair = commands.add_parser(
+        "repair", help="remove what an interrupted add left behind (orphan images, temporary files)"
+    )
+    repair.add_argument("store", type=Path, metavar="DIR")
+    repair.set_defaults(handler=repair_store)
 
     custom = commands.add_parser("add-custom", help="add a two-click annotation of an image")
     custom.add_argument("store", type=Path, metavar="DIR")
@@ -115,6 +122,7 @@ def store_summary(store: MemoryStore) -> dict[str, Any]:
         "objects": dict(sorted(Counter(r.object_name for r in records).items())),
         "feature_namespaces": store.feature_namespaces(),
         "missing_files": store.missing_files(),
+        "orphan_files": store.orphan_files(),  # left by an interrupted add: `memory repair` removes them
     }
 
 
@@ -139,6 +147,13 @@ def inspect_store(args: argparse.Namespace) -> int:
             print(f"feature caches: {', '.join(summary['feature_namespaces'])}")
         for missing in summary["missing_files"]:
             print(f"missing file: {missing}")
+        for orphan in summary["orphan_files"]:
+            print(f"orphan file: {orphan}")
+        if summary["orphan_files"]:
+            print(
+                f"{len(summary['orphan_files'])} files no record uses (an add was interrupted); "
+                f"`ram-drake memory repair {store.root}` removes them"
+            )
     if args.sheet is not None:
         from ram_drake.memory.contact_sheet import draw_contact_sheet
 
@@ -148,6 +163,18 @@ def inspect_store(args: argparse.Namespace) -> int:
         if not args.json:
             print(f"contact sheet of {len(present)} records written to {args.sheet}")
     return 1 if summary["missing_files"] else 0
+
+
+def repair_store(args: argparse.Namespace) -> None:
+    from ram_drake.memory.store import MemoryStore
+
+    store = MemoryStore.open(args.store, check_files=False)
+    removed = store.repair()
+    for relative in removed:
+        print(f"removed {relative}")
+    print(f"removed {len(removed)} orphan files from {store.root} ({len(store)} records)")
+    for missing in store.missing_files():
+        print(f"missing file: {missing} (restore it: repair cannot)")
 
 
 def add_custom(args: argparse.Namespace) -> None:

@@ -32,8 +32,10 @@ terminated by a newline, is in records.jsonl:
 3. it appends the record's line, newline last, with O_APPEND writes, then fsyncs the table.
 
 A process killed at any instant therefore leaves every earlier line intact; at worst it leaves
-orphan image files (step 2) or a torn last line (step 3). Readers ignore a last line that has no
-newline, so a reader running while a writer appends never sees a half-written record. Rewriting the
+orphan image files or temporary files (step 2) or a torn last line (step 3): `orphan_files()` lists
+those files and `repair()` removes them and the torn line (`ram-drake memory inspect` / `repair`).
+Readers ignore a last line that has no newline, so a reader running while a writer appends never
+sees a half-written record. Rewriting the
 whole table to a temporary file and os.replace()-ing it would be as safe but costs O(N) per append.
 Feature caches and indexes are single files written to a temporary name and os.replace()d.
 """
@@ -44,6 +46,7 @@ import fcntl
 import json
 import os
 import re
+import time
 import uuid
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -172,6 +175,29 @@ class MemoryStore:
                 if not (self._root / relative).is_file():
                     missing.append(f"{record.record_id}: {relative}")
         return missing
+
+    def orphan_files(self) -> list[str]:
+        """Files an interrupted writer left behind, relative to the root, sorted: images and masks no
+        record refers to and temporary files (.*.tmp) of unfinished writes; `repair()` removes them."""
+        return _orphan_files(self._root, self._records)
+
+    def repair(self, temporary_age_s: float = 3600.0) -> list[str]:
+        """Remove what interrupted writers left: cut a torn last line off the table and delete the
+        orphan files; returns the files deleted.
+
+        Runs under the writers' lock, so no append is under way. Feature caches are written without
+        that lock: their temporary files are deleted only once older than temporary_age_s seconds.
+        """
+        with self._writer_lock():
+            self._set_records(_read_table(self._root / TABLE_FILE, truncate_torn_tail=True))
+            removed, recent = [], time.time() - temporary_age_s
+            for relative in _orphan_files(self._root, self._records):
+                path = self._root / relative
+                if relative.startswith(f"{FEATURES_DIR}/") and path.stat().st_mtime > recent:
+                    continue
+                path.unlink(missing_ok=True)
+                removed.append(relative)
+        return removed
 
     def load_image(self, record: AffordanceRecord) -> np.ndarray:
         """The record's image I_S as (H, W, 3) uint8 RGB."""
@@ -359,6 +385,20 @@ def _create_layout(root: Path) -> None:
         description = {"format": STORE_FORMAT, "schema_version": SCHEMA_VERSION}
         _write_bytes_atomically(root / STORE_FILE, (json.dumps(description, indent=2) + "\n").encode())
     (root / TABLE_FILE).touch(exist_ok=True)
+
+
+def _orphan_files(root: Path, records: list[AffordanceRecord]) -> list[str]:
+    referenced = {path for record in records for path in (record.image_path, record.mask_path)}
+    orphans = [
+        f"{directory}/{path.name}"
+        for directory in (IMAGES_DIR, MASKS_DIR)
+        if (root / directory).is_dir()
+        for path in (root / directory).iterdir()
+        if path.is_file() and f"{directory}/{path.name}" not in referenced
+    ]
+    temporaries = [*root.glob(".*.tmp"), *root.glob(f"{FEATURES_DIR}/*/.*.tmp")]
+    orphans += [path.relative_to(root).as_posix() for path in temporaries if path.is_file()]
+    return sorted(orphans)
 
 
 def _check_store_file(root: Path) -> None:
