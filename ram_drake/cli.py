@@ -2,13 +2,15 @@
 
 Each area of the package contributes its subcommands through a light `commands` module with a
 `register(subparsers)` function; heavy imports (Drake, torch) happen inside the handlers, so
-`ram-drake --help` stays fast.
+`ram-drake --help` stays fast. Library code reports through `logging` (ram_drake.* loggers); the
+command shows their warnings on stderr as "ram-drake: warning: ..." lines.
 """
 
 from __future__ import annotations
 
 import argparse
 import importlib
+import logging
 import os
 import sys
 
@@ -27,6 +29,35 @@ COMMAND_MODULES = (
 
 class CommandError(Exception):
     """A user-facing failure: printed as one line, exit status 2."""
+
+
+class StderrHandler(logging.StreamHandler):
+    """Writes each record to sys.stderr as it is at that moment (a redirected or captured stream)."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.setLevel(logging.WARNING)
+        self.setFormatter(CommandFormatter())
+
+    @property
+    def stream(self):
+        return sys.stderr
+
+    @stream.setter
+    def stream(self, value) -> None:  # StreamHandler assigns it; the stream is always sys.stderr
+        pass
+
+
+class CommandFormatter(logging.Formatter):
+    def format(self, record: logging.LogRecord) -> str:
+        return f"ram-drake: {record.levelname.lower()}: {record.getMessage()}"
+
+
+def show_library_warnings() -> None:
+    """Route the ram_drake.* loggers' warnings to stderr (once per process)."""
+    logger = logging.getLogger("ram_drake")
+    if not any(isinstance(handler, StderrHandler) for handler in logger.handlers):
+        logger.addHandler(StderrHandler())
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -53,6 +84,7 @@ def main(argv: list[str] | None = None) -> int:
     if not hasattr(args, "handler"):
         parser.print_help()
         return 1
+    show_library_warnings()
     try:
         result = args.handler(args)
         sys.stdout.flush()  # here, so that a closed pipe is met below and not at interpreter exit

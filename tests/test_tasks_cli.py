@@ -262,6 +262,7 @@ HINGE = {
     "upper": 1.6,
 }
 HANDLE = {"body": "lid", "size": [0.014, 0.12, 0.014], "translation": [-0.27, 0, 0.04]}
+LID_BAR = dict(HANDLE, p_OB=[0.3, 0, 0.2])
 
 
 @pytest.mark.parametrize(
@@ -302,6 +303,57 @@ def test_under_specified_user_specs_are_rejected_at_load_naming_the_field(change
     spec = toolbox_spec(tmp_path, **changes)
     with pytest.raises(TaskSpecError, match=message):
         load_task_spec(spec)
+
+
+@pytest.mark.parametrize(
+    ("changes", "message"),
+    [
+        (
+            {"object.joint": dict(HINGE, axis_O=[0, -1, 0])},
+            r"axis_O \[0.0, -1.0, 0.0\] is the model's joint axis rev",
+        ),
+        ({"object.joint": dict(HINGE, axis_O=[1, 0, 0])}, r"not the model's joint axis, \[0.0, 1.0, 0.0\]"),
+        ({"object.joint": dict(HINGE, origin_O=[0.3, 0, 0.5])}, "is 0.300 m off the model's hinge line"),
+        ({"object.joint": dict(HINGE, upper=90)}, "upper: 90 looks like degrees"),
+        ({"object.handle": dict(LID_BAR, translation=[-1.27, 0, 0.04])}, "0.97 m from O .* outside the obj"),
+        ({"object.handle": dict(LID_BAR, body="base")}, r"'base' does not move .* moves \['lid'\]"),
+        ({"object.handle": dict(LID_BAR, p_OB=[0.3, 0, 0.1])}, r"model puts body 'lid' at \[0.3, 0.0, 0.2\]"),
+        ({"object.handle": dict(LID_BAR, rpy=[0, 0, 90])}, r"rpy\[2\]: 90 looks like degrees"),
+        (
+            {"pose_range": {"x": [1.2, 1.4], "y": [0, 0], "yaw_deg": [0, 0]}},
+            r"x \[1.2, 1.4\] puts the object off",
+        ),
+        ({"pose_range": {"x": [0.6, 0.6], "y": [0.3, 0.4], "yaw_deg": [0, 0]}}, "within y = -0.32..0.32 m"),
+    ],
+)
+def test_a_spec_that_disagrees_with_its_model_or_the_table_says_what_is_wrong(changes, message, tmp_path):
+    # Each was accepted silently before (issue 13); the episode then failed without a reason.
+    spec = toolbox_spec(tmp_path, **changes)
+    with pytest.raises(TaskSpecError, match=message):
+        add_user_task(spec, tmp_path / "tasks")
+    assert not (tmp_path / "tasks").exists()
+
+
+def test_a_massless_moving_body_is_refused(tmp_path):
+    spec = toolbox_spec(tmp_path)
+    model = tmp_path / "toolbox.sdf"
+    text = model.read_text()
+    lid = text.index('<link name="lid"')
+    start, end = text.index("<inertial>", lid), text.index("</inertial>", lid) + len("</inertial>")
+    inertia = "".join(f"<{name}>0</{name}>" for name in ("ixx", "iyy", "izz", "ixy", "ixz", "iyz"))
+    model.write_text(
+        text[:start] + f"<inertial><mass>0</mass><inertia>{inertia}</inertia></inertial>" + text[end:]
+    )
+    with pytest.raises(TaskSpecError, match=r"bodies \['lid'\] moved by joint 'lid_hinge' have zero mass"):
+        add_user_task(spec, tmp_path / "tasks")
+
+
+def test_a_handle_out_of_camera0s_view_is_a_warning(capsys, tmp_path):
+    spec = toolbox_spec(tmp_path, pose_range={"x": [0.0, 0.6], "y": [0.3, 0.3], "yaw_deg": [0, 0]})
+    assert main(["tasks", "add", str(spec), "--task-dir", str(tmp_path / "tasks")]) == 0
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "ram-drake: warning: task 'open the toolbox': at x = 0 m, y = 0.3 m" in err[0]
+    assert "outside camera0's image" in err[0]
 
 
 def test_a_bad_spec_value_through_the_cli_exits_2_naming_the_field(capsys, tmp_path):

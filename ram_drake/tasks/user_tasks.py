@@ -25,23 +25,35 @@ generated model as <model>.yaml):
                # m, rad: the grip box in the body; the body in O when closed; fingers close along
       footprint_radius: 0.3                # m
 
-`ram-drake tasks add SPEC.yaml` checks the spec against the model (bodies and joint exist, joint
-type and limits agree) and stores it in the user task directory ($RAM_DRAKE_TASKS, else
-~/.config/ram_drake/tasks). The model file stays where it is; the stored spec points at it.
+Frames and units: O is the base body's frame (its origin on the table top, x_O pointing from the
+object's front into it, z_O up; ram_drake.tasks.objects.spec); lengths in m, angles in rad except
+pose_range.yaw_deg. axis_O, origin_O and p_OB place the handle without a simulator (where the arm
+looks and reaches first) and must agree with the model.
+
+`ram-drake tasks add SPEC.yaml` checks the spec against the model and says what disagrees: the
+bodies and the joint exist, the joint's type, limits, axis (its sign included) and origin match,
+the handle is on a body the joint moves, sits where p_OB says and within the footprint, the moving
+bodies have mass, and every pose in pose_range stands the object on the table (a handle outside
+camera0's view is a warning). It stores the spec in the user task directory ($RAM_DRAKE_TASKS, else
+~/.config/ram_drake/tasks; `--task-dir DIR` for one command). The model file stays where it is; the
+stored spec points at it.
 """
 
 from __future__ import annotations
 
 import dataclasses as dc
+import logging
+import math
 import os
 import re
-import sys
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import yaml
+from pydrake.math import RigidTransform, RotationMatrix
 
-from ram_drake.tasks.objects.spec import ObjectDescription, ObjectSpecError, as_number
+from ram_drake.tasks.objects.spec import ObjectDescription, ObjectSpec, ObjectSpecError, as_number
 from ram_drake.tasks.registry import KINDS, TASKS, THRESHOLD_UNITS, PoseRange, Task, TaskError, check_split
 
 TASKS_ENV = "RAM_DRAKE_TASKS"
@@ -60,6 +72,13 @@ TASK_FIELDS = {
 }
 RESERVED_INSTANCES = {"panda", "hand", "table"}  # model instance names the station already uses
 REQUIRED_FIELDS = ("name", "kind", "success_threshold", "threshold_unit", "pose_range", "object")
+TABLE_TOP_X = (-0.25, 1.35)  # m, the work table's top in world (models/table/table.sdf)
+TABLE_TOP_Y = (-0.5, 0.5)  # m
+HANDLE_OUTSIDE_FOOTPRINT = 0.05  # m a handle may stand out of the footprint circle about O
+SAME_AXIS_COSINE = 0.999  # spec and model axes within 2.6 degrees
+SAME_POINT_DISTANCE = 0.01  # m between the spec's and the model's joint origin or body position
+
+log = logging.getLogger(__name__)
 
 
 class TaskSpecError(TaskError):
@@ -143,6 +162,7 @@ def task_from_dict(data: Any, base_dir: Path, where: str) -> Task:
     if not isinstance(pose, dict) or set(pose) != {"x", "y", "yaw_deg"}:
         raise TaskSpecError(f"{where}: pose_range must map x, y and yaw_deg to [low, high], got {pose!r}")
     pose_range = PoseRange(**{k: _pair(pose[k], f"{where}: pose_range.{k}") for k in ("x", "y", "yaw_deg")})
+    _check_on_table(pose_range, description.footprint_radius, where)
     opened = _pair(data.get("initial_open_fraction", [0.0, 0.0]), f"{where}: initial_open_fraction")
     if opened[0] < 0.0 or opened[1] > 1.0:
         raise TaskSpecError(f"{where}: initial_open_fraction {list(opened)} must lie within [0, 1]")
@@ -198,8 +218,25 @@ def _resolve_file(file: str, base_dir: Path) -> str:
     return path.as_uri()
 
 
-def check_against_model(task: Task) -> None:
-    """Parse the task's model and check the spec's bodies, joint type and limits against it."""
+def _check_on_table(pose: PoseRange, radius: float, where: str) -> None:
+    """Every pose in the range stands the object on the table top: its frame O at least half its
+    footprint_radius in from the edges (the footprint circle bounds the object about O, so a real
+    object fills only part of it; the built-in furniture overhangs the full circle by up to 6 cm)."""
+    inset = radius / 2
+    for axis, (table_low, table_high) in (("x", TABLE_TOP_X), ("y", TABLE_TOP_Y)):
+        low, high = getattr(pose, axis)
+        if low < table_low + inset - 1e-9 or high > table_high - inset + 1e-9:
+            raise TaskSpecError(
+                f"{where}: pose_range.{axis} {[low, high]} puts the object off the table top: with "
+                f"footprint_radius {radius:g} m its frame O must stay within {axis} = "
+                f"{table_low + inset:.3g}..{table_high - inset:.3g} m (the table top spans {axis} = "
+                f"{table_low:g}..{table_high:g} m in world)"
+            )
+
+
+def check_against_model(task: Task) -> list[str]:
+    """Parse the task's model and check the spec against it (the module docstring lists what);
+    TaskSpecError says what disagrees. Returns warnings: what the spec allows but may not work."""
     from pydrake.multibody.plant import MultibodyPlant
 
     from ram_drake.station.models import make_parser
@@ -220,7 +257,9 @@ def check_against_model(task: Task) -> None:
             )
     spec = description.joint
     if spec is None:
-        return
+        plant.Finalize()
+        _check_masses(task, plant, plant.GetBodyIndices(instance), "the object")
+        return _visibility_warnings(task, description)
     if not plant.HasJointNamed(spec.name, instance):
         names = [plant.get_joint(j).name() for j in plant.GetJointIndices(instance)]
         raise TaskSpecError(
@@ -234,11 +273,118 @@ def check_against_model(task: Task) -> None:
             f"{spec.type} in the spec"
         )
     lower, upper = joint.position_lower_limits()[0], joint.position_upper_limits()[0]
-    if spec.lower < lower - 1e-9 or spec.upper > upper + 1e-9:
+    if spec.lower < lower - 1e-6 or spec.upper > upper + 1e-6:  # model files round to 6 digits
         raise TaskSpecError(
             f"task {task.name!r}: spec range [{spec.lower}, {spec.upper}] exceeds the "
             f"model's joint limits [{lower}, {upper}]"
         )
+    plant.Finalize()
+    _check_joint_and_handle(task, description, plant, instance)
+    return _visibility_warnings(task, description)
+
+
+def _check_joint_and_handle(task: Task, description: ObjectDescription, plant, instance) -> None:
+    """The spec's axis_O, origin_O and handle (body, p_OB, place) against the model, at q = 0."""
+    spec, name = description.joint, task.name
+    joint = plant.GetJointByName(spec.name, instance)
+    context = plant.CreateDefaultContext()
+    if spec.type == "revolute":
+        joint.set_angle(context, 0.0)
+        axis_F = joint.revolute_axis()
+    else:
+        joint.set_translation(context, 0.0)
+        axis_F = joint.translation_axis()
+    frame_O = plant.GetBodyByName(description.base_body, instance).body_frame()
+    X_OF = joint.frame_on_parent().CalcPose(context, frame_O)
+    axis_O = X_OF.rotation().multiply(np.asarray(axis_F))
+    cosine = float(np.dot(axis_O, spec.axis_O))
+    model_axis = _rounded(axis_O)
+    if cosine < -SAME_AXIS_COSINE:
+        raise TaskSpecError(
+            f"task {name!r}: object.joint.axis_O {list(spec.axis_O)} is the model's joint axis reversed "
+            f"({model_axis} in O): the spec's sign decides which way is open; use {model_axis}"
+        )
+    if cosine < SAME_AXIS_COSINE:
+        raise TaskSpecError(
+            f"task {name!r}: object.joint.axis_O {list(spec.axis_O)} is not the model's joint axis, "
+            f"{model_axis} in O (the base body's frame)"
+        )
+    p_OF = X_OF.translation()
+    if spec.type == "revolute":
+        offset = np.asarray(spec.origin_O) - p_OF
+        off_axis = float(np.linalg.norm(offset - np.dot(offset, axis_O) * axis_O))
+        if off_axis > SAME_POINT_DISTANCE:
+            raise TaskSpecError(
+                f"task {name!r}: object.joint.origin_O {list(spec.origin_O)} is {off_axis:.3f} m off the "
+                f"model's hinge line (through {_rounded(p_OF)} in O along {model_axis})"
+            )
+    handle = description.handle
+    body = plant.GetBodyByName(handle.body, instance)
+    moved = plant.GetBodiesKinematicallyAffectedBy([joint.index()])
+    if body.index() not in moved:
+        names = [plant.get_body(index).name() for index in moved]
+        raise TaskSpecError(
+            f"task {name!r}: object.handle.body {handle.body!r} does not move with joint {spec.name!r}, "
+            f"which moves {names}: put the handle on one of those"
+        )
+    _check_masses(task, plant, moved, f"joint {spec.name!r}")
+    X_OB = body.body_frame().CalcPose(context, frame_O)
+    p_OB = X_OB.translation()
+    if np.linalg.norm(p_OB - np.asarray(handle.p_OB)) > SAME_POINT_DISTANCE:
+        raise TaskSpecError(
+            f"task {name!r}: object.handle.p_OB {list(handle.p_OB)} but the model puts body {handle.body!r} "
+            f"at {_rounded(p_OB)} in O with the joint at 0"
+        )
+    p_OP = (X_OB @ handle.X_BP()).translation()
+    distance, radius = float(np.hypot(p_OP[0], p_OP[1])), description.footprint_radius
+    if distance > radius + HANDLE_OUTSIDE_FOOTPRINT:
+        raise TaskSpecError(
+            f"task {name!r}: the handle sits {distance:.2f} m from O (at {_rounded(p_OP)}), "
+            f"outside the object's footprint_radius {radius:g} m: check handle.translation (in body "
+            f"{handle.body!r}'s frame) and footprint_radius"
+        )
+
+
+def _rounded(vector) -> list[float]:
+    return [round(float(value), 4) for value in vector]
+
+
+def _check_masses(task: Task, plant, bodies, what: str) -> None:
+    """The bodies that move (with the joint, or the whole free object) need mass to be simulated."""
+    massless = [
+        plant.get_body(index).name() for index in bodies if not plant.get_body(index).default_mass() > 0
+    ]
+    if massless:
+        raise TaskSpecError(
+            f"task {task.name!r}: bodies {massless} moved by {what} have zero mass: give each an "
+            "<inertial> with a positive <mass> and its inertia"
+        )
+
+
+def _visibility_warnings(task: Task, description: ObjectDescription) -> list[str]:
+    """A warning for each corner of pose_range at which the handle centre falls outside camera0's
+    image in the default scenario (RAM perceives the object through camera0)."""
+    from ram_drake.geometry import project_points
+    from ram_drake.station.commands import DEFAULT_SCENARIO_FILE
+    from ram_drake.station.scenario import camera_intrinsics, camera_pose_in_world, load_scenario
+
+    config = load_scenario(DEFAULT_SCENARIO_FILE).cameras["camera0"]
+    intrinsics, X_WC = camera_intrinsics(config), camera_pose_in_world(config)
+    pose = task.pose_range
+    warnings = []
+    for x in dict.fromkeys(pose.x):  # each distinct corner once
+        for y in dict.fromkeys(pose.y):
+            for yaw_deg in dict.fromkeys(pose.yaw_deg):
+                X_WO = RigidTransform(RotationMatrix.MakeZRotation(math.radians(yaw_deg)), [x, y, 0.0])
+                p_WP = ObjectSpec(task.category, description, X_WO).handle_pose_in_world().translation()
+                p_CP = np.linalg.solve(X_WC, np.append(p_WP, 1.0))[:3]
+                u, v = project_points(intrinsics, p_CP)[0] if p_CP[2] > 0 else (math.inf, math.inf)
+                if not (0 <= u < intrinsics.width and 0 <= v < intrinsics.height):
+                    warnings.append(
+                        f"task {task.name!r}: at x = {x:g} m, y = {y:g} m, yaw {yaw_deg:g} deg the handle is "
+                        "outside camera0's image: RAM will not see it there (narrow pose_range)"
+                    )
+    return warnings
 
 
 def add_user_task(spec_path: str | Path, task_dir: str | Path | None = None) -> Path:
@@ -247,7 +393,8 @@ def add_user_task(spec_path: str | Path, task_dir: str | Path | None = None) -> 
     task = load_task_spec(spec_path)
     if task.name in TASKS:
         raise TaskSpecError(f"{spec_path}: {task.name!r} is a built-in task; give the user task another name")
-    check_against_model(task)
+    for warning in check_against_model(task):
+        log.warning(warning)
     data = yaml.safe_load(spec_path.read_text())
     data["name"] = task.name
     data["object"]["file"] = task.source.description.file
@@ -274,7 +421,7 @@ def load_user_tasks(task_dir: str | Path | None = None) -> dict[str, Task]:
         try:
             task = load_task_spec(path)
         except TaskSpecError as error:
-            print(f"ram-drake: warning: skipping the user task spec {path}: {error}", file=sys.stderr)
+            log.warning("skipping the user task spec %s: %s", path, error)
             continue
         tasks[task.name] = task
     return tasks

@@ -18,6 +18,8 @@ from pydrake.common.eigen_geometry import AngleAxis
 from pydrake.math import RigidTransform, RollPitchYaw, RotationMatrix
 
 JOINT_TYPES = ("prismatic", "revolute")
+# Angles are in radians: one beyond a full turn was almost surely written in degrees.
+MAX_ANGLE_RAD = 2 * np.pi
 
 
 class ObjectSpecError(ValueError):
@@ -150,6 +152,8 @@ def _joint(data: Any, where: str) -> JointSpec:
     for name in ("damping", "friction"):
         if getattr(joint, name) < 0:
             raise ObjectSpecError(f"{where}.{name}: {getattr(joint, name)} is negative")
+    if joint.type == "revolute":
+        _check_radians({"lower": joint.lower, "upper": joint.upper}, where)
     return dc.replace(joint, axis_O=_unit(joint.axis_O, f"{where}.axis_O"))
 
 
@@ -157,6 +161,7 @@ def _handle(data: Any, where: str) -> PartSpec:
     handle = _build(PartSpec, data, where)
     if min(handle.size) <= 0:
         raise ObjectSpecError(f"{where}.size: {list(handle.size)} must be positive")
+    _check_radians({f"rpy[{i}]": angle for i, angle in enumerate(handle.rpy)}, where)
     return dc.replace(handle, closing_axis=_unit(handle.closing_axis, f"{where}.closing_axis"))
 
 
@@ -249,6 +254,16 @@ def _build(cls, data: Any, where: str):
         else:
             values[name] = as_number(value, f"{where}.{name}")
     return cls(**values)
+
+
+def _check_radians(angles: dict[str, float], where: str) -> None:
+    """Angles in radians; one beyond a full turn looks like degrees (ObjectSpecError says so)."""
+    for name, angle in angles.items():
+        if abs(angle) > MAX_ANGLE_RAD + 1e-9:
+            raise ObjectSpecError(
+                f"{where}.{name}: {angle:g} looks like degrees; angles here are in radians "
+                f"({angle:g} deg = {np.radians(angle):.4f} rad)"
+            )
 
 
 def as_number(value: Any, where: str) -> float:
