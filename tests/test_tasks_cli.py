@@ -409,3 +409,44 @@ def test_tasks_export_writes_every_requested_instance(capsys, tmp_path):
     assert len(descriptions) == 10
     assert yaml.safe_load(descriptions[0].read_text())["joint"]["type"] == "prismatic"
     assert main(["tasks", "export", str(tmp_path), "--category", "toaster"]) == 2
+
+
+def added_toolbox(tmp_path, capsys) -> Path:
+    """The toolbox added as a user task in tmp_path/tasks; returns that directory."""
+    assets = tmp_path / "assets"
+    assets.mkdir()
+    assert main(["tasks", "add", str(toolbox_spec(assets)), "--task-dir", str(tmp_path / "tasks")]) == 0
+    capsys.readouterr()
+    return tmp_path / "tasks"
+
+
+def test_no_task_matches_says_where_user_tasks_come_from(capsys, tmp_path, monkeypatch):
+    monkeypatch.setenv("RAM_DRAKE_TASKS", str(tmp_path / "no-user-tasks"))
+    for argv in (["simulate", "--task", "open the toolbox"], ["tasks", "show", "open the toolbox"]):
+        assert main([*argv, "--no-meshcat"] if argv[0] == "simulate" else argv) == 2
+        err = capsys.readouterr().err
+        assert (
+            "no task matches 'open the toolbox'" in err and "`ram-drake tasks list` shows every task" in err
+        )
+        assert (
+            f"user tasks are read from {tmp_path / 'no-user-tasks'} (--task-dir DIR or $RAM_DRAKE_TASKS"
+            in err
+        )
+
+
+def test_simulate_takes_a_user_task_from_task_dir(capsys, tmp_path, monkeypatch):
+    monkeypatch.setenv("RAM_DRAKE_TASKS", str(tmp_path / "no-user-tasks"))
+    task_dir = added_toolbox(tmp_path, capsys)
+    argv = ["simulate", "--task", "lift the toolbox lid", "--task-dir", str(task_dir), "--duration", "0.05"]
+    assert main([*argv, "--no-meshcat", "--json", "--out", str(tmp_path / "out")]) == 0
+    result = json.loads(capsys.readouterr().out)
+    assert result["task"] == "open the toolbox" and result["sim_time_s"] == pytest.approx(0.05, abs=0.01)
+
+
+def test_collect_on_an_evaluation_only_user_task_fails_before_creating_the_store(capsys, tmp_path):
+    task_dir = added_toolbox(tmp_path, capsys)
+    memory = tmp_path / "memory"
+    assert main(["collect", str(memory), "--task", "open the toolbox", "--task-dir", str(task_dir)]) == 2
+    err = capsys.readouterr().err
+    assert "tasks ['open the toolbox'] have no memory-split objects" in err and "--split evaluation" in err
+    assert not memory.exists()

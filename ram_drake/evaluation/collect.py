@@ -38,6 +38,7 @@ from ram_drake.memory.sources.robot import (
 from ram_drake.memory.store import MemoryStore
 from ram_drake.station.scenario import Scenario, camera_intrinsics, camera_pose_in_world
 from ram_drake.systems.perception import OBJECT_CROP_MARGIN, OBJECT_CROP_SIZE
+from ram_drake.tasks.registry import Task, TaskError
 
 ROBOT_INSTANCES = ("panda", "hand")
 
@@ -193,6 +194,7 @@ def collect_demonstrations(
     affordance: str = "oracle",
     perception=None,
     record_period: float = 0.2,
+    task_dir: str | Path | None = None,
 ) -> list[CollectionOutcome]:
     """Run episodes on `split` objects and keep the successful ones: a record appended to `store` (if
     given) and a robot-episode .npz in `episodes_dir` (if given; for add-robot, sharing or
@@ -201,6 +203,7 @@ def collect_demonstrations(
     affordance: "oracle" (the scripted expert) or "ram" (RAM's own perception: `perception`, a
     RamPerception over another memory, reused across episodes).
     record_period: seconds of simulated time between recorded samples.
+    task_dir: where user tasks are read from (default: $RAM_DRAKE_TASKS, ram_drake.tasks.user_tasks).
     Collection resumes where it stopped: an episode already in the store (by the episode name in its
     records' provenance) is skipped, and one already in episodes_dir is read back instead of run again.
     """
@@ -210,7 +213,7 @@ def collect_demonstrations(
         raise ValueError("collecting needs a memory store or an episodes directory to keep what succeeds")
     if affordance == "ram" and perception is None:
         raise ValueError("collecting with RAM needs its perception (a memory and a feature backend)")
-    tasks = [find_task(task).name for task in tasks]
+    tasks = [task.name for task in collection_tasks(tasks, split, task_dir)]
     total = len(tasks) * episodes_per_task
     collected = {} if store is None else {r.provenance.get("episode"): r.record_id for r in store.records()}
     driver = "the expert" if affordance == "oracle" else "RAM"
@@ -240,6 +243,7 @@ def collect_demonstrations(
                     scenario=scenario,
                     perception=perception,
                     observers=(recorder,),
+                    task_dir=task_dir,
                 )
                 if not result["success"]:
                     why = result["sequencer"]["reason"] or result["monitor"]["criterion"]
@@ -257,6 +261,19 @@ def collect_demonstrations(
             if progress is not None:
                 progress(f"[{len(outcomes)}/{total}] {name}: {done}")
     return outcomes
+
+
+def collection_tasks(names: Iterable[str], split: str, task_dir: str | Path | None = None) -> list[Task]:
+    """The tasks to collect, each with objects in `split`; TaskError names those without (a user
+    task's object is an evaluation instance only)."""
+    tasks = [find_task(name, task_dir) for name in names]
+    empty = [task.name for task in tasks if not task.instances(split)]
+    if empty:
+        raise TaskError(
+            f"tasks {empty} have no {split}-split objects to collect on (a user task's object is for "
+            "evaluation only): collect them with --split evaluation"
+        )
+    return tasks
 
 
 def _add_record(

@@ -8,6 +8,8 @@ from pathlib import Path
 from ram_drake import arguments
 from ram_drake.station.commands import add_scenario_arguments
 
+TASK_DIR_HELP = "user task directory (default: $RAM_DRAKE_TASKS or ~/.config/ram_drake/tasks)"
+
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     simulate = subparsers.add_parser(
@@ -18,6 +20,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     add_scenario_arguments(simulate)
     simulate.add_argument("--task", help='a task name ("open the drawer") or a free instruction')
+    simulate.add_argument("--task-dir", type=Path, help=TASK_DIR_HELP)
     simulate.add_argument(
         "--seed", type=arguments.seed, default=0, help="episode seed (object, pose, initial state)"
     )
@@ -77,6 +80,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         dest="tasks",
         help="task name or instruction (repeat for several; default: the suite's 13 tasks)",
     )
+    collect.add_argument("--task-dir", type=Path, help=TASK_DIR_HELP)
     collect.add_argument("--episodes", type=int, default=5, help="expert episodes per task")
     collect.add_argument(
         "--split",
@@ -156,8 +160,11 @@ def run_simulate(args: argparse.Namespace) -> None:
 
     scenario = load_scenario(args.scenario, args.scenario_name, args.scenario_text)
     if args.task is None:
+        from ram_drake.cli import CommandError
         from ram_drake.station.simulate import simulate_station
 
+        if args.task_dir is not None:
+            raise CommandError("--task-dir is for --task (the directory a user task is read from)")
         result = simulate_station(
             scenario, out_dir=args.out, duration=args.duration, record_meshcat=not args.no_meshcat
         )
@@ -166,8 +173,9 @@ def run_simulate(args: argparse.Namespace) -> None:
             f"TCP drift: {1000 * result['tcp_drift_m']:.3f} mm",
         ]
     else:
-        from ram_drake.evaluation.episode import run_task_episode
+        from ram_drake.evaluation.episode import find_task, run_task_episode
 
+        find_task(args.task, args.task_dir)  # an unknown task fails now, before perception loads
         result = run_task_episode(
             args.task,
             seed=args.seed,
@@ -178,6 +186,7 @@ def run_simulate(args: argparse.Namespace) -> None:
             record_meshcat=not args.no_meshcat,
             time_limit=args.duration,
             perception=load_perception(args.memory, args.backend) if args.affordance == "ram" else None,
+            task_dir=args.task_dir,
         )
         monitor = result["monitor"]
         summary = [
@@ -220,27 +229,28 @@ def load_perception(memory: Path | None, backend: str):
 
 def run_collect(args: argparse.Namespace) -> int:
     from ram_drake.cli import CommandError
-    from ram_drake.evaluation.collect import collect_demonstrations
+    from ram_drake.evaluation.collect import collect_demonstrations, collection_tasks
     from ram_drake.memory.store import MemoryStore
     from ram_drake.tasks.registry import TASKS
 
     if args.episodes < 1:
         raise CommandError(f"--episodes must be at least 1, got {args.episodes}")
-    perception = None
     if args.affordance == "ram":
         if args.perception_memory is None:
             raise CommandError("--affordance ram needs --perception-memory SRC, the memory it perceives with")
         if args.memory is None and args.keep_episodes is None:
             raise CommandError("give MEMORY or --keep-episodes DIR (or both): otherwise nothing is kept")
-        perception = load_perception(args.perception_memory, args.backend)
     elif args.memory is None:
         raise CommandError("collecting with the expert needs MEMORY, the store the records go to")
     elif args.perception_memory is not None:
         raise CommandError("--perception-memory is for --affordance ram")
+    # Every task resolves and has objects in the split before any model loads or store is created.
+    tasks = [task.name for task in collection_tasks(args.tasks or list(TASKS), args.split, args.task_dir)]
+    perception = load_perception(args.perception_memory, args.backend) if args.affordance == "ram" else None
     store = None if args.memory is None else MemoryStore.open(args.memory, create=True)
     outcomes = collect_demonstrations(
         store,
-        args.tasks or list(TASKS),
+        tasks,
         args.episodes,
         split=args.split,
         first_seed=args.first_seed,
@@ -249,6 +259,7 @@ def run_collect(args: argparse.Namespace) -> int:
         affordance=args.affordance,
         perception=perception,
         record_period=args.record_period,
+        task_dir=args.task_dir,
     )
     print(collection_table(outcomes, store))
     kept = sum(outcome.episode_file is not None for outcome in outcomes)

@@ -42,8 +42,8 @@ from ram_drake.station.scenario import (
 from ram_drake.systems.episode import EpisodeConfig, build_episode_diagram, make_simulator, run_episode
 from ram_drake.systems.oracle import OracleAffordanceSystem, OracleTarget
 from ram_drake.tasks.episode import Episode
-from ram_drake.tasks.registry import Task, TaskError, get_task, resolve_task
-from ram_drake.tasks.user_tasks import available_tasks
+from ram_drake.tasks.registry import Task
+from ram_drake.tasks.user_tasks import find_task
 
 DEFAULT_SCENARIO_FILE = Path(__file__).resolve().parents[2] / "diagrams" / "default.yaml"
 AFFORDANCES = ("oracle", "ram")
@@ -68,16 +68,6 @@ POST_CONTACT = {
     ),
     "pickup": SequencerConfig(post_contact_distance=0.25, release_after=False),
 }
-
-
-def find_task(name_or_instruction: str) -> Task:
-    """A task (built-in, or the user's own from `ram-drake tasks add`) by its name, or the task a free
-    instruction asks for."""
-    tasks = available_tasks()
-    try:
-        return get_task(name_or_instruction, tasks)
-    except TaskError:
-        return resolve_task(name_or_instruction, tasks)
 
 
 def oracle_target(episode: Episode) -> OracleTarget:
@@ -145,17 +135,19 @@ def prepare_task_episode(
     scenario: Scenario | None = None,
     perception=None,
     record_meshcat: bool = False,
+    task_dir: str | Path | None = None,
 ) -> TaskEpisodeRun:
     """Build the episode's diagram and simulator, objects in their initial state.
 
     perception: a ram_drake.perception.pipeline.RamPerception (memory and backend loaded), needed for
     affordance="ram"; reuse one across episodes so the memory's features load once.
+    task_dir: where user tasks are read from (default: $RAM_DRAKE_TASKS, ram_drake.tasks.user_tasks).
     """
     if affordance not in AFFORDANCES:
         raise ValueError(f"unknown affordance source {affordance!r}; use one of {list(AFFORDANCES)}")
     if affordance == "ram" and perception is None:
         raise ValueError("the ram affordance needs a RamPerception (a memory and a feature backend)")
-    task_ = find_task(task)
+    task_ = find_task(task, task_dir)
     episode = task_.make_episode(seed, split)
     scenario = scenario or load_scenario(DEFAULT_SCENARIO_FILE)
     frictions = [JointFriction(*triple) for triple in episode.joint_frictions()]
@@ -229,15 +221,16 @@ def run_task_episode(
     time_limit: float | None = None,
     perception=None,
     observers: tuple[Observer, ...] = (),
+    task_dir: str | Path | None = None,
 ) -> dict[str, Any]:
     """Simulate one episode and return its result (also written to out_dir/result.json if given).
 
     observers are called as observer(t, run) every 0.05 s of simulated time, t = 0 included.
-    time_limit: simulated seconds (None: the task's limit).
+    time_limit: simulated seconds (None: the task's limit). task_dir: as for prepare_task_episode.
     """
     if time_limit is not None and not (math.isfinite(time_limit) and time_limit > 0):
         raise ValueError(f"time_limit must be a positive number of seconds, got {time_limit}")
-    run = prepare_task_episode(task, seed, split, affordance, scenario, perception, record_meshcat)
+    run = prepare_task_episode(task, seed, split, affordance, scenario, perception, record_meshcat, task_dir)
     # Ground truth as RAM will see it, for the stage diagnostics after the episode (never fed to RAM).
     truth = capture_scene_truth(run, render=affordance == "ram")
     monitor = run.episode.make_success_monitor()

@@ -74,10 +74,9 @@ def list_tasks(args: argparse.Namespace) -> None:
 
 
 def show_task(args: argparse.Namespace) -> None:
-    from ram_drake.tasks.registry import resolve_task
-    from ram_drake.tasks.user_tasks import available_tasks
+    from ram_drake.tasks.user_tasks import find_task
 
-    task = resolve_task(args.task, available_tasks(args.task_dir))
+    task = find_task(args.task, args.task_dir)
     episode = task.make_episode(args.seed, args.split, cache_dir=args.cache_dir)
     print(json.dumps(episode.to_dict(), indent=2))
 

@@ -54,7 +54,17 @@ import yaml
 from pydrake.math import RigidTransform, RotationMatrix
 
 from ram_drake.tasks.objects.spec import ObjectDescription, ObjectSpec, ObjectSpecError, as_number
-from ram_drake.tasks.registry import KINDS, TASKS, THRESHOLD_UNITS, PoseRange, Task, TaskError, check_split
+from ram_drake.tasks.registry import (
+    KINDS,
+    TASKS,
+    THRESHOLD_UNITS,
+    PoseRange,
+    Task,
+    TaskError,
+    check_split,
+    get_task,
+    resolve_task,
+)
 
 TASKS_ENV = "RAM_DRAKE_TASKS"
 TASK_FIELDS = {
@@ -430,3 +440,20 @@ def load_user_tasks(task_dir: str | Path | None = None) -> dict[str, Task]:
 def available_tasks(task_dir: str | Path | None = None) -> dict[str, Task]:
     """The 13 built-in tasks and the user's tasks; built-in names win."""
     return {**load_user_tasks(task_dir), **TASKS}
+
+
+def find_task(name_or_instruction: str, task_dir: str | Path | None = None) -> Task:
+    """A task (built-in, or the user's own in task_dir, default $RAM_DRAKE_TASKS) by its name, or the
+    task a free instruction asks for; TaskError says why none matched and where user tasks come from."""
+    tasks = available_tasks(task_dir)
+    if name_or_instruction in tasks:
+        return get_task(name_or_instruction, tasks)
+    try:
+        return resolve_task(name_or_instruction, tasks)
+    except TaskError as error:
+        directory = Path(task_dir) if task_dir is not None else default_task_dir()
+        raise TaskError(
+            f"{error}. `ram-drake tasks list` shows every task; user tasks are read from {directory} "
+            f"(--task-dir DIR or ${TASKS_ENV} to read another directory) and `ram-drake tasks add "
+            "SPEC.yaml` adds one"
+        ) from None
