@@ -9,7 +9,6 @@ from test_perception_support import PatchBackend, default_backend, textured_imag
 
 from ram_drake.perception.errors import PerceptionError, WeightsNotFoundError
 from ram_drake.perception.features import make_backend, parse_backend_options
-from ram_drake.perception.features.base import COUNTERS
 
 HEIGHT, WIDTH = 120, 160
 MASK = np.zeros((HEIGHT, WIDTH), dtype=bool)
@@ -27,9 +26,9 @@ def image():
 
 
 def test_default_backend_runs_offline_with_the_documented_shapes(default, image):
-    _, extractions = COUNTERS.snapshot()
+    _, extractions = default.counters.snapshot()
     encoded = default.encode(image)
-    assert COUNTERS.feature_extractions == extractions + 1
+    assert default.counters.feature_extractions == extractions + 1
     shapes = {level.name: tuple(level.values.shape) for level in encoded.levels}
     # TensorFlow "SAME" padding: ceil(size / stride) at strides 8, 16, 32, 32.
     assert shapes == {
@@ -90,12 +89,22 @@ def test_unknown_backend_names_and_options_are_typed_errors():
         parse_backend_options(["model_dir"])
 
 
-def test_sd_dinov2_options_are_checked_against_dift_too_before_any_model_loads():
-    loads = COUNTERS.model_loads
+def test_each_backend_counts_its_own_loads_and_encodings(image):
+    first, second = PatchBackend(), PatchBackend()
+    first.encode(image)
+    assert first.counters.snapshot() == (0, 1) and second.counters.snapshot() == (0, 0)
+
+
+def test_sd_dinov2_options_are_checked_against_dift_too_before_any_model_loads(monkeypatch):
+    import ram_drake.perception.features.default as default_module
+
+    def no_companion(*args, **kwargs):
+        pytest.fail("the default companion was loaded before the options were checked")
+
+    monkeypatch.setattr(default_module, "DefaultBackend", no_companion)
     # Its **dift_options reach DiftBackend: an unknown key is named up front, with DIFT's options listed.
     with pytest.raises(PerceptionError, match="has no option colour.*dinov2_model_dir.*ensemble_size"):
         make_backend("sd_dinov2", colour="red")
-    assert COUNTERS.model_loads == loads  # rejected before the default companion was loaded
 
 
 @pytest.mark.parametrize(
@@ -139,9 +148,8 @@ def tiny_clip(tmp_path_factory):
 def test_clip_backend_loads_a_checkpoint_and_encodes(tiny_clip, image):
     from ram_drake.perception.features.clip import ClipBackend
 
-    loads = COUNTERS.model_loads
     backend = ClipBackend("ram-test-tiny-clip", weights_path=str(tiny_clip))
-    assert COUNTERS.model_loads == loads + 1
+    assert backend.load_counts() == (1, 0)
     assert torch.all(backend.model.visual.proj == 0.25)
     encoded = backend.encode(image)
     assert tuple(encoded.levels[0].values.shape) == (32, 4, 4)  # 32 px input, patch 8
@@ -227,9 +235,8 @@ def tiny_dinov2(tmp_path_factory):
 def test_dinov2_backend_loads_a_local_model_and_encodes(tiny_dinov2, image):
     from ram_drake.perception.features.dinov2 import Dinov2Backend
 
-    loads = COUNTERS.model_loads
     backend = Dinov2Backend(model_dir=str(tiny_dinov2), image_size=112, semantic=PatchBackend())
-    assert COUNTERS.model_loads == loads + 1
+    assert backend.load_counts() == (1, 0)  # DINOv2; the companion was given, not loaded
     encoded = backend.encode(image)
     assert tuple(encoded.levels[0].values.shape) == (32, 6, 8)  # 84x112 input, patch 14
     assert encoded.dense(MASK, 8).features.shape == (8, 8, 32)
@@ -312,11 +319,10 @@ def test_dift_backend_loads_a_diffusers_directory_and_encodes(tiny_stable_diffus
 
     from ram_drake.perception.features.dift import DiftBackend
 
-    loads = COUNTERS.model_loads
     backend = DiftBackend(
         model_dir=str(tiny_stable_diffusion), image_size=64, ensemble_size=2, semantic=PatchBackend()
     )
-    assert COUNTERS.model_loads == loads + 1
+    assert backend.load_counts() == (1, 0)
     assert backend.settings["t"] == 261 and backend.settings["up_ft_index"] == 1
     first, second = backend.encode(image), backend.encode(image)
     level = first.levels[0]
@@ -347,8 +353,10 @@ def test_sd_dinov2_concatenates_unit_dift_and_dinov2_features(
         image_size=64,
         ensemble_size=1,
     )
+    assert backend.load_counts() == (2, 0)  # Stable Diffusion (in its DIFT part) and DINOv2, once each
     dense = backend.dense_features(image, MASK, 8)
     assert dense.features.shape == (8, 8, 64)
+    assert backend.load_counts() == (2, 1)  # one encode() runs every network
     np.testing.assert_allclose(np.linalg.norm(dense.features[..., :32], axis=2), 1.0, rtol=1e-4)
     np.testing.assert_allclose(np.linalg.norm(dense.features[..., 32:], axis=2), 1.0, rtol=1e-4)
     other = shutil.copytree(tiny_dinov2, tmp_path / "dinov2-other")

@@ -10,7 +10,6 @@ from test_perception_support import default_backend
 from ram_drake import cli
 from ram_drake.memory.store import MemoryStore
 from ram_drake.perception.errors import PerceptionError
-from ram_drake.perception.features.base import COUNTERS
 from ram_drake.perception.perf import STAGE_NAMES, run_perception_perf
 from ram_drake.perception.pipeline import RamPerception
 from ram_drake.perception.synthetic import (
@@ -43,9 +42,9 @@ def perception(store_path, default):
 
 def test_a_query_loads_no_model_and_encodes_only_the_target(perception):
     target = draw_synthetic_object("drawer", 1234, WIDTH, HEIGHT)
-    loads, extractions = COUNTERS.snapshot()
+    loads, extractions = perception.backend.load_counts()
     result = perception(target.image, target.depth(), INTRINSICS, "please open the drawer", target.mask)
-    assert COUNTERS.snapshot() == (loads, extractions + 1)
+    assert perception.backend.load_counts() == (loads, extractions + 1)
     assert result.retrieval.best.task == "open the drawer"
     a2, a3 = result.affordance_2d, result.affordance_3d
     assert target.mask[int(a2.contact_uv[1]), int(a2.contact_uv[0])]  # restricted to the mask

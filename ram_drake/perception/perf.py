@@ -8,7 +8,6 @@ import time
 
 import numpy as np
 
-from ram_drake.perception.features.base import COUNTERS
 from ram_drake.perception.synthetic import (
     KINDS,
     build_synthetic_memory,
@@ -60,13 +59,13 @@ def run_perception_perf(
         for index in range(queries):
             kind = kinds[index % len(kinds)]
             target = draw_synthetic_object(kind, 10_000_019 + seed * 7919 + index, width, height)
-            loads_before, extractions_before = COUNTERS.snapshot()
+            loads_before, extractions_before = backend.load_counts()
             start = time.perf_counter()
             result = perception(
                 target.image, target.depth(), intrinsics, f"please {KINDS[kind]}", target.mask
             )
             totals.append(1e3 * (time.perf_counter() - start))
-            loads_after, extractions_after = COUNTERS.snapshot()
+            loads_after, extractions_after = backend.load_counts()
             loads.append(loads_after - loads_before)
             extractions.append(extractions_after - extractions_before)
             stages = dict(result.stage_ms)

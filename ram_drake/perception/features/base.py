@@ -23,7 +23,8 @@ from ram_drake.perception.errors import PerceptionError, WeightsFileError, Weigh
 
 
 class LoadCounter:
-    """Counts model loads and image encodings (feature extractions), for `ram-drake perf`."""
+    """One backend's model loads and image encodings (feature extractions), for `ram-drake perf` and
+    tests: each FeatureBackend has its own (FeatureBackend.counters), no process-wide state."""
 
     def __init__(self) -> None:
         self.model_loads = 0
@@ -31,9 +32,6 @@ class LoadCounter:
 
     def snapshot(self) -> tuple[int, int]:
         return self.model_loads, self.feature_extractions
-
-
-COUNTERS = LoadCounter()
 
 
 def check_image(image: np.ndarray) -> np.ndarray:
@@ -245,6 +243,28 @@ class FeatureBackend(ABC):
         self.settings = dict(settings)
 
     @property
+    def counters(self) -> LoadCounter:
+        """The models this backend loaded itself and its encode() calls (created on first use, as
+        subclasses load their models before calling FeatureBackend.__init__)."""
+        return self.__dict__.setdefault("_counters", LoadCounter())
+
+    def components(self) -> tuple[FeatureBackend, ...]:
+        """The backends this one is built from (a semantic companion; DIFT inside SD-DINOv2)."""
+        return ()
+
+    def load_counts(self) -> tuple[int, int]:
+        """(model loads, feature extractions) of this backend and its components, each counted once."""
+        backends: dict[int, FeatureBackend] = {}
+        pending: list[FeatureBackend] = [self]
+        while pending:
+            backend = pending.pop()
+            if id(backend) not in backends:
+                backends[id(backend)] = backend
+                pending.extend(backend.components())
+        counts = [backend.counters.snapshot() for backend in backends.values()]
+        return sum(loads for loads, _ in counts), sum(extractions for _, extractions in counts)
+
+    @property
     def settings_key(self) -> str:
         """Namespace of this backend's feature caches: name plus a hash of its settings."""
         text = json.dumps({"name": self.name, **self.settings}, sort_keys=True)
@@ -253,7 +273,7 @@ class FeatureBackend(ABC):
     def encode(self, image: np.ndarray) -> EncodedImage:
         """One encoder pass over an (H, W, 3) uint8 RGB image (counted as a feature extraction)."""
         image = check_image(image)
-        COUNTERS.feature_extractions += 1
+        self.counters.feature_extractions += 1
         with torch.inference_mode():
             return self._encode(image)
 

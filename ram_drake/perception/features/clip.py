@@ -20,7 +20,6 @@ from torch.nn import functional
 
 from ram_drake.perception.errors import WeightsFileError, WeightsNotFoundError
 from ram_drake.perception.features.base import (
-    COUNTERS,
     EncodedImage,
     FeatureBackend,
     FeatureLevel,
@@ -82,7 +81,7 @@ class ClipBackend(FeatureBackend):
                 f"{weights_path} is not an open_clip {model_name} checkpoint "
                 f"({type(error).__name__}: {error})"
             ) from None
-        COUNTERS.model_loads += 1
+        self.counters.model_loads += 1
         self.tokenizer = open_clip.get_tokenizer(model_name)
         self.image_size = self.model.visual.image_size
         if isinstance(self.image_size, int):

@@ -19,7 +19,6 @@ from torch.nn import functional
 
 from ram_drake.perception.errors import WeightsNotFoundError
 from ram_drake.perception.features.base import (
-    COUNTERS,
     EncodedImage,
     FeatureBackend,
     FeatureLevel,
@@ -97,8 +96,11 @@ class DefaultBackend(FeatureBackend):
         self.conse_top_t = conse_top_t
         self.network: EfficientNetLite0 = load_efficientnet_lite0(weights_path or default_weights_path())
         self.network = self.network.to(memory_format=torch.channels_last)
-        COUNTERS.model_loads += 1
-        self.text = text_encoder or MiniLMTextEncoder()
+        self.counters.model_loads += 1
+        if text_encoder is None:
+            text_encoder = MiniLMTextEncoder()
+            self.counters.model_loads += 1
+        self.text = text_encoder
         self.class_names = imagenet_class_names()
         self.class_embeddings = torch.from_numpy(self.text.embed(self.class_names))  # (1000, 384)
 

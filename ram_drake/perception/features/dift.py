@@ -15,7 +15,7 @@ import torch
 from torch.nn import functional
 
 from ram_drake.perception.errors import WeightsNotFoundError
-from ram_drake.perception.features.base import COUNTERS, FeatureBackend, FeatureLevel, local_weights_id
+from ram_drake.perception.features.base import FeatureBackend, FeatureLevel, local_weights_id
 from ram_drake.perception.features.semantic_companion import DenseWithSemanticCompanion
 
 
@@ -48,7 +48,6 @@ def load_stable_diffusion_parts(source: str) -> dict:
             ) from None
     for name in ("unet", "vae", "text_encoder"):
         parts[name].eval()
-    COUNTERS.model_loads += 1
     return parts
 
 
@@ -70,6 +69,7 @@ class DiftBackend(DenseWithSemanticCompanion):
         semantic: FeatureBackend | None = None,
     ):
         parts = load_stable_diffusion_parts(model_dir or model_id)
+        self.counters.model_loads += 1
         self.unet, self.vae, self.scheduler = parts["unet"], parts["vae"], parts["scheduler"]
         if not 0 <= up_ft_index < len(self.unet.up_blocks):
             raise ValueError(f"up_ft_index must be in [0, {len(self.unet.up_blocks)}), got {up_ft_index}")

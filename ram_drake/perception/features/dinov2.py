@@ -14,7 +14,7 @@ import torch
 from torch.nn import functional
 
 from ram_drake.perception.errors import WeightsNotFoundError
-from ram_drake.perception.features.base import COUNTERS, FeatureBackend, FeatureLevel, local_weights_id
+from ram_drake.perception.features.base import FeatureBackend, FeatureLevel, local_weights_id
 from ram_drake.perception.features.semantic_companion import DenseWithSemanticCompanion, resized_input_size
 
 IMAGENET_MEAN = (0.485, 0.456, 0.406)
@@ -32,7 +32,6 @@ def load_dinov2(source: str):
             f"`huggingface-cli download facebook/dinov2-base` (into the Hugging Face cache), or save a "
             f"model with save_pretrained into a directory and pass model_dir=DIR ({error})"
         ) from None
-    COUNTERS.model_loads += 1
     return model.eval()
 
 
@@ -65,6 +64,7 @@ class Dinov2Backend(DenseWithSemanticCompanion):
     ):
         source = model_dir or model_id
         self.model = load_dinov2(source)
+        self.counters.model_loads += 1
         self.image_size = image_size
         super().__init__(
             {

@@ -32,6 +32,7 @@ class SdDinov2Backend(DenseWithSemanticCompanion):
             semantic = DefaultBackend()
         self.dift = DiftBackend(model_dir=sd_model_dir, semantic=semantic, **dift_options)
         self.dinov2 = load_dinov2(dinov2_model_dir or dinov2_model_id)
+        self.counters.model_loads += 1
         self.dinov2_image_size = dinov2_image_size
         super().__init__(
             {
@@ -41,6 +42,9 @@ class SdDinov2Backend(DenseWithSemanticCompanion):
             },
             semantic,
         )
+
+    def components(self) -> tuple[FeatureBackend, ...]:
+        return (*super().components(), self.dift)
 
     def dense_levels(self, image: np.ndarray) -> list[FeatureLevel]:
         return self.dift.dense_levels(image) + dinov2_levels(self.dinov2, image, self.dinov2_image_size)

@@ -28,6 +28,9 @@ class DenseWithSemanticCompanion(FeatureBackend):
         self.dedup_similarity = semantic.dedup_similarity
         super().__init__({**settings, "semantic": semantic.settings_key})
 
+    def components(self) -> tuple[FeatureBackend, ...]:
+        return (self.semantic,)
+
     @abstractmethod
     def dense_levels(self, image: np.ndarray) -> list[FeatureLevel]:
         """This backend's feature maps of an (H, W, 3) uint8 image."""

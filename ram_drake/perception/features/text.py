@@ -8,7 +8,6 @@ from functools import lru_cache
 import numpy as np
 
 from ram_drake.perception.errors import WeightsNotFoundError
-from ram_drake.perception.features.base import COUNTERS
 
 
 class MiniLMTextEncoder:
@@ -28,7 +27,6 @@ class MiniLMTextEncoder:
                 ) from error
             model_path = str(get_model_path())
         self.model = SentenceTransformer(model_path, device="cpu", local_files_only=True)
-        COUNTERS.model_loads += 1
         self.embed_one = lru_cache(maxsize=4096)(self._embed_one)
 
     def embed(self, texts: list[str]) -> np.ndarray:
