@@ -86,6 +86,15 @@ def test_without_a_setpoint_it_only_damps(controller_plant):
     response = simulate_response(SCENARIO, None, 1.0, controller_plant=controller_plant)
     assert np.abs(response.torque).max() < 0.5
     assert np.abs(response.q[:, -1] - panda.Q_HOME).max() < 1e-3
+    # Kicked, the arm is braked to a stop where the kick took it. Measured: at rest within 1e-8 rad/s
+    # after 1 s, 0.023 rad from home; a controller that commands nothing lets it swing on at 0.39 rad/s,
+    # and one with stiffness would pull it back to Q_HOME.
+    kick = np.array([0.5, -0.4, 0.3, 0.5, 0.0, 0.0, 0.0])  # rad/s
+    kicked = simulate_response(SCENARIO, None, 1.0, initial_velocity=kick, controller_plant=controller_plant)
+    assert np.abs(kicked.dq[:, -1]).max() < 1e-3
+    assert np.abs(kicked.torque).max() > 5.0  # it really acted
+    assert np.sum(kicked.torque * kicked.dq, axis=0).max() < 1e-6  # only ever taking energy out
+    assert np.abs(kicked.q[:, -1] - panda.Q_HOME).max() > 0.01
 
 
 def test_hardware_controller_model_lacks_the_simulation_rotor_inertia():
