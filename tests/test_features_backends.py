@@ -369,3 +369,14 @@ def test_sd_dinov2_concatenates_unit_dift_and_dinov2_features(
         ensemble_size=1,
     )
     assert copy.settings_key != backend.settings_key
+
+
+def test_the_text_encoder_loads_offline_without_touching_the_environment(monkeypatch):
+    import os
+
+    from ram_drake.perception.features.text import MiniLMTextEncoder
+
+    monkeypatch.delenv("HF_HUB_OFFLINE", raising=False)
+    encoder = MiniLMTextEncoder()  # local files only: no download is tried either way
+    assert "HF_HUB_OFFLINE" not in os.environ
+    assert encoder.embed(["open the drawer"]).shape == (1, 384)

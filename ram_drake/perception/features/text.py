@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import os
 from functools import lru_cache
 
 import numpy as np
@@ -11,10 +10,9 @@ from ram_drake.perception.errors import WeightsNotFoundError
 
 
 class MiniLMTextEncoder:
-    """Unit-norm sentence embeddings; loads the model once, offline (HF_HUB_OFFLINE=1)."""
+    """Unit-norm sentence embeddings; loads the model once, from local files only (no download)."""
 
     def __init__(self, model_path: str | None = None):
-        os.environ.setdefault("HF_HUB_OFFLINE", "1")
         from sentence_transformers import SentenceTransformer
 
         if model_path is None:
