@@ -27,8 +27,10 @@ generated model as <model>.yaml):
 
 Frames and units: O is the base body's frame (its origin on the table top, x_O pointing from the
 object's front into it, z_O up; ram_drake.tasks.objects.spec); lengths in m, angles in rad except
-pose_range.yaw_deg. axis_O, origin_O and p_OB place the handle without a simulator (where the arm
-looks and reaches first) and must agree with the model.
+pose_range.yaw_deg. axis_O and origin_O give the true motion RAM's transferred direction is judged
+against (`ram-drake diagnose`), p_OB places the handle without a simulator (the camera0 check
+below); all three must agree with the model. joint.damping is not used for a user model (its own
+<damping> applies); joint.friction is applied by the station.
 
 `ram-drake tasks add SPEC.yaml` checks the spec against the model and says what disagrees: the
 bodies and the joint exist, the joint's type, limits, axis (its sign included) and origin match,
