@@ -40,6 +40,7 @@ from ram_drake.memory.sources.robot import (
 from ram_drake.memory.store import MemoryStore
 from ram_drake.station.scenario import Scenario, camera_intrinsics, camera_pose_in_world
 from ram_drake.systems.perception import OBJECT_CROP_MARGIN, OBJECT_CROP_SIZE
+from ram_drake.tasks.registry import Task, TaskError
 
 ROBOT_INSTANCES = ("panda", "hand")
 
@@ -196,6 +197,7 @@ class RecordingJob:
     record_period: float = 0.2
     perception: PerceptionSpec | None = None
     scenario: Scenario | None = None
+    task_dir: str | Path | None = None
 
 
 def record_episode(job: RecordingJob, perception=None) -> dict:
@@ -212,6 +214,7 @@ def record_episode(job: RecordingJob, perception=None) -> dict:
         scenario=job.scenario,
         perception=perception,
         observers=(recorder,),
+        task_dir=job.task_dir,
     )
     if not result["success"]:
         return {"success": False, "reason": result["sequencer"]["reason"] or result["monitor"]["criterion"]}
@@ -235,6 +238,7 @@ def collect_demonstrations(
     record_period: float = 0.2,
     workers: int = 1,
     perception_spec: PerceptionSpec | None = None,
+    task_dir: str | Path | None = None,
 ) -> list[CollectionOutcome]:
     """Run episodes on `split` objects and keep the successful ones: a record appended to `store` (if
     given) and a robot-episode .npz in `episodes_dir` (if given; for add-robot, sharing or
@@ -246,6 +250,7 @@ def collect_demonstrations(
     workers: episodes run at once in worker processes (ram_drake.evaluation.executors); with RAM they
     build their perception from perception_spec. Records are appended in task and seed order whatever
     the workers' order, so the memory is the same for any worker count.
+    task_dir: where user tasks are read from (default: $RAM_DRAKE_TASKS, ram_drake.tasks.user_tasks).
     Collection resumes where it stopped: an episode already in the store (by the episode name in its
     records' provenance) is skipped, and one already in episodes_dir is read back instead of run again.
     """
@@ -257,7 +262,7 @@ def collect_demonstrations(
         raise ValueError("collecting with RAM needs its perception (a memory and a feature backend)")
     if affordance == "ram" and workers > 1 and perception_spec is None:
         raise ValueError("collecting with RAM in worker processes needs a perception_spec to build it from")
-    tasks = [find_task(task).name for task in tasks]
+    tasks = [task.name for task in collection_tasks(tasks, split, task_dir)]
     collected = {} if store is None else {r.provenance.get("episode"): r.record_id for r in store.records()}
     with tempfile.TemporaryDirectory(prefix="ram-drake-collect-") as scratch:
         outcomes, jobs = [], {}
@@ -272,7 +277,7 @@ def collect_demonstrations(
                     spec = perception_spec if affordance == "ram" else None
                     target = path if path is not None else Path(scratch) / f"{name}.npz"
                     jobs[len(outcomes)] = RecordingJob(
-                        task, seed, split, affordance, str(target), record_period, spec, scenario
+                        task, seed, split, affordance, str(target), record_period, spec, scenario, task_dir
                     )
                 outcomes.append(outcome)
         driver = "the expert" if affordance == "oracle" else "RAM"
@@ -334,6 +339,19 @@ def _finish_episode(
         episode = load_robot_episode(job.path)
         _add_record(store, episode, name, job.split, job.seed, job.affordance, outcome)
     return _outcome_text(outcome)
+
+
+def collection_tasks(names: Iterable[str], split: str, task_dir: str | Path | None = None) -> list[Task]:
+    """The tasks to collect, each with objects in `split`; TaskError names those without (a user
+    task's object is an evaluation instance only)."""
+    tasks = [find_task(name, task_dir) for name in names]
+    empty = [task.name for task in tasks if not task.instances(split)]
+    if empty:
+        raise TaskError(
+            f"tasks {empty} have no {split}-split objects to collect on (a user task's object is for "
+            "evaluation only): collect them with --split evaluation"
+        )
+    return tasks
 
 
 def _add_record(

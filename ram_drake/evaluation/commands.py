@@ -5,8 +5,11 @@ import json
 import sys
 from pathlib import Path
 
+from ram_drake import arguments
 from ram_drake.perception.commands import add_demo_arguments
 from ram_drake.station.commands import add_scenario_arguments
+
+TASK_DIR_HELP = "user task directory (default: $RAM_DRAKE_TASKS or ~/.config/ram_drake/tasks)"
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -18,7 +21,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     add_scenario_arguments(simulate)
     simulate.add_argument("--task", help='a task name ("open the drawer") or a free instruction')
-    simulate.add_argument("--seed", type=int, default=0, help="episode seed (object, pose, initial state)")
+    simulate.add_argument("--task-dir", type=Path, help=TASK_DIR_HELP)
+    simulate.add_argument(
+        "--seed", type=arguments.seed, default=0, help="episode seed (object, pose, initial state)"
+    )
     simulate.add_argument(
         "--split",
         default="evaluation",
@@ -38,9 +44,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "--backend", default="default", help="feature backend for --affordance ram or --demo"
     )
     add_demo_arguments(simulate)
-    simulate.add_argument("--out", type=Path, default=Path("out/simulate"), help="output directory")
     simulate.add_argument(
-        "--duration", type=float, help="simulated seconds (default: scenario or task limit)"
+        "--out", type=arguments.output_directory, default=Path("out/simulate"), help="output directory"
+    )
+    simulate.add_argument(
+        "--duration",
+        type=arguments.positive_float,
+        help="simulated seconds (default: scenario or task limit)",
     )
     simulate.add_argument("--no-meshcat", action="store_true", help="skip Meshcat (no server, no recording)")
     simulate.add_argument("--json", action="store_true", help="print the result as one JSON object")
@@ -75,6 +85,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         dest="tasks",
         help="task name or instruction (repeat for several; default: the suite's 13 tasks)",
     )
+    collect.add_argument("--task-dir", type=Path, help=TASK_DIR_HELP)
     collect.add_argument("--episodes", type=int, default=5, help="expert episodes per task")
     collect.add_argument(
         "--split",
@@ -82,12 +93,17 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         choices=("memory", "evaluation"),
         help="object instances to use (memory: never seen in evaluation)",
     )
-    collect.add_argument("--first-seed", type=int, default=0)
+    collect.add_argument("--first-seed", type=arguments.seed, default=0)
     collect.add_argument(
-        "--keep-episodes", type=Path, help="also save each successful recording as a robot-episode .npz here"
+        "--keep-episodes",
+        type=arguments.output_directory,
+        help="also save each successful recording as a robot-episode .npz here",
     )
     collect.add_argument(
-        "--record-period", type=float, default=0.2, help="simulated seconds between recorded samples"
+        "--record-period",
+        type=arguments.positive_float,
+        default=0.2,
+        help="simulated seconds between recorded samples",
     )
     collect.add_argument(
         "--workers",
@@ -129,7 +145,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     benchmark.add_argument("--task", action="append", dest="tasks", help="a task (repeat; default: all 13)")
     benchmark.add_argument("--seeds", type=int, default=3, help="episodes per task (seeds FIRST..FIRST+N-1)")
-    benchmark.add_argument("--first-seed", type=int, default=0, help="the first episode seed")
+    benchmark.add_argument("--first-seed", type=arguments.seed, default=0, help="the first episode seed")
     benchmark.add_argument(
         "--split",
         default="evaluation",
@@ -158,7 +174,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     benchmark.add_argument("--memory", type=Path, help="affordance memory directory (for ram, roboabc)")
     benchmark.add_argument("--backend", default="default", help="feature backend for ram and roboabc")
-    benchmark.add_argument("--out", type=Path, help="output directory (resumes if present)")
+    benchmark.add_argument(
+        "--out", type=arguments.output_directory, help="output directory (resumes if present)"
+    )
     benchmark.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     benchmark.add_argument(
         "--workers", type=int, help="episodes run at once, in worker processes (default: the cores available)"
@@ -192,8 +210,11 @@ def run_simulate(args: argparse.Namespace) -> None:
 
     scenario = load_scenario(args.scenario, args.scenario_name, args.scenario_text)
     if args.task is None:
+        from ram_drake.cli import CommandError
         from ram_drake.station.simulate import simulate_station
 
+        if args.task_dir is not None:
+            raise CommandError("--task-dir is for --task (the directory a user task is read from)")
         result = simulate_station(
             scenario, out_dir=args.out, duration=args.duration, record_meshcat=not args.no_meshcat
         )
@@ -202,6 +223,9 @@ def run_simulate(args: argparse.Namespace) -> None:
             f"TCP drift: {1000 * result['tcp_drift_m']:.3f} mm",
         ]
     else:
+        from ram_drake.evaluation.episode import find_task
+
+        find_task(args.task, args.task_dir)  # an unknown task fails now, before perception loads
         result = simulate_task_episode(args, scenario)
         monitor = result["monitor"]
         summary = [
@@ -240,6 +264,7 @@ def simulate_task_episode(args: argparse.Namespace, scenario) -> dict:
             record_meshcat=not args.no_meshcat,
             time_limit=args.duration,
             perception=perception,
+            task_dir=args.task_dir,
         )
 
     if not uses_demo(args):
@@ -283,34 +308,35 @@ def load_perception(memory: Path | None, backend: str):
 
 def run_collect(args: argparse.Namespace) -> int:
     from ram_drake.cli import CommandError
-    from ram_drake.evaluation.collect import collect_demonstrations
+    from ram_drake.evaluation.collect import collect_demonstrations, collection_tasks
     from ram_drake.evaluation.executors import available_cores
     from ram_drake.memory.store import MemoryStore
     from ram_drake.tasks.registry import TASKS
 
     if args.episodes < 1:
         raise CommandError(f"--episodes must be at least 1, got {args.episodes}")
-    if args.record_period <= 0:
-        raise CommandError(f"--record-period must be positive, got {args.record_period}")
     if args.workers is not None and args.workers < 1:
         raise CommandError(f"--workers must be at least 1, got {args.workers}")
     workers = available_cores() if args.workers is None else args.workers
-    perception = spec = None
     if args.affordance == "ram":
         if args.perception_memory is None:
             raise CommandError("--affordance ram needs --perception-memory SRC, the memory it perceives with")
         if args.memory is None and args.keep_episodes is None:
             raise CommandError("give MEMORY or --keep-episodes DIR (or both): otherwise nothing is kept")
-        spec = perception_spec(args.perception_memory, args.backend)
-        perception = load_perception(args.perception_memory, args.backend)  # feature caches filled once
     elif args.memory is None:
         raise CommandError("collecting with the expert needs MEMORY, the store the records go to")
     elif args.perception_memory is not None:
         raise CommandError("--perception-memory is for --affordance ram")
+    # Every task resolves and has objects in the split before any model loads or store is created.
+    tasks = [task.name for task in collection_tasks(args.tasks or list(TASKS), args.split, args.task_dir)]
+    spec = perception = None
+    if args.affordance == "ram":  # workers build theirs from spec; this one fills the feature caches once
+        spec = perception_spec(args.perception_memory, args.backend)
+        perception = load_perception(args.perception_memory, args.backend)
     store = None if args.memory is None else MemoryStore.open(args.memory, create=True)
     outcomes = collect_demonstrations(
         store,
-        args.tasks or list(TASKS),
+        tasks,
         args.episodes,
         split=args.split,
         first_seed=args.first_seed,
@@ -321,6 +347,7 @@ def run_collect(args: argparse.Namespace) -> int:
         record_period=args.record_period,
         workers=workers,
         perception_spec=spec,
+        task_dir=args.task_dir,
     )
     print(collection_table(outcomes, store))
     kept = sum(outcome.episode_file is not None for outcome in outcomes)
@@ -408,8 +435,6 @@ def run_benchmark_command(args: argparse.Namespace) -> None:
         return
     if args.seeds < 1:
         raise CommandError(f"--seeds must be at least 1, got {args.seeds}")
-    if args.first_seed < 0:
-        raise CommandError(f"--first-seed must be at least 0, got {args.first_seed}")
     if args.workers is not None and args.workers < 1:
         raise CommandError(f"--workers must be at least 1, got {args.workers}")
     if not 0.0 < args.memory_fraction <= 1.0:

@@ -18,6 +18,8 @@ import argparse
 import json
 from pathlib import Path
 
+from ram_drake import arguments
+
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     tasks = subparsers.add_parser("tasks", help="list, inspect and add simulation tasks")
@@ -34,7 +36,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
     show = commands.add_parser("show", help="resolve an instruction and print one episode as JSON")
     show.add_argument("task", help='a task name or a free instruction, e.g. "please open the drawer"')
-    show.add_argument("--seed", type=int, default=0, help="episode seed (default 0)")
+    show.add_argument("--seed", type=arguments.seed, default=0, help="episode seed (default 0)")
     show.add_argument("--split", choices=["evaluation", "memory"], default="evaluation")
     show.add_argument("--cache-dir", type=Path, help="where generated models go (default ~/.cache/ram_drake)")
     show.add_argument("--task-dir", type=Path, help="user task directory")
@@ -72,10 +74,9 @@ def list_tasks(args: argparse.Namespace) -> None:
 
 
 def show_task(args: argparse.Namespace) -> None:
-    from ram_drake.tasks.registry import resolve_task
-    from ram_drake.tasks.user_tasks import available_tasks
+    from ram_drake.tasks.user_tasks import find_task
 
-    task = resolve_task(args.task, available_tasks(args.task_dir))
+    task = find_task(args.task, args.task_dir)
     episode = task.make_episode(args.seed, args.split, cache_dir=args.cache_dir)
     print(json.dumps(episode.to_dict(), indent=2))
 

@@ -19,11 +19,12 @@ import numpy as np
 import torch
 from torch.nn import functional
 
-from ram_drake.perception.errors import PerceptionError
+from ram_drake.perception.errors import PerceptionError, WeightsFileError, WeightsNotFoundError
 
 
 class LoadCounter:
-    """Counts model loads and image encodings (feature extractions), for `ram-drake perf`."""
+    """One backend's model loads and image encodings (feature extractions), for `ram-drake perf` and
+    tests: each FeatureBackend has its own (FeatureBackend.counters), no process-wide state."""
 
     def __init__(self) -> None:
         self.model_loads = 0
@@ -31,9 +32,6 @@ class LoadCounter:
 
     def snapshot(self) -> tuple[int, int]:
         return self.model_loads, self.feature_extractions
-
-
-COUNTERS = LoadCounter()
 
 
 def check_image(image: np.ndarray) -> np.ndarray:
@@ -194,6 +192,30 @@ class EncodedImage:
         return DenseFeatures(features, box, cell_mask)
 
 
+PICKLE_PROTOCOLS = tuple(bytes([0x80, protocol]) for protocol in range(2, 6))
+
+
+def check_checkpoint_file(path: str | Path, what: str) -> Path:
+    """`path` as an existing checkpoint file, PyTorch (zip or legacy pickle: .pt, .pth, .bin) or
+    safetensors, judged by its first bytes before any model is built; otherwise WeightsNotFoundError
+    (absent) or WeightsFileError (a directory or another kind of file), naming `what` and the file."""
+    path = Path(path)
+    if not path.exists():
+        raise WeightsNotFoundError(f"{what} {path} does not exist")
+    if not path.is_file():
+        raise WeightsFileError(f"{what} {path} is a directory: pass the checkpoint file itself")
+    with open(path, "rb") as file:
+        head = file.read(9)
+    header_bytes = int.from_bytes(head[:8], "little")
+    is_safetensors = head[8:9] == b"{" and 8 + header_bytes <= path.stat().st_size
+    if head[:4] == b"PK\x03\x04" or head[:2] in PICKLE_PROTOCOLS or is_safetensors:
+        return path
+    raise WeightsFileError(
+        f"{what} {path} is not a model checkpoint (its first bytes are {head[:8]!r}): expected a PyTorch "
+        ".pt/.pth/.bin or a .safetensors file"
+    )
+
+
 def local_weights_id(path: str) -> dict[str, str]:
     """Identify local weights (a file or a model directory) for a cache namespace: the resolved path and
     a hash of every file's relative name, size and modification time, so two models in different
@@ -221,6 +243,28 @@ class FeatureBackend(ABC):
         self.settings = dict(settings)
 
     @property
+    def counters(self) -> LoadCounter:
+        """The models this backend loaded itself and its encode() calls (created on first use, as
+        subclasses load their models before calling FeatureBackend.__init__)."""
+        return self.__dict__.setdefault("_counters", LoadCounter())
+
+    def components(self) -> tuple[FeatureBackend, ...]:
+        """The backends this one is built from (a semantic companion; DIFT inside SD-DINOv2)."""
+        return ()
+
+    def load_counts(self) -> tuple[int, int]:
+        """(model loads, feature extractions) of this backend and its components, each counted once."""
+        backends: dict[int, FeatureBackend] = {}
+        pending: list[FeatureBackend] = [self]
+        while pending:
+            backend = pending.pop()
+            if id(backend) not in backends:
+                backends[id(backend)] = backend
+                pending.extend(backend.components())
+        counts = [backend.counters.snapshot() for backend in backends.values()]
+        return sum(loads for loads, _ in counts), sum(extractions for _, extractions in counts)
+
+    @property
     def settings_key(self) -> str:
         """Namespace of this backend's feature caches: name plus a hash of its settings."""
         text = json.dumps({"name": self.name, **self.settings}, sort_keys=True)
@@ -229,7 +273,7 @@ class FeatureBackend(ABC):
     def encode(self, image: np.ndarray) -> EncodedImage:
         """One encoder pass over an (H, W, 3) uint8 RGB image (counted as a feature extraction)."""
         image = check_image(image)
-        COUNTERS.feature_extractions += 1
+        self.counters.feature_extractions += 1
         with torch.inference_mode():
             return self._encode(image)
 

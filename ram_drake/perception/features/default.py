@@ -19,10 +19,10 @@ from torch.nn import functional
 
 from ram_drake.perception.errors import WeightsNotFoundError
 from ram_drake.perception.features.base import (
-    COUNTERS,
     EncodedImage,
     FeatureBackend,
     FeatureLevel,
+    check_checkpoint_file,
     check_mask,
     grid_points,
     local_weights_id,
@@ -78,6 +78,8 @@ class DefaultBackend(FeatureBackend):
         """max_side: resize the input so its longer side is at most this many pixels (None: native).
         bfloat16: run the backbone under bf16 autocast (measured 1.5x faster on a CPU with amx_bf16,
         features within cosine 0.99 of fp32; slower on CPUs without bf16 support)."""
+        if weights_path is not None:  # checked before local_weights_id reads it and the text model loads
+            check_checkpoint_file(weights_path, "weights_path")
         super().__init__(
             {
                 "max_side": max_side,
@@ -94,8 +96,11 @@ class DefaultBackend(FeatureBackend):
         self.conse_top_t = conse_top_t
         self.network: EfficientNetLite0 = load_efficientnet_lite0(weights_path or default_weights_path())
         self.network = self.network.to(memory_format=torch.channels_last)
-        COUNTERS.model_loads += 1
-        self.text = text_encoder or MiniLMTextEncoder()
+        self.counters.model_loads += 1
+        if text_encoder is None:
+            text_encoder = MiniLMTextEncoder()
+            self.counters.model_loads += 1
+        self.text = text_encoder
         self.class_names = imagenet_class_names()
         self.class_embeddings = torch.from_numpy(self.text.embed(self.class_names))  # (1000, 384)
 

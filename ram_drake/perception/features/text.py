@@ -2,20 +2,17 @@
 
 from __future__ import annotations
 
-import os
 from functools import lru_cache
 
 import numpy as np
 
 from ram_drake.perception.errors import WeightsNotFoundError
-from ram_drake.perception.features.base import COUNTERS
 
 
 class MiniLMTextEncoder:
-    """Unit-norm sentence embeddings; loads the model once, offline (HF_HUB_OFFLINE=1)."""
+    """Unit-norm sentence embeddings; loads the model once, from local files only (no download)."""
 
     def __init__(self, model_path: str | None = None):
-        os.environ.setdefault("HF_HUB_OFFLINE", "1")
         from sentence_transformers import SentenceTransformer
 
         if model_path is None:
@@ -28,7 +25,6 @@ class MiniLMTextEncoder:
                 ) from error
             model_path = str(get_model_path())
         self.model = SentenceTransformer(model_path, device="cpu", local_files_only=True)
-        COUNTERS.model_loads += 1
         self.embed_one = lru_cache(maxsize=4096)(self._embed_one)
 
     def embed(self, texts: list[str]) -> np.ndarray:
