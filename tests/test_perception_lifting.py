@@ -14,6 +14,7 @@ from ram_drake.perception.lifting import (
     estimate_normals,
     estimate_support_normal,
     lift_affordance,
+    lifting_for_contact,
     nearest_valid_depth_pixel,
 )
 from ram_drake.perception.transfer import Affordance2D
@@ -245,6 +246,20 @@ def test_candidates_gain_up_and_lose_those_pointing_into_the_support():
     assert usable[[0, 1, 2, 4, 5, 6]].all()  # horizontal ones and up stay
     candidates, usable = candidate_directions(centres, None, True, 30.0)
     assert len(candidates) == 6 and usable.all()  # without up nothing is added or dropped
+
+
+def test_a_push_lifts_to_neither_up_nor_a_surface_normal_near_it():
+    up = unit([0.0, -1.0, -0.3])
+    table, front = up, unit([0.0, -0.3, 1.0])  # normals: the table's (up) and a front facing the camera
+    config = lifting_for_contact(LiftingConfig(), "push")
+    assert lifting_for_contact(LiftingConfig(), "grasp") == LiftingConfig()
+    assert not config.support_normal
+    candidates, usable = candidate_directions(
+        np.stack([table, front]), up, config.support_normal, config.max_descent_deg, config.max_ascent_deg
+    )
+    assert len(candidates) == 4  # no support normal added
+    assert not usable[0] and not usable[2]  # along the table's normal, up or down
+    assert usable[1] and usable[3]  # into the front and out of it
 
 
 def raycast_faces(faces, intrinsics=INTRINSICS) -> np.ndarray:

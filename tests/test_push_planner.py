@@ -15,6 +15,7 @@ from ram_drake.control.push_planner import (
     hand_pose,
     plan_push,
     points_in_path,
+    push_points,
 )
 from ram_drake.messages import WorldAffordance
 from ram_drake.station.scenario import load_scenario
@@ -66,6 +67,21 @@ def test_a_blocked_orientation_gives_way_to_the_next():
     plan = plan_push(PLANT, post, PUSH)
     assert plan.candidates_tried > 2 and abs(plan.X_WG_grasp[2, 1]) < 0.9  # closing axis no longer vertical
     assert points_in_path(post, plan.X_WG_grasp, PushPlannerConfig().pregrasp_distance) == 0
+
+
+def test_a_contact_too_low_to_push_moves_up_the_surface_it_lies_on():
+    # A drawer front (the plane x = 0.6, z 0.01-0.12) on a table (z = 0): the transferred contact sits
+    # on the front's bottom edge, where every hand pose would sweep through the table.
+    grid = np.linspace(-0.15, 0.15, 31)
+    front = np.array([[0.6, y, z] for y in grid for z in np.arange(0.01, 0.121, 0.005)])
+    table = np.array([[x, y, 0.0] for x in np.linspace(0.3, 0.9, 61) for y in grid])
+    cloud = np.concatenate([front, table])
+    low = replace(PUSH, p_WC=np.array([0.59, 0.0, 0.01]))
+    points = push_points(cloud, low.p_WC, PushPlannerConfig())
+    assert [round(p[2], 3) for p in points] == [0.01, 0.03, 0.05, 0.07, 0.09]  # 0.11: too few points
+    plan = plan_push(PLANT, cloud, low)
+    assert plan.X_WG_grasp[2, 3] > 0.02  # pushed higher up the front, clear of the table
+    assert points_in_path(cloud, plan.X_WG_grasp, PushPlannerConfig().pregrasp_distance) <= 5
 
 
 def test_unreachable_or_grasp_affordances_are_typed_errors():

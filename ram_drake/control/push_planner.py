@@ -52,6 +52,13 @@ class PushPlannerConfig:
         (45.0, 270.0),
     )
     max_collision_points: int = 5  # cloud points allowed in the hand's path (noise allowance)
+    # A contact too low to push (the hand would meet the table: a transferred contact on a drawer
+    # front's bottom edge) moves up the surface in these steps, as far as max_raise, to points with
+    # at least surface_points cloud points within surface_radius (the part is there).
+    raise_step: float = 0.02  # m
+    max_raise: float = 0.08  # m
+    surface_radius: float = 0.015  # m
+    surface_points: int = 5
     ik: IKSettings = IKSettings()
 
 
@@ -101,26 +108,43 @@ def plan_push(
     if affordance.contact != "push":
         raise PushPlanningError(f"plan_push needs a push affordance, got contact {affordance.contact!r}")
     failures: list[str] = []
-    blocked = 0
-    for tried, (pitch, roll) in enumerate(config.orientations, start=1):
-        X_WG = hand_pose(
-            affordance.p_WC, affordance.direction_W, np.radians(roll), config.standoff, np.radians(pitch)
-        )
-        if points_in_path(cloud_W, X_WG, config.pregrasp_distance) > config.max_collision_points:
-            blocked += 1
-            continue
-        X_WG_pre = X_WG.copy()
-        X_WG_pre[:3, 3] -= config.pregrasp_distance * X_WG[:3, 2]
-        try:
-            q_pre = solve_tcp_ik(plant, X_WG_pre, panda.Q_HOME, settings=config.ik)
-            q_push = solve_tcp_ik(plant, X_WG, q_pre, settings=config.ik)
-        except IKError as error:
-            failures.append(f"pitch {pitch:.0f} deg, roll {roll:.0f} deg: {error}")
-            continue
-        return GraspPlan(X_WG_pre, X_WG, q_pre, q_push, 0.0, None, tried, contact="push")
+    blocked = tried = 0
+    points = push_points(cloud_W, affordance.p_WC, config)
+    for p_WC in points:
+        for pitch, roll in config.orientations:
+            tried += 1
+            X_WG = hand_pose(
+                p_WC, affordance.direction_W, np.radians(roll), config.standoff, np.radians(pitch)
+            )
+            if points_in_path(cloud_W, X_WG, config.pregrasp_distance) > config.max_collision_points:
+                blocked += 1
+                continue
+            X_WG_pre = X_WG.copy()
+            X_WG_pre[:3, 3] -= config.pregrasp_distance * X_WG[:3, 2]
+            try:
+                q_pre = solve_tcp_ik(plant, X_WG_pre, panda.Q_HOME, settings=config.ik)
+                q_push = solve_tcp_ik(plant, X_WG, q_pre, settings=config.ik)
+            except IKError as error:
+                failures.append(f"pitch {pitch:.0f} deg, roll {roll:.0f} deg: {error}")
+                continue
+            return GraspPlan(X_WG_pre, X_WG, q_pre, q_push, 0.0, None, tried, contact="push")
     raise PushPlanningError(
         f"no push of {np.round(affordance.p_WC, 3).tolist()} along "
-        f"{np.round(affordance.direction_W, 3).tolist()}: {blocked} of {len(config.orientations)} hand "
-        f"orientations are blocked by the scene, the rest unreachable; first failure: "
+        f"{np.round(affordance.direction_W, 3).tolist()} (from {len(points)} points up the surface): "
+        f"{blocked} of {tried} hand poses are blocked by the scene, the rest unreachable; first failure: "
         f"{failures[0] if failures else 'none'}"
     )
+
+
+def push_points(cloud_W: np.ndarray, p_WC: np.ndarray, config: PushPlannerConfig) -> list[np.ndarray]:
+    """The contact, then points above it (config.raise_step apart, up to config.max_raise) that lie
+    on the scene's surface: at least config.surface_points cloud points within config.surface_radius."""
+    p_WC = np.asarray(p_WC, dtype=float)
+    points = [p_WC]
+    cloud_W = np.asarray(cloud_W, dtype=float).reshape(-1, 3)
+    for k in range(1, int(round(config.max_raise / config.raise_step)) + 1):
+        p = p_WC + np.array([0.0, 0.0, k * config.raise_step])
+        near = np.count_nonzero(np.linalg.norm(cloud_W - p, axis=1) <= config.surface_radius)
+        if near >= config.surface_points:
+            points.append(p)
+    return points

@@ -29,7 +29,12 @@ import numpy as np
 from ram_drake.geometry import CameraIntrinsics, project_points, valid_depth_mask
 from ram_drake.perception.errors import PerceptionError
 from ram_drake.perception.features.base import check_image, check_mask
-from ram_drake.perception.lifting import LiftingConfig, estimate_support_normal, lift_affordance
+from ram_drake.perception.lifting import (
+    LiftingConfig,
+    estimate_support_normal,
+    lift_affordance,
+    lifting_for_contact,
+)
 from ram_drake.perception.pipeline import PerceptionResult
 from ram_drake.perception.transfer import Affordance2D
 
@@ -84,8 +89,10 @@ class RandomAffordance:
         instruction: str,
         mask: np.ndarray | None = None,
         up_C: np.ndarray | None = None,
+        contact: str = "grasp",
     ) -> PerceptionResult:
-        """A PerceptionResult without retrieval or record (instruction is ignored)."""
+        """A PerceptionResult without retrieval or record (instruction is ignored; contact as for
+        RamPerception)."""
         rgb = check_image(rgb)
         mask = check_mask(mask, rgb.shape)
         if depth is None or intrinsics is None:
@@ -97,7 +104,7 @@ class RandomAffordance:
             raise PerceptionError("the object mask has no pixel with valid depth: no contact to draw")
         v, u = pixels[rng.integers(len(pixels))]
         contact_uv = np.array([u, v], dtype=float)
-        config = self.lifting_config
+        config = lifting_for_contact(self.lifting_config, contact)
         if up_C is None:
             up_C = estimate_support_normal(
                 depth, intrinsics, mask, rng, config.support_inlier_m, config.support_trials
@@ -109,8 +116,10 @@ class RandomAffordance:
         )
         lifted = lift_affordance(probe, depth, intrinsics, self.seed, config, mask, up)
         # The candidates lifting keeps (lifting.candidate_directions' rule).
+        elevation = lifted.candidates_C @ up
         usable = np.flatnonzero(
-            lifted.candidates_C @ up >= -np.sin(np.deg2rad(config.max_descent_deg)) - 1e-9
+            (elevation >= -np.sin(np.deg2rad(config.max_descent_deg)) - 1e-9)
+            & (elevation <= np.sin(np.deg2rad(config.max_ascent_deg)) + 1e-9)
         )
         direction_C = lifted.candidates_C[int(rng.choice(usable))]
         lifted = replace(lifted, direction_C=direction_C)

@@ -33,8 +33,10 @@ from ram_drake.evaluation.diagnostics import (
     perception_diagnostics,
 )
 from ram_drake.geometry import CameraIntrinsics
+from ram_drake.messages import contact_for_task_kind
 from ram_drake.perception.errors import PerceptionError
 from ram_drake.perception.pipeline import perceive_object_centric
+from ram_drake.tasks.user_tasks import find_task
 
 SCENE_FORMAT = 1  # version of the cached scene files
 
@@ -195,6 +197,7 @@ def diagnose_scene(perception, scene: Scene, instruction: str | None = None) -> 
             instruction or scene.task,
             scene.mask,
             truth.X_WC,
+            contact_for_task_kind(find_task(scene.task).kind),
         )
     except PerceptionError as error:
         row.update(

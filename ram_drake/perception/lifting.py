@@ -20,7 +20,7 @@ All 3D quantities are in the camera frame C (+x right, +y down, +z forward, metr
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import open3d as o3d
@@ -57,8 +57,27 @@ class LiftingConfig:
     # in memory drift 15-60 deg off the vertical, and their tau2D with them).
     up_margin_deg: float = 30.0
     max_descent_deg: float = 30.0  # drop candidates more than this below the horizontal (90: keep all)
+    max_ascent_deg: float = 90.0  # drop candidates more than this above the horizontal (90: keep all)
     support_inlier_m: float = 0.01  # plane-fit inlier distance when up is estimated from depth
     support_trials: int = 100
+
+
+PUSH_MAX_ASCENT_DEG = 30.0  # a push to close runs within this of the horizontal
+
+
+def lifting_for_contact(config: LiftingConfig, contact: str) -> LiftingConfig:
+    """The lifting settings for the kind of contact the task needs ("grasp" or "push").
+
+    A push shuts a door or a drawer across its support, never along the support's normal: for a push
+    neither the normal nor a surface normal near it (the table's, around a contact low on a drawer
+    front) is a candidate. Pushes away from a camera that looks down run up the image, as a lift
+    does: with those candidates, closing drawers were lifted straight up (10/10 evaluation
+    episodes, 2D directions 4-12 deg off, 3D 90 deg off)."""
+    return (
+        replace(config, support_normal=False, max_ascent_deg=PUSH_MAX_ASCENT_DEG)
+        if contact == "push"
+        else config
+    )
 
 
 @dataclass(frozen=True)
@@ -239,18 +258,24 @@ def estimate_support_normal(
 
 
 def candidate_directions(
-    centres_C: np.ndarray, up_C: np.ndarray | None, include_up: bool, max_descent_deg: float
+    centres_C: np.ndarray,
+    up_C: np.ndarray | None,
+    include_up: bool,
+    max_descent_deg: float,
+    max_ascent_deg: float = 90.0,
 ) -> tuple[np.ndarray, np.ndarray]:
     """(candidates (M, 3), usable (M,) bool): the cluster centres, their negations and, with
-    include_up, up; with up known, those more than max_descent_deg below the horizontal are not
-    usable."""
+    include_up, up; with up known, those more than max_descent_deg below or max_ascent_deg above
+    the horizontal are not usable."""
     candidates = np.concatenate([centres_C, -centres_C])
     if up_C is None:
         return candidates, np.ones(len(candidates), dtype=bool)
     up = np.asarray(up_C, dtype=float) / np.linalg.norm(up_C)
     if include_up:
         candidates = np.concatenate([candidates, up[None]])
-    usable = candidates @ up >= -np.sin(np.deg2rad(max_descent_deg)) - 1e-9
+    elevation = candidates @ up
+    usable = elevation >= -np.sin(np.deg2rad(max_descent_deg)) - 1e-9
+    usable &= elevation <= np.sin(np.deg2rad(max_ascent_deg)) + 1e-9
     return candidates, usable
 
 
@@ -282,11 +307,13 @@ def lift_affordance(
     crop, radius = crop_cloud(depth, intrinsics, contact_C, config, rng)
     normals = estimate_normals(crop, config.normal_radius_m, config.normal_max_nn)
     centres, _ = cluster_normals(normals, config.clusters, config.kmeans_fit_stride, seed)
-    if up_C is None and (config.support_normal or config.max_descent_deg < 90.0):
+    if up_C is None and (config.support_normal or min(config.max_descent_deg, config.max_ascent_deg) < 90.0):
         up_C = estimate_support_normal(
             depth, intrinsics, mask, rng, config.support_inlier_m, config.support_trials
         )
-    candidates, usable = candidate_directions(centres, up_C, config.support_normal, config.max_descent_deg)
+    candidates, usable = candidate_directions(
+        centres, up_C, config.support_normal, config.max_descent_deg, config.max_ascent_deg
+    )
     angles = choose_direction(
         intrinsics, contact_C, candidates, affordance.direction_uv, config.probe_length_m
     )

@@ -15,7 +15,7 @@ from ram_drake.geometry import CameraIntrinsics, ImageCrop, object_crop
 from ram_drake.memory.record import AffordanceRecord
 from ram_drake.perception.errors import PerceptionError
 from ram_drake.perception.features.base import DenseFeatures, FeatureBackend, check_image, check_mask
-from ram_drake.perception.lifting import Affordance3D, LiftingConfig, lift_affordance
+from ram_drake.perception.lifting import Affordance3D, LiftingConfig, lift_affordance, lifting_for_contact
 from ram_drake.perception.memory_features import IMD_GRID, MemoryFeatures, ensure_memory_features
 from ram_drake.perception.retrieval import RetrievalConfig, RetrievalResult, retrieve
 from ram_drake.perception.transfer import (
@@ -80,12 +80,14 @@ class RamPerception:
         instruction: str,
         mask: np.ndarray | None = None,
         up_C: np.ndarray | None = None,
+        contact: str = "grasp",
     ) -> PerceptionResult:
         """Retrieve, transfer and lift for one target view.
 
         rgb: (H, W, 3) uint8. depth: (H, W) float metres (0/NaN/inf invalid) or None to stop at 2D.
         mask: (H, W) bool object mask, or None for the whole image. up_C: the world's up in the
         camera frame when the camera's pose is known (lifting estimates it from depth otherwise).
+        contact: the kind of contact the task needs, "grasp" or "push" (lifting_for_contact).
         """
         rgb = check_image(rgb)
         mask = check_mask(mask, rgb.shape)
@@ -114,18 +116,17 @@ class RamPerception:
         sources = [self.source_affordance(record) for record in candidates]
         choice = choose_source(sources, encoded, mask, self.transfer_config)
         rng = np.random.default_rng(self.seed)
-        contact = (choice.contacts_uv[choice.index], choice.similarity[choice.index])
+        chosen = (choice.contacts_uv[choice.index], choice.similarity[choice.index])
         affordance_2d = transfer_affordance(
-            sources[choice.index], encoded, mask, rng, self.transfer_config, contact
+            sources[choice.index], encoded, mask, rng, self.transfer_config, chosen
         )
         stage_ms["transfer"] = 1e3 * (time.perf_counter() - start)
 
         affordance_3d = None
         if depth is not None:
             start = time.perf_counter()
-            affordance_3d = lift_affordance(
-                affordance_2d, depth, intrinsics, self.seed, self.lifting_config, mask, up_C
-            )
+            lifting = lifting_for_contact(self.lifting_config, contact)
+            affordance_3d = lift_affordance(affordance_2d, depth, intrinsics, self.seed, lifting, mask, up_C)
             stage_ms["lifting"] = 1e3 * (time.perf_counter() - start)
         record = candidates[choice.index]
         return PerceptionResult(retrieval, record, choice, affordance_2d, affordance_3d, stage_ms)
@@ -155,11 +156,13 @@ def perceive_object_centric(
     instruction: str,
     mask: np.ndarray,
     X_WC: np.ndarray | None = None,
+    contact: str = "grasp",
 ) -> tuple[ImageCrop, PerceptionResult]:
     """RAM on a full camera image, as the robot runs it: perceive in the object-centric crop around
     the mask (OBJECT_CROP_MARGIN, OBJECT_CROP_SIZE). The crop's camera keeps the frame C, so 3D
     results need no conversion; 2D results are in the crop's pixels (ImageCrop.from_crop). X_WC:
-    the camera's pose (4x4, world z up) when known from the set-up, giving lifting the world's up."""
+    the camera's pose (4x4, world z up) when known from the set-up, giving lifting the world's up.
+    contact: the kind of contact the task needs ("grasp" or "push")."""
     crop = object_crop(mask, OBJECT_CROP_MARGIN, OBJECT_CROP_SIZE)
     result = perception(
         crop.apply(rgb),
@@ -168,5 +171,6 @@ def perceive_object_centric(
         instruction,
         crop.apply(mask, nearest=True),
         None if X_WC is None else np.asarray(X_WC, dtype=float)[:3, :3].T @ np.array([0.0, 0.0, 1.0]),
+        contact,
     )
     return crop, result

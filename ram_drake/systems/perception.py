@@ -107,7 +107,14 @@ class RamPerceptionSystem(LeafSystem):
         # RAM compares object-centric images: it perceives in a crop around the object.
         value.set_value(
             perceive_object_centric(
-                self._perception, rgb, depth, self._intrinsics, self._instruction, mask, self._X_WC
+                self._perception,
+                rgb,
+                depth,
+                self._intrinsics,
+                self._instruction,
+                mask,
+                self._X_WC,
+                self._contact,
             )
         )
 
