@@ -1,10 +1,13 @@
-"""What camera0 sees at the start of an episode, with the arm in its home pose: the handle (or
-graspable part) of every Open and Pickup task's target is in view and not occluded."""
+"""What camera0 sees when RAM perceives, with the arm in its perception posture (where it waits
+while the camera looks): the handle (or graspable part) of every Open and Pickup task's target is in
+view and not occluded."""
 
 from pathlib import Path
 
+import numpy as np
 import pytest
 
+from ram_drake.control.sequencing import PERCEPTION_POSTURE
 from ram_drake.station.scenario import camera_intrinsics, camera_pose_in_world, load_scenario
 from ram_drake.station.station import MakeStation
 from ram_drake.tasks.part_mask import part_mask
@@ -15,7 +18,7 @@ SMALL_CAMERA = "{cameras: {camera0: {width: 320, height: 240}}}"
 
 
 @pytest.mark.parametrize("name", [name for name, task in TASKS.items() if task.kind != "close"])
-def test_the_handle_is_visible_at_the_start(name, tmp_path):
+def test_the_handle_is_visible_when_perceiving(name, tmp_path):
     for seed in range(3):
         episode = TASKS[name].make_episode(seed, cache_dir=tmp_path)
         scenario = load_scenario(DEFAULT_FILE, "Default", SMALL_CAMERA)
@@ -25,6 +28,7 @@ def test_the_handle_is_visible_at_the_start(name, tmp_path):
         plant = station.GetSubsystemByName("plant")
         plant_context = plant.GetMyContextFromRoot(context)
         episode.set_initial_state(plant, plant_context)
+        plant.SetPositions(plant_context, plant.GetModelInstanceByName("panda"), np.array(PERCEPTION_POSTURE))
         config = scenario.cameras["camera0"]
         depth = station.GetOutputPort("camera0.depth_image").Eval(context).data[:, :, 0]
         mask = part_mask(
