@@ -10,6 +10,7 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
 os.environ.setdefault("TRANSFORMERS_OFFLINE", "1")
 
+import shutil  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 import pytest  # noqa: E402
@@ -35,3 +36,19 @@ def real_rgbd_dir() -> Path:
     if not path.is_dir():
         pytest.skip(f"real RGB-D frames not found at {path} (shared/ must sit beside the clone)")
     return path
+
+
+@pytest.fixture(scope="module")
+def browser():
+    """Headless Debian chromium driven by Playwright (Playwright's own browser download is unreachable)."""
+    sync_api = pytest.importorskip(
+        "playwright.sync_api", reason="playwright is not installed (pyproject dev)"
+    )
+    executable = shutil.which("chromium")
+    if executable is None:
+        pytest.skip("Debian's chromium is not installed (scripts/setup installs it with apt-get)")
+    playwright = sync_api.sync_playwright().start()
+    browser = playwright.chromium.launch(executable_path=executable, headless=True, args=["--no-sandbox"])
+    yield browser
+    browser.close()
+    playwright.stop()

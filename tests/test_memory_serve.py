@@ -5,7 +5,6 @@ import base64
 import http.client
 import io
 import json
-import shutil
 import threading
 
 import numpy as np
@@ -44,22 +43,6 @@ def served(tmp_path):
     server.shutdown()
     server.server_close()
     thread.join(timeout=5)
-
-
-@pytest.fixture(scope="module")
-def browser():
-    """Headless Debian chromium driven by Playwright (Playwright's own browser download is unreachable)."""
-    sync_api = pytest.importorskip(
-        "playwright.sync_api", reason="playwright is not installed (pyproject dev)"
-    )
-    executable = shutil.which("chromium")
-    if executable is None:
-        pytest.skip("Debian's chromium is not installed (scripts/setup installs it with apt-get)")
-    playwright = sync_api.sync_playwright().start()
-    browser = playwright.chromium.launch(executable_path=executable, headless=True, args=["--no-sandbox"])
-    yield browser
-    browser.close()
-    playwright.stop()
 
 
 @pytest.fixture

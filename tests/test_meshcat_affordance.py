@@ -6,7 +6,6 @@ and shown, where the episode put them, at its end. The episodes stop once the gr
 """
 
 import json
-import shutil
 from pathlib import Path
 
 import numpy as np
@@ -53,22 +52,6 @@ READ_SCENE = """([pieces, time]) => {
     });
     return {groups, geometry};
 }"""
-
-
-@pytest.fixture(scope="module")
-def browser():
-    """Headless Debian chromium driven by Playwright (Playwright's own browser download is unreachable)."""
-    sync_api = pytest.importorskip(
-        "playwright.sync_api", reason="playwright is not installed (pyproject dev)"
-    )
-    executable = shutil.which("chromium")
-    if executable is None:
-        pytest.skip("Debian's chromium is not installed (scripts/setup installs it with apt-get)")
-    playwright = sync_api.sync_playwright().start()
-    browser = playwright.chromium.launch(executable_path=executable, headless=True, args=["--no-sandbox"])
-    yield browser
-    browser.close()
-    playwright.stop()
 
 
 def read_recording(browser, path, time: float) -> dict:
