@@ -201,6 +201,48 @@ def test_joint_state_and_commands_round_trip_and_leave_the_record_unchanged(tmp_
     )
 
 
+def push_episode(touch: int | None, k: int = 8) -> RobotEpisode:
+    """make_episode as a push: the hand closes on nothing at step k (opening 0) and an external
+    torque says it touches the object from step `touch` on (None: never)."""
+    episode = with_proprioception(make_episode(k=k))
+    hand_width = np.where(np.arange(episode.steps) >= k, 0.0, 0.08)
+    tau_external = np.zeros((episode.steps, 7))
+    if touch is not None:
+        tau_external[touch:, 3] = -2.5  # Nm on the elbow, either sign
+    return dataclasses.replace(episode, hand_width=hand_width, tau_external=tau_external)
+
+
+def test_a_push_contact_is_where_the_closed_hand_first_touches():
+    episode = push_episode(touch=11)
+    record = extract_robot_record(episode)
+    assert record.provenance["contact_step"] == 11
+    assert record.provenance["trajectory_steps"][0] == 11
+    np.testing.assert_allclose(record.waypoints[0], expected_pixels(episode, [11])[0], atol=1e-6)
+
+
+def test_a_grasp_keeps_the_closing_step_whatever_the_torques():
+    episode = push_episode(touch=11)
+    grasp = dataclasses.replace(episode, hand_width=np.where(np.arange(24) >= 8, 0.02, 0.08))
+    assert extract_robot_record(grasp).provenance["contact_step"] == 8
+    # Without the external torques there is no telling: the closing step.
+    assert (
+        extract_robot_record(dataclasses.replace(episode, tau_external=None)).provenance["contact_step"] == 8
+    )
+
+
+def test_a_push_that_never_touches_is_rejected():
+    with pytest.raises(SourceDataError, match="never touched the object"):
+        extract_robot_record(push_episode(touch=None))
+
+
+def test_external_torques_round_trip(tmp_path):
+    episode = push_episode(touch=11)
+    save_robot_episode(tmp_path / "episode.npz", episode)
+    np.testing.assert_array_equal(
+        load_robot_episode(tmp_path / "episode.npz").tau_external, episode.tau_external
+    )
+
+
 @pytest.mark.parametrize(
     ("change", "reason"),
     [
@@ -210,7 +252,8 @@ def test_joint_state_and_commands_round_trip_and_leave_the_record_unchanged(tmp_
         ({"hand_width": np.zeros(3)}, r"hand_width must have shape \(24,\)"),
         ({"time": np.zeros(24)}, "time must increase strictly"),
         ({"q": np.full((24, 7), np.nan)}, "q contains NaN or inf"),
-        ({"q": None}, "dq and tau_commanded need q"),
+        ({"tau_external": np.zeros((24, 6))}, r"tau_external must have shape \(24, 7\)"),
+        ({"q": None}, "dq, tau_commanded and tau_external need q"),
     ],
 )
 def test_bad_joint_state_is_rejected_with_a_reason(change, reason):

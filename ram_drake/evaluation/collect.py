@@ -11,9 +11,9 @@ automatic data collection) gathers its own successful episodes, for policy learn
 (`ram-drake export lerobot`) and optionally as further records. Both drive the same control stack.
 Each episode is recorded as a robot episode (ram_drake.memory.sources.robot): camera frames,
 intrinsics and extrinsics, the end-effector position and gripper closedness, the measured joint
-positions and velocities, the commanded joint torques and the hand's opening per step, the
-instruction, the object's mask from the simulator's label image (a segmenter's job on real data) and
-the robot's mask (to find an unobscured first frame). Only successful episodes are kept.
+positions and velocities, the commanded and the external joint torques and the hand's opening per
+step, the instruction, the object's mask from the simulator's label image (a segmenter's job on real
+data) and the robot's mask (to find an unobscured first frame). Only successful episodes are kept.
 """
 
 from __future__ import annotations
@@ -50,8 +50,9 @@ class EpisodeRecorder:
 
     Per sample: the camera's colour and label images, the TCP position (from the measured joints),
     the commanded gripper closedness, the measured joint positions and velocities
-    (panda.state_estimated), the torques the controller commands (panda.torque_commanded) and the
-    measured hand opening (hand.state_measured).
+    (panda.state_estimated), the torques the controller commands (panda.torque_commanded), the
+    external joint torques (panda.torque_external: where a push touches) and the measured hand
+    opening (hand.state_measured).
     """
 
     def __init__(self, camera: str = "camera0", period: float = 0.2):
@@ -68,6 +69,7 @@ class EpisodeRecorder:
         self.dq: list[np.ndarray] = []
         self.tau_commanded: list[np.ndarray] = []
         self.hand_width: list[float] = []
+        self.tau_external: list[np.ndarray] = []
         self._next = 0.0
         self._episode_facts: dict | None = None
 
@@ -90,6 +92,7 @@ class EpisodeRecorder:
         self.q.append(state[: panda.NUM_JOINTS])
         self.dq.append(state[panda.NUM_JOINTS :])
         self.hand_width.append(float(run.station_output("hand.state_measured")[0]))
+        self.tau_external.append(np.array(run.station_output("panda.torque_external"), dtype=float))
         controller = run.diagram.GetSubsystemByName("controller")
         self.tau_commanded.append(
             np.array(
@@ -140,6 +143,7 @@ class EpisodeRecorder:
             dq=np.stack(self.dq),
             tau_commanded=np.stack(self.tau_commanded),
             hand_width=np.asarray(self.hand_width),
+            tau_external=np.stack(self.tau_external),
         )
 
 

@@ -26,6 +26,8 @@ without them (older recordings) still load and still become records:
     tau_commanded  (T, N) float, optional    joint torques commanded at each step, Nm (what the
                                       controller sent; gravity is compensated by the robot)
     hand_width     (T,) float, optional      measured finger opening, m
+    tau_external   (T, N) float, optional    estimated external joint torques, Nm (libfranka's
+                                      tau_ext_hat_filtered; a simulator's contact forces on the joints)
 
 An object mask is required: retrieval compares object-centric images and their masked dense features,
 and no stand-in (a box around the trajectory, the whole image) is good enough for that. Segment the
@@ -33,7 +35,11 @@ first frames of a real episode (any segmenter, or by hand) and store the mask in
 
 Extraction (`extract_robot_record`):
 - contact step k: the first step at which the gripper goes from open to closed (closedness crosses
-  `close_threshold` upwards); the contact is p_WE[k];
+  `close_threshold` upwards); the contact is p_WE[k]. A push closes the hand on nothing first and
+  touches the object later: when the episode has hand_width and tau_external and the closed hand's
+  opening falls below `push_width`, k is the first step from the closing on at which an external
+  joint torque reaches `contact_torque` (where the fingertips meet the surface, not where they
+  waited in front of it);
 - post-contact trajectory: the end-effector positions after k while the gripper stays closed, skipping
   the steps in which it does not move yet (the fingers closing), up to `horizon_steps` moving steps,
   ending early once it stays still (< `still_distance` per step) for `still_steps` consecutive steps;
@@ -45,7 +51,7 @@ Extraction (`extract_robot_record`):
   where it leaves the image or passes behind the camera.
 Bad episodes raise SourceDataError with the reason: no open-to-closed gripper transition, NaN poses,
 a camera pose that is not rigid, a contact behind the camera or outside the image, an empty object
-mask, an end-effector that never moves after the grasp.
+mask, an end-effector that never moves after the grasp, a push that never touches anything.
 """
 
 from __future__ import annotations
@@ -68,7 +74,17 @@ from ram_drake.memory.sources.extraction import (
 )
 
 _REQUIRED_KEYS = ("rgb", "K", "X_WC", "p_WE", "gripper", "object_mask", "instruction")
-_OPTIONAL_KEYS = ("task", "object_name", "robot_mask", "time", "q", "dq", "tau_commanded", "hand_width")
+_OPTIONAL_KEYS = (
+    "task",
+    "object_name",
+    "robot_mask",
+    "time",
+    "q",
+    "dq",
+    "tau_commanded",
+    "hand_width",
+    "tau_external",
+)
 _TEXT_KEYS = ("instruction", "task", "object_name")
 
 
@@ -91,6 +107,7 @@ class RobotEpisode:
     dq: np.ndarray | None = None
     tau_commanded: np.ndarray | None = None
     hand_width: np.ndarray | None = None
+    tau_external: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         rgb = np.asarray(self.rgb)
@@ -113,7 +130,7 @@ class RobotEpisode:
             q_shape = np.shape(self.q)
             if len(q_shape) != 2 or q_shape[0] != steps or q_shape[1] == 0:
                 raise SourceDataError(f"q must have shape (T, N) = ({steps}, joints), got {q_shape}")
-            for name in ("dq", "tau_commanded"):
+            for name in ("dq", "tau_commanded", "tau_external"):
                 if getattr(self, name) is not None:
                     shapes[name] = (q_shape,)
         for name, allowed in shapes.items():
@@ -123,9 +140,12 @@ class RobotEpisode:
                 raise SourceDataError(f"{name} must have shape {expected} for {steps} frames, got {shape}")
         if not str(self.instruction).strip():
             raise SourceDataError("instruction is empty")
-        if (self.dq is not None or self.tau_commanded is not None) and self.q is None:
-            raise SourceDataError("dq and tau_commanded need q (the joint positions they belong to)")
-        for name in ("time", "q", "dq", "tau_commanded", "hand_width"):
+        if any(getattr(self, name) is not None for name in ("dq", "tau_commanded", "tau_external")):
+            if self.q is None:
+                raise SourceDataError(
+                    "dq, tau_commanded and tau_external need q (the joint positions they belong to)"
+                )
+        for name in ("time", "q", "dq", "tau_commanded", "hand_width", "tau_external"):
             value = getattr(self, name)
             if value is not None and not np.all(np.isfinite(np.asarray(value, dtype=float))):
                 raise SourceDataError(f"{name} contains NaN or inf")
@@ -156,6 +176,8 @@ class RobotExtractionSettings:
     still_steps: int = 2  # consecutive still steps (after moving) that end the trajectory
     occlusion_radius_px: float = 8.0  # without a robot mask: end-effector this close to the mask obscures
     max_occluded_fraction: float = 0.02  # with a robot mask: fraction of object pixels the robot may cover
+    push_width: float = 0.005  # m: a closed hand narrower than this holds nothing (a push)
+    contact_torque: float = 1.0  # Nm: an external joint torque this large means the hand touches
 
 
 def load_robot_episode(path: str | os.PathLike) -> RobotEpisode:
@@ -180,6 +202,27 @@ def contact_step(gripper: np.ndarray, close_threshold: float) -> int:
         state = "is closed throughout" if closed.all() else "never closes"
         raise SourceDataError(f"the gripper {state}: no open-to-closed transition gives a contact step")
     return int(closing[0])
+
+
+def push_contact_step(episode: RobotEpisode, k: int, settings: RobotExtractionSettings) -> int:
+    """For a push (the hand closed on nothing at step k), the first step from k on at which the hand
+    touches the object (module docstring); k itself for a grasp or without the signals to tell."""
+    if episode.hand_width is None or episode.tau_external is None:
+        return k
+    closed = np.asarray(episode.gripper, dtype=float) >= settings.close_threshold
+    end = k + 1
+    while end < len(closed) and closed[end]:
+        end += 1
+    if np.min(np.asarray(episode.hand_width, dtype=float)[k:end]) >= settings.push_width:
+        return k  # the hand closed on something: a grasp
+    torque = np.max(np.abs(np.asarray(episode.tau_external, dtype=float)[k:end]), axis=1)
+    touching = np.flatnonzero(torque >= settings.contact_torque)
+    if len(touching) == 0:
+        raise SourceDataError(
+            f"the hand closed on nothing at step {k} (a push) but no external torque reached "
+            f"{settings.contact_torque} Nm while it stayed closed: it never touched the object"
+        )
+    return k + int(touching[0])
 
 
 def post_contact_steps(
@@ -278,7 +321,7 @@ def extract_robot_record(
     for step in range(1 if np.ndim(episode.X_WC) == 2 else episode.steps):
         _check_rigid(episode.X_WC_at(step))
     intrinsics = episode.intrinsics()
-    k = contact_step(gripper, settings.close_threshold)
+    k = push_contact_step(episode, contact_step(gripper, settings.close_threshold), settings)
     trajectory_steps = post_contact_steps(p_WE, gripper >= settings.close_threshold, k, settings)
     if len(trajectory_steps) < 2:
         raise SourceDataError(f"the end-effector does not move after the gripper closes at step {k}")
