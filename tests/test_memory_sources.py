@@ -203,12 +203,14 @@ def test_joint_state_and_commands_round_trip_and_leave_the_record_unchanged(tmp_
 
 def push_episode(touch: int | None, k: int = 8) -> RobotEpisode:
     """make_episode as a push: the hand closes on nothing at step k (opening 0) and an external
-    torque says it touches the object from step `touch` on (None: never)."""
+    torque says it touches the object from step `touch` on (None: never), over an estimate that
+    reads 0.6 Nm on joint 2 in free space."""
     episode = with_proprioception(make_episode(k=k))
     hand_width = np.where(np.arange(episode.steps) >= k, 0.0, 0.08)
     tau_external = np.zeros((episode.steps, 7))
+    tau_external[:, 1] = 0.6
     if touch is not None:
-        tau_external[touch:, 3] = -2.5  # Nm on the elbow, either sign
+        tau_external[touch:, 3] = -0.4  # Nm on the elbow, either sign: a light drawer pushed in
     return dataclasses.replace(episode, hand_width=hand_width, tau_external=tau_external)
 
 

@@ -38,8 +38,8 @@ Extraction (`extract_robot_record`):
   `close_threshold` upwards); the contact is p_WE[k]. A push closes the hand on nothing first and
   touches the object later: when the episode has hand_width and tau_external and the closed hand's
   opening falls below `push_width`, k is the first step from the closing on at which an external
-  joint torque reaches `contact_torque` (where the fingertips meet the surface, not where they
-  waited in front of it);
+  joint torque differs from its value at the closing (the hand in free space) by `contact_torque`:
+  where the fingertips meet the surface, not where they waited in front of it;
 - post-contact trajectory: the end-effector positions after k while the gripper stays closed, skipping
   the steps in which it does not move yet (the fingers closing), up to `horizon_steps` moving steps,
   ending early once it stays still (< `still_distance` per step) for `still_steps` consecutive steps;
@@ -177,7 +177,10 @@ class RobotExtractionSettings:
     occlusion_radius_px: float = 8.0  # without a robot mask: end-effector this close to the mask obscures
     max_occluded_fraction: float = 0.02  # with a robot mask: fraction of object pixels the robot may cover
     push_width: float = 0.005  # m: a closed hand narrower than this holds nothing (a push)
-    contact_torque: float = 1.0  # Nm: an external joint torque this large means the hand touches
+    # Nm of external joint torque, beyond its value in free space, that means the hand touches: a
+    # light drawer pushed in gives 0.3-0.8 Nm in simulation; a real Panda's estimate
+    # (tau_ext_hat_filtered) drifts by a few tenths of a Nm while moving: set about 1 Nm there.
+    contact_torque: float = 0.2
 
 
 def load_robot_episode(path: str | os.PathLike) -> RobotEpisode:
@@ -215,11 +218,12 @@ def push_contact_step(episode: RobotEpisode, k: int, settings: RobotExtractionSe
         end += 1
     if np.min(np.asarray(episode.hand_width, dtype=float)[k:end]) >= settings.push_width:
         return k  # the hand closed on something: a grasp
-    torque = np.max(np.abs(np.asarray(episode.tau_external, dtype=float)[k:end]), axis=1)
-    touching = np.flatnonzero(torque >= settings.contact_torque)
+    tau_external = np.asarray(episode.tau_external, dtype=float)
+    change = np.max(np.abs(tau_external[k:end] - tau_external[k]), axis=1)
+    touching = np.flatnonzero(change >= settings.contact_torque)
     if len(touching) == 0:
         raise SourceDataError(
-            f"the hand closed on nothing at step {k} (a push) but no external torque reached "
+            f"the hand closed on nothing at step {k} (a push) but no external torque changed by "
             f"{settings.contact_torque} Nm while it stayed closed: it never touched the object"
         )
     return k + int(touching[0])
