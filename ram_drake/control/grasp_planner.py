@@ -10,9 +10,9 @@ solutions within the joint limits wins: a contact that lands a few cm off a hand
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
+from typing import TYPE_CHECKING
 
 import numpy as np
-from pydrake.multibody.plant import MultibodyPlant
 
 from ram_drake import panda
 from ram_drake.control.grasp import (
@@ -25,6 +25,9 @@ from ram_drake.control.grasp import (
 )
 from ram_drake.control.ik import IKError, IKSettings, solve_tcp_ik
 from ram_drake.messages import GraspPlan, WorldAffordance
+
+if TYPE_CHECKING:  # the planners take a plant for IK (control/ik.py); they import no Drake
+    from pydrake.multibody.plant import MultibodyPlant
 
 
 class GraspPlanningError(RuntimeError):

@@ -19,15 +19,18 @@ the table), not from wherever the arm waits, and the push pose's from the pre-pu
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
-from pydrake.multibody.plant import MultibodyPlant
 
 from ram_drake import panda
 from ram_drake.control.grasp import FINGERTIP_Z, HAND_BODY_SIZE, HAND_FRONT_Z
 from ram_drake.control.ik import IKError, IKSettings, solve_tcp_ik
 from ram_drake.messages import GraspPlan, WorldAffordance
 from ram_drake.panda import HAND_OPENING_MAX
+
+if TYPE_CHECKING:  # the planners take a plant for IK (control/ik.py); they import no Drake
+    from pydrake.multibody.plant import MultibodyPlant
 
 
 class PushPlanningError(RuntimeError):

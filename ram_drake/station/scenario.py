@@ -24,6 +24,7 @@ from pydrake.systems.analysis import SimulatorConfig
 from pydrake.systems.sensors import CameraConfig
 from pydrake.visualization import VisualizationConfig
 
+from ram_drake.control.impedance_config import ImpedanceControllerConfig
 from ram_drake.geometry import CameraIntrinsics
 
 
@@ -134,27 +135,6 @@ class HandSimDriver:
     """The simulated Franka Hand: finger width servo (implicit PD in the plant) with a force limit."""
 
     default_force_limit: float = 20.0  # N per finger, used when nothing else drives hand.force_limit
-
-
-@dc.dataclass
-class ImpedanceControllerConfig:
-    """Gains and limits of the impedance controller (ram_drake.systems.controller), in the range
-    Franka's own examples use. Damping is 2 zeta sqrt(K) for unit inertia, shaped by the TCP's
-    apparent inertia (Cartesian) so that zeta = 1 is critically damped on the real arm."""
-
-    # s between torque updates: two simulation steps (the Panda's own loop runs at 1 ms; at 5 ms the
-    # Python controller costs about what the physics does; diagrams/hardware.yaml sets 2 ms).
-    control_period: float = 0.005
-    joint_stiffness: list[float] = dc.field(
-        default_factory=lambda: [600.0, 600.0, 600.0, 600.0, 250.0, 150.0, 50.0]
-    )  # Nm/rad per joint
-    joint_damping_ratio: float = 1.0  # zeta
-    cartesian_translational: float = 600.0  # N/m
-    cartesian_rotational: float = 30.0  # Nm/rad
-    cartesian_damping_ratio: float = 1.0  # zeta
-    nullspace_stiffness: float = 10.0  # Nm/rad
-    compensate_gravity: bool = False  # the Panda (and PandaSimDriver) compensate gravity already
-    dtau_max: float = 1000.0  # Nm/s, torque-rate limit
 
 
 # pydrake's YAML reads typing.Union (not X | Y).

@@ -19,7 +19,7 @@ from ram_drake.control.impedance import (
     joint_impedance_torque,
     limit_torque,
 )
-from ram_drake.station.scenario import ImpedanceControllerConfig
+from ram_drake.control.impedance_config import ImpedanceControllerConfig
 from ram_drake.systems.plant_context import declare_plant_context_cache
 
 
