@@ -115,13 +115,7 @@ class RandomAffordance:
             contact_uv, np.array([1.0, 0.0]), contact_uv[None], np.ones(1), np.ones(1, bool), 1, 1.0
         )
         lifted = lift_affordance(probe, depth, intrinsics, self.seed, config, mask, up)
-        # The candidates lifting keeps (lifting.candidate_directions' rule).
-        elevation = lifted.candidates_C @ up
-        usable = np.flatnonzero(
-            (elevation >= -np.sin(np.deg2rad(config.max_descent_deg)) - 1e-9)
-            & (elevation <= np.sin(np.deg2rad(config.max_ascent_deg)) + 1e-9)
-        )
-        direction_C = lifted.candidates_C[int(rng.choice(usable))]
+        direction_C = lifted.candidates_C[int(rng.choice(np.flatnonzero(lifted.usable)))]
         lifted = replace(lifted, direction_C=direction_C)
         uv0, uv1 = project_points(
             intrinsics, np.stack([lifted.contact_C, lifted.contact_C + PROBE_LENGTH_M * direction_C])

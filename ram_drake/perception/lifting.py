@@ -9,7 +9,8 @@ All 3D quantities are in the camera frame C (+x right, +y down, +z forward, metr
    table; on the voxel grid the median error is 2.6 deg.
 3. Estimate normals (open3d, hybrid search radius 0.1 m, 30 neighbours), oriented toward the camera.
 4. KMeans (K = 5) on the normals; the unit cluster centres and their negations are 10 candidate
-   directions.
+   directions. A push (config.surface_radius_m > 0) moves the surface it touches along that
+   surface's normal: its clusters are those of the points within that radius of c3D only.
 5. Optionally add the support's normal ("up": from the camera's known pose, or the plane of the
    support fitted to the depth around the object) to the candidates, and drop candidates pointing
    down into the support by more than max_descent_deg: a perspective image cannot tell a motion
@@ -58,11 +59,15 @@ class LiftingConfig:
     up_margin_deg: float = 30.0
     max_descent_deg: float = 30.0  # drop candidates more than this below the horizontal (90: keep all)
     max_ascent_deg: float = 90.0  # drop candidates more than this above the horizontal (90: keep all)
+    # > 0: the candidates are the normals (both senses) of the surface within this radius (m) of c3D
+    # only (a push); 0: those of the whole crop (a grasp's motion need not follow a surface normal).
+    surface_radius_m: float = 0.0
     support_inlier_m: float = 0.01  # plane-fit inlier distance when up is estimated from depth
     support_trials: int = 100
 
 
 PUSH_MAX_ASCENT_DEG = 30.0  # a push to close runs within this of the horizontal
+PUSH_SURFACE_RADIUS_M = 0.04  # m: a push moves the surface this close to c3D (4 voxels of the grid)
 
 
 def lifting_for_contact(config: LiftingConfig, contact: str) -> LiftingConfig:
@@ -72,9 +77,19 @@ def lifting_for_contact(config: LiftingConfig, contact: str) -> LiftingConfig:
     neither the normal nor a surface normal near it (the table's, around a contact low on a drawer
     front) is a candidate. Pushes away from a camera that looks down run up the image, as a lift
     does: with those candidates, closing drawers were lifted straight up (10/10 evaluation
-    episodes, 2D directions 4-12 deg off, 3D 90 deg off)."""
+    episodes, 2D directions 4-12 deg off, 3D 90 deg off). And a pushed door or drawer front moves
+    along its own normal where it is pushed, so the candidates are the normals of the surface at the
+    contact, in both senses (a thin door may be seen from its inner face, the push then comes from
+    behind it): tau2D picks the sense. With every cluster of the 0.2 m crop, the cabinet's sides and
+    the door's edge were chosen (memory split, close cabinet and microwave: directions 25-100 deg
+    off in 6 of 10 episodes); into the visible surface only, 5 of 10 were reversed (175 deg)."""
     return (
-        replace(config, support_normal=False, max_ascent_deg=PUSH_MAX_ASCENT_DEG)
+        replace(
+            config,
+            support_normal=False,
+            max_ascent_deg=PUSH_MAX_ASCENT_DEG,
+            surface_radius_m=PUSH_SURFACE_RADIUS_M,
+        )
         if contact == "push"
         else config
     )
@@ -88,7 +103,8 @@ class Affordance3D:
     direction_C: np.ndarray  # (3,) unit tau3D
     contact_uv: np.ndarray  # (2,) the pixel whose depth gave c3D
     candidates_C: np.ndarray  # (M, 3) unit candidate directions (cluster centres, negations, up)
-    angles: np.ndarray  # (M,) rad, image-space angle of each candidate to tau2D (pi: dropped)
+    usable: np.ndarray  # (M,) bool, the candidates within the descent and ascent limits
+    angles: np.ndarray  # (M,) rad, image-space angle of each candidate to tau2D (pi: not usable)
     crop_radius_m: float
     crop_points: int
 
@@ -306,6 +322,10 @@ def lift_affordance(
     (contact_C,) = back_project(intrinsics, contact_uv[None], np.array([depth[v, u]]))
     crop, radius = crop_cloud(depth, intrinsics, contact_C, config, rng)
     normals = estimate_normals(crop, config.normal_radius_m, config.normal_max_nn)
+    if config.surface_radius_m > 0:  # a push: the surface it touches
+        near = np.linalg.norm(crop - contact_C, axis=1) <= config.surface_radius_m
+        if np.count_nonzero(near) >= config.clusters:
+            normals = normals[near]
     centres, _ = cluster_normals(normals, config.clusters, config.kmeans_fit_stride, seed)
     if up_C is None and (config.support_normal or min(config.max_descent_deg, config.max_ascent_deg) < 90.0):
         up_C = estimate_support_normal(
@@ -328,6 +348,7 @@ def lift_affordance(
         direction_C=candidates[best],
         contact_uv=contact_uv,
         candidates_C=candidates,
+        usable=usable,
         angles=angles,
         crop_radius_m=float(radius),
         crop_points=len(crop),
