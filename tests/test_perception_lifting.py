@@ -299,3 +299,27 @@ def test_an_ambiguous_image_direction_lifts_to_a_pull_not_a_dive_into_the_table(
     assert lifted.direction_C @ up < -0.99  # the paper's choice: straight down into the table
     filtered = lift_affordance(affordance_at(contact_uv, down_uv), depth, INTRINSICS, up_C=up)  # defaults
     assert filtered.direction_C @ front > 0.99  # a pull
+
+
+def test_a_push_moves_the_surface_it_touches_along_that_surface_normal():
+    # A door face turned towards the camera's right and, beside it within the crop, a cabinet side
+    # turned to its left. tau2D runs left, as the side's normal images: a grasp's lifting (every
+    # cluster of the crop) takes the side's normal; a push takes the door's own normal, in the sense
+    # that images left (into the door).
+    y = np.array([0.0, 1.0, 0.0])
+    door, side = unit([0.6, 0.0, -0.8]), unit([-0.7, 0.0, -0.7])
+    door_centre, side_centre = np.array([0.0, 0.0, 1.0]), np.array([0.16, 0.0, 0.96])
+    faces = [
+        (door, door_centre, np.cross(door, y), 0.1, y, 0.15),
+        (side, side_centre, np.cross(side, y), 0.06, y, 0.15),
+    ]
+    depth = raycast_faces(faces)
+    (contact_uv,) = project_points(INTRINSICS, door_centre[None])
+    tau2d = image_direction(door_centre, side)
+    up = -y
+    grasp = lift_affordance(affordance_at(contact_uv, tau2d), depth, INTRINSICS, up_C=up)
+    assert grasp.direction_C @ side > 0.99
+    push_config = lifting_for_contact(LiftingConfig(), "push")
+    push = lift_affordance(affordance_at(contact_uv, tau2d), depth, INTRINSICS, config=push_config, up_C=up)
+    assert push.direction_C @ -door > 0.99
+    assert push.usable.any() and np.all(push.angles[~push.usable] == np.pi)
