@@ -236,3 +236,18 @@ def test_every_drawer_of_a_chest_is_an_acceptable_part_for_open_the_drawer():
     assert np.all(np.diff(heights) > 0.05)  # one handle per drawer, stacked
     for part in parts:  # each drawer slides out towards the robot
         assert part.motion == "prismatic" and part.axis_W @ run.episode.target.joint_axis_W > 0.999
+
+
+@pytest.mark.parametrize("task", ["close the cabinet", "close the drawer"])
+def test_a_close_task_part_is_the_whole_pushed_body(task):
+    from ram_drake.evaluation.diagnostics import episode_parts
+    from ram_drake.evaluation.episode import prepare_task_episode
+
+    run = prepare_task_episode(task, seed=0)
+    context = run.plant.GetMyContextFromRoot(run.context)
+    (part,) = episode_parts(run.episode, run.plant, context)
+    handle = run.episode.target.handle
+    assert sorted(part.size)[1] > 2.5 * sorted(handle.size)[1]  # a door or drawer front, not a handle
+    p_handle = run.episode.handle_pose(run.plant, context)[:3, 3]
+    assert part.distance(p_handle) < 1e-9  # the handle is on the pushed body
+    assert part.motion in ("prismatic", "revolute") and part.sign == -1.0

@@ -2,7 +2,8 @@
 
 For each stage of RAM, how far it was from the truth:
 - retrieval: the retrieved record's task and object category, and whether they match the episode's;
-- transfer: the 2D contact's distance to the target part's mask (the paper's DTM) in the
+- transfer: the 2D contact's distance to the target part's mask (the paper's DTM; the part is the
+  handle or graspable part, and for a push the whole pushed body, a door or drawer with its handle) in the
   object-centric crop RAM perceives in (384 px on its longer side; `dtm_crop_px`) and in camera0's
   full image (`dtm_image_px`), and the angle between tau2D and the image of the part's true motion;
 - lifting: the distance from c3D to the part's box (m) and the angle between tau3D and the part's true
@@ -96,22 +97,26 @@ class TargetPart:
         )
 
 
-def target_part(obj, kind: str, X_WP: np.ndarray, target=None) -> TargetPart:
+def target_part(
+    obj, kind: str, X_WP: np.ndarray, target=None, size: tuple[float, float, float] | None = None
+) -> TargetPart:
     """The TargetPart of an episode object (a tasks.objects.spec.ObjectSpec) whose part is at X_WP,
     for a task of `kind` ("open", "close" or "pickup"). target: which of the object's DoFs and handles
-    (a tasks.objects.spec.Alternative; default its main joint and handle)."""
+    (a tasks.objects.spec.Alternative; default its main joint and handle). size: the part's box
+    (default the handle's)."""
     joint = obj.joint if target is None else target.joint
     handle = obj.description.handle if target is None else target.handle
+    size = handle.size if size is None else size
     if kind == "pickup" or joint is None:
         up = np.array([0.0, 0.0, 1.0])
-        return TargetPart(obj.model_instance, np.asarray(X_WP), handle.size, "lift", up, np.zeros(3))
+        return TargetPart(obj.model_instance, np.asarray(X_WP), size, "lift", up, np.zeros(3))
     if kind not in ("open", "close"):
         raise DiagnosticsError(f"unknown task kind {kind!r}: use open, close or pickup")
     R_WO = obj.X_WO.rotation().matrix()
     return TargetPart(
         f"{obj.model_instance}::{joint.name}",
         np.asarray(X_WP),
-        handle.size,
+        size,
         joint.type,
         R_WO @ np.asarray(joint.axis_O, dtype=float),
         obj.X_WO.multiply(np.asarray(joint.origin_O, dtype=float)),
@@ -420,16 +425,48 @@ def _summarise_task(rows: list[dict[str, Any]]) -> dict[str, Any]:
 
 def episode_parts(episode, plant, plant_context) -> list[TargetPart]:
     """The acceptable target parts of a tasks.episode.Episode as simulated now: its target's part, and
-    for an Open task of a chest of drawers every drawer's handle (Episode.acceptable_targets)."""
-    return [
-        target_part(
-            episode.target,
-            episode.task.kind,
-            episode.handle_pose(plant, plant_context, target.handle),
-            target,
-        )
-        for target in episode.acceptable_targets()
-    ]
+    for an Open task of a chest of drawers every drawer's handle (Episode.acceptable_targets). A
+    Close task pushes: its part is the box around the pushed body's collision geometry (the door or
+    the drawer, handle included), wherever on it the push lands."""
+    parts = []
+    for target in episode.acceptable_targets():
+        if episode.task.kind == "close":
+            instance = plant.GetModelInstanceByName(episode.target.model_instance)
+            body = plant.GetBodyByName(target.handle.body, instance)
+            X_WP, size = body_box(plant, plant_context, body)
+        else:
+            X_WP, size = episode.handle_pose(plant, plant_context, target.handle), None
+        parts.append(target_part(episode.target, episode.task.kind, X_WP, target, size))
+    return parts
+
+
+def body_box(plant, plant_context, body) -> tuple[np.ndarray, tuple[float, float, float]]:
+    """(X_WP, size): the box, aligned with the body's frame, around its collision boxes, cylinders
+    and spheres as simulated now."""
+    from pydrake.geometry import Box, Cylinder, Sphere
+
+    inspector = plant.get_geometry_query_input_port().Eval(plant_context).inspector()
+    corners = []
+    for geometry in plant.GetCollisionGeometriesForBody(body):
+        shape = inspector.GetShape(geometry)
+        if isinstance(shape, Box):
+            half = 0.5 * np.array([shape.width(), shape.depth(), shape.height()])
+        elif isinstance(shape, Cylinder):
+            half = np.array([shape.radius(), shape.radius(), 0.5 * shape.length()])
+        elif isinstance(shape, Sphere):
+            half = np.full(3, shape.radius())
+        else:
+            continue
+        signs = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)], dtype=float)
+        corners.append(transform_points(inspector.GetPoseInFrame(geometry).GetAsMatrix4(), signs * half))
+    if not corners:
+        raise DiagnosticsError(f"body {body.name()!r} has no box, cylinder or sphere collision geometry")
+    corners = np.concatenate(corners)
+    low, high = corners.min(axis=0), corners.max(axis=0)
+    X_BP = np.eye(4)
+    X_BP[:3, 3] = 0.5 * (low + high)
+    X_WB = plant.EvalBodyPoseInWorld(plant_context, body).GetAsMatrix4()
+    return X_WB @ X_BP, tuple(float(v) for v in high - low)
 
 
 def capture_scene_truth(run, camera: str = "camera0", render: bool = True) -> SceneTruth:
