@@ -232,6 +232,27 @@ def test_a_grasp_keeps_the_closing_step_whatever_the_torques():
     )
 
 
+def moving_object_mask(moved: int, steps: int = 24) -> np.ndarray:
+    """Per-frame object masks: the object is pushed 2 px along +u from step `moved` on."""
+    masks = np.repeat(object_mask()[None], steps, axis=0)
+    masks[moved:] = np.roll(object_mask(), 2, axis=1)
+    return masks
+
+
+def test_a_push_touches_where_the_object_starts_to_move_when_the_torque_sample_misses_it():
+    # A light door knocked by the fingertips: the torque samples read nothing, the door moves at 10.
+    episode = dataclasses.replace(push_episode(touch=None), object_mask=moving_object_mask(10))
+    assert extract_robot_record(episode).provenance["contact_step"] == 10
+    # The earlier of the two signals wins.
+    both = dataclasses.replace(push_episode(touch=12), object_mask=moving_object_mask(10))
+    assert extract_robot_record(both).provenance["contact_step"] == 10
+    # The robot passing over the object is not the object moving.
+    robot = np.zeros((24, HEIGHT, WIDTH), dtype=bool)
+    robot[9:13, :, 28:] = True  # over the object's right part, where it changes, at steps 9-12
+    hidden = dataclasses.replace(episode, robot_mask=robot)
+    assert extract_robot_record(hidden).provenance["contact_step"] == 13
+
+
 def test_a_push_that_never_touches_is_rejected():
     with pytest.raises(SourceDataError, match="never touched the object"):
         extract_robot_record(push_episode(touch=None))

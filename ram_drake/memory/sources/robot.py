@@ -36,10 +36,14 @@ first frames of a real episode (any segmenter, or by hand) and store the mask in
 Extraction (`extract_robot_record`):
 - contact step k: the first step at which the gripper goes from open to closed (closedness crosses
   `close_threshold` upwards); the contact is p_WE[k]. A push closes the hand on nothing first and
-  touches the object later: when the episode has hand_width and tau_external and the closed hand's
-  opening falls below `push_width`, k is the first step from the closing on at which an external
-  joint torque differs from its value at the closing (the hand in free space) by `contact_torque`:
-  where the fingertips meet the surface, not where they waited in front of it;
+  touches the object later: when the episode has hand_width and the closed hand's opening falls
+  below `push_width`, k is the first step from the closing on at which the hand is seen to touch
+  (where the fingertips meet the surface, not where they waited in front of it): an external joint
+  torque differs from its value at the closing (the hand in free space) by `contact_torque`
+  (tau_external), or the object has moved: more than `moved_fraction` of its mask's pixels changed
+  since the closing, counting only pixels the robot covers in neither frame (per-frame object_mask).
+  A light door knocked by the fingertips swings ahead of them: the torque is an impulse a 0.2 s
+  sample misses (in simulation 8 of 10 samples read zero), the door's motion is not;
 - post-contact trajectory: the end-effector positions after k while the gripper stays closed, skipping
   the steps in which it does not move yet (the fingers closing), up to `horizon_steps` moving steps,
   ending early once it stays still (< `still_distance` per step) for `still_steps` consecutive steps;
@@ -181,6 +185,7 @@ class RobotExtractionSettings:
     # light drawer pushed in gives 0.3-0.8 Nm in simulation; a real Panda's estimate
     # (tau_ext_hat_filtered) drifts by a few tenths of a Nm while moving: set about 1 Nm there.
     contact_torque: float = 0.2
+    moved_fraction: float = 0.002  # of the object's mask pixels changed: the object moved (pushed)
 
 
 def load_robot_episode(path: str | os.PathLike) -> RobotEpisode:
@@ -210,7 +215,8 @@ def contact_step(gripper: np.ndarray, close_threshold: float) -> int:
 def push_contact_step(episode: RobotEpisode, k: int, settings: RobotExtractionSettings) -> int:
     """For a push (the hand closed on nothing at step k), the first step from k on at which the hand
     touches the object (module docstring); k itself for a grasp or without the signals to tell."""
-    if episode.hand_width is None or episode.tau_external is None:
+    per_frame_mask = np.ndim(episode.object_mask) == 3
+    if episode.hand_width is None or (episode.tau_external is None and not per_frame_mask):
         return k
     closed = np.asarray(episode.gripper, dtype=float) >= settings.close_threshold
     end = k + 1
@@ -218,15 +224,33 @@ def push_contact_step(episode: RobotEpisode, k: int, settings: RobotExtractionSe
         end += 1
     if np.min(np.asarray(episode.hand_width, dtype=float)[k:end]) >= settings.push_width:
         return k  # the hand closed on something: a grasp
-    tau_external = np.asarray(episode.tau_external, dtype=float)
-    change = np.max(np.abs(tau_external[k:end] - tau_external[k]), axis=1)
-    touching = np.flatnonzero(change >= settings.contact_torque)
-    if len(touching) == 0:
+    touches = []
+    if episode.tau_external is not None:
+        tau_external = np.asarray(episode.tau_external, dtype=float)
+        change = np.max(np.abs(tau_external[k:end] - tau_external[k]), axis=1)
+        touches += [k + int(t) for t in np.flatnonzero(change >= settings.contact_torque)[:1]]
+    if per_frame_mask:
+        touches += [t for t in [_first_motion(episode, k, end, settings.moved_fraction)] if t is not None]
+    if not touches:
         raise SourceDataError(
-            f"the hand closed on nothing at step {k} (a push) but no external torque changed by "
-            f"{settings.contact_torque} Nm while it stayed closed: it never touched the object"
+            f"the hand closed on nothing at step {k} (a push) but while it stayed closed no external "
+            f"torque changed by {settings.contact_torque} Nm and the object did not move: it never "
+            "touched the object"
         )
-    return k + int(touching[0])
+    return min(touches)
+
+
+def _first_motion(episode: RobotEpisode, k: int, end: int, fraction: float) -> int | None:
+    """The first step in (k, end) whose object mask differs from step k's in more than `fraction`
+    of its pixels, among those the robot covers in neither frame; None if the object stays still."""
+    base = episode.object_mask_at(k)
+    robot = np.zeros_like(base) if episode.robot_mask is None else np.asarray(episode.robot_mask, bool)
+    threshold = fraction * max(int(base.sum()), 1)
+    for t in range(k + 1, end):
+        hidden = (robot[k] | robot[t]) if robot.ndim == 3 else robot
+        if int(((episode.object_mask_at(t) ^ base) & ~hidden).sum()) > threshold:
+            return t
+    return None
 
 
 def post_contact_steps(
