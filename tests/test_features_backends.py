@@ -55,6 +55,28 @@ def test_default_backend_runs_offline_with_the_documented_shapes(default, image)
     assert probabilities.shape == (1000,) and np.isclose(probabilities.sum(), 1.0, atol=1e-5)
 
 
+def test_folded_batch_norms_compute_the_same_network():
+    from ram_drake.perception.features.efficientnet_lite import EfficientNetLite0
+
+    torch.manual_seed(0)
+    network = EfficientNetLite0().eval()
+    for norm in (m for m in network.modules() if isinstance(m, torch.nn.BatchNorm2d)):
+        norm.running_mean.uniform_(-0.5, 0.5)
+        norm.running_var.uniform_(0.5, 2.0)
+        norm.weight.data.uniform_(0.5, 1.5)
+        norm.bias.data.uniform_(-0.2, 0.2)
+    x = torch.randn(1, 3, 64, 96)
+    with torch.inference_mode():
+        before = network.forward_levels(x, (4, 10))
+        network.fold_batch_norms()
+        after = network.forward_levels(x, (4, 10))
+    assert not any(isinstance(m, torch.nn.BatchNorm2d) for m in network.modules())
+    for name, values in before.items():
+        torch.testing.assert_close(after[name], values, rtol=1e-4, atol=1e-4)
+    with pytest.raises(ValueError, match="eval mode"):
+        EfficientNetLite0().fold_batch_norms()
+
+
 def test_bfloat16_autocast_keeps_the_features(default, image):
     from ram_drake.perception.features.default import DefaultBackend
 

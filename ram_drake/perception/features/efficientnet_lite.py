@@ -15,6 +15,7 @@ import pickle
 import torch
 from torch import nn
 from torch.nn import functional
+from torch.nn.utils.fusion import fuse_conv_bn_eval
 
 from ram_drake.perception.errors import WeightsFileError
 from ram_drake.perception.features.base import check_checkpoint_file
@@ -49,6 +50,11 @@ class SamePaddingConv2d(nn.Conv2d):
         return functional.conv2d(x, self.weight, self.bias, self.stride, 0, self.dilation, self.groups)
 
 
+def fold_batch_norm(conv: nn.Conv2d, norm: nn.BatchNorm2d) -> tuple[nn.Conv2d, nn.Module]:
+    """(conv with the eval-mode batch norm's scale and shift in its weights and bias, nn.Identity)."""
+    return fuse_conv_bn_eval(conv, norm), nn.Identity()
+
+
 class MBConvBlock(nn.Module):
     """Inverted residual: 1x1 expand, depthwise kxk, 1x1 project; identity skip when shapes agree."""
 
@@ -66,6 +72,14 @@ class MBConvBlock(nn.Module):
         self._project_conv = SamePaddingConv2d(hidden, out_channels, 1, bias=False)
         self._bn2 = nn.BatchNorm2d(out_channels, eps=BATCH_NORM_EPS)
         self.skip = stride == 1 and in_channels == out_channels
+
+    def fold_batch_norms(self) -> None:
+        """Fold each batch norm into the convolution before it (eval mode only; see
+        EfficientNetLite0.fold_batch_norms)."""
+        if self.expand:
+            self._expand_conv, self._bn0 = fold_batch_norm(self._expand_conv, self._bn0)
+        self._depthwise_conv, self._bn1 = fold_batch_norm(self._depthwise_conv, self._bn1)
+        self._project_conv, self._bn2 = fold_batch_norm(self._project_conv, self._bn2)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         y = functional.relu6(self._bn0(self._expand_conv(x))) if self.expand else x
@@ -113,14 +127,27 @@ class EfficientNetLite0(nn.Module):
         levels["head"] = functional.relu6(self._bn1(self._conv_head(x)))
         return levels
 
+    def fold_batch_norms(self) -> EfficientNetLite0:
+        """Fold every batch norm into its convolution, in place (for inference in eval mode: the
+        same function up to float rounding, without a pass over each map per batch norm; the state
+        dict no longer has the batch norms' entries). Returns self."""
+        if self.training:
+            raise ValueError("batch norms fold only in eval mode (call .eval() first)")
+        self._conv_stem, self._bn0 = fold_batch_norm(self._conv_stem, self._bn0)
+        for block in self._blocks:
+            block.fold_batch_norms()
+        self._conv_head, self._bn1 = fold_batch_norm(self._conv_head, self._bn1)
+        return self
+
     def classify(self, pooled_head: torch.Tensor) -> torch.Tensor:
         """ImageNet logits (B, 1000) from average-pooled head features (B, 1280)."""
         return self._fc(pooled_head)
 
 
 def load_efficientnet_lite0(weights_path: str) -> EfficientNetLite0:
-    """The network in eval mode with the given state dict (strict: every parameter must match); a file
-    that is not an EfficientNet-Lite0 checkpoint is a WeightsFileError naming it."""
+    """The network in eval mode with the given state dict (strict: every parameter must match), its
+    batch norms folded into the convolutions (EfficientNetLite0.fold_batch_norms); a file that is not
+    an EfficientNet-Lite0 checkpoint is a WeightsFileError naming it."""
     check_checkpoint_file(weights_path, "EfficientNet-Lite0 weights_path")
     model = EfficientNetLite0()
     try:
@@ -131,4 +158,4 @@ def load_efficientnet_lite0(weights_path: str) -> EfficientNetLite0:
         raise WeightsFileError(
             f"{weights_path} is not an EfficientNet-Lite0 checkpoint ({type(error).__name__}: {error})"
         ) from None
-    return model.eval()
+    return model.eval().fold_batch_norms()
