@@ -77,6 +77,19 @@ def test_folded_batch_norms_compute_the_same_network():
         EfficientNetLite0().fold_batch_norms()
 
 
+@pytest.mark.parametrize("mask_kind", ["box", "blob"])
+def test_products_on_the_maps_pixels_equal_products_with_sampled_hypercolumns(default, image, mask_kind):
+    mask = MASK.copy()
+    if mask_kind == "blob":  # cells off the mask, and a box reaching the image border (clamped samples)
+        v, u = np.mgrid[:HEIGHT, :WIDTH]
+        mask = (u - 120) ** 2 / 40**2 + (v - 60) ** 2 / 70**2 <= 1
+    dense = default.encode(image).dense(mask, 32)
+    cells = dense.features.reshape(-1, 1752)[dense.cell_mask.reshape(-1)]
+    queries = torch.from_numpy(np.random.default_rng(1).normal(size=(300, 1752)).astype(np.float32))
+    expected = queries @ torch.from_numpy(cells).T
+    torch.testing.assert_close(dense.masked_cell_products()(queries), expected, rtol=1e-4, atol=1e-4)
+
+
 def test_bfloat16_autocast_keeps_the_features(default, image):
     from ram_drake.perception.features.default import DefaultBackend
 

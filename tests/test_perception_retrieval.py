@@ -18,6 +18,7 @@ from ram_drake.perception.memory_features import (
 from ram_drake.perception.retrieval import (
     RetrievalConfig,
     instance_matching_distance,
+    instance_matching_distances,
     parse_instruction,
     retrieve,
     retrieve_tasks,
@@ -99,6 +100,21 @@ def test_imd_and_silhouette_known_answers():
     a, b = np.zeros((4, 4)), np.zeros((4, 4))
     a[:2], b[:, :2] = 1, 1
     assert silhouette_iou(a, a) == 1.0 and silhouette_iou(a, b) == pytest.approx(4 / 12)
+
+
+def test_imd_with_products_on_the_maps_pixels_is_the_imd_with_hypercolumns(default, memory_store):
+    records = memory_store.records()
+    target = default.encode(memory_store.load_image(records[0])).dense(memory_store.load_mask(records[0]), 32)
+    target_features = target.features.reshape(-1, 1752)[target.cell_mask.reshape(-1)]
+    sources = []
+    for record in records[1:5]:
+        grid = default.encode(memory_store.load_image(record)).dense(memory_store.load_mask(record), 32)
+        sources.append(grid.features.reshape(-1, 1752)[grid.cell_mask.reshape(-1)][:256].astype(np.float16))
+    exhaustive = instance_matching_distances(sources, target_features)
+    on_pixels = instance_matching_distances(
+        sources, target_features, target_products=target.masked_cell_products()
+    )
+    np.testing.assert_allclose(on_pixels, exhaustive, rtol=1e-5)
 
 
 def query(backend, store, index, instruction, config):

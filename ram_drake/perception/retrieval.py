@@ -31,7 +31,7 @@ import torch
 from ram_drake.memory.object_names import object_name_from_task
 from ram_drake.memory.record import AffordanceRecord, RecordError
 from ram_drake.perception.errors import PerceptionError
-from ram_drake.perception.features.base import DenseFeatures, FeatureBackend
+from ram_drake.perception.features.base import DenseFeatures, FeatureBackend, HypercolumnProducts
 from ram_drake.perception.memory_features import MemoryFeatures
 
 _POLITE_PREFIX = re.compile(r"^(please|can you|could you|would you|kindly|robot|now|go and|go)\b[\s,]*")
@@ -164,26 +164,38 @@ def cpu_has_fast_bfloat16() -> bool:
 
 
 def instance_matching_distances(
-    source_samples: Sequence[np.ndarray], target_features: np.ndarray, bfloat16: bool = False
+    source_samples: Sequence[np.ndarray],
+    target_features: np.ndarray,
+    bfloat16: bool = False,
+    target_products: HypercolumnProducts | None = None,
 ) -> list[float]:
     """IMD of each candidate: mean over its samples (P, C) of the L2 distance to the nearest target
     feature (M, C).
 
-    One matrix multiply per candidate finds each sample's nearest target (|t|^2 - 2 s.t, as |s|^2 is
-    the same for all targets); the distances to those are then computed exactly in fp32. bfloat16:
-    that multiply in bf16 (4x faster on CPUs with bf16 matrix units, slower elsewhere); its rounding
-    (~1e-2 on the products) can only pick a near-tie neighbour, so an IMD can only grow by about that.
+    One product per sample and target finds each sample's nearest target (|t|^2 - 2 s.t, as |s|^2 is
+    the same for all targets); the distances to those are then computed exactly in fp32.
+    target_products: the target features' HypercolumnProducts (the same products on the feature
+    maps' own pixels, several times faster for hypercolumns over a grid); None: one matrix multiply
+    with target_features per candidate. bfloat16: the products in bf16 (4x faster on CPUs with bf16
+    matrix units, slower elsewhere); its rounding (~1e-2 on the products) can only pick a near-tie
+    neighbour, so an IMD can only grow by about that.
     """
     dtype = torch.bfloat16 if bfloat16 else torch.float32
     target = torch.from_numpy(np.asarray(target_features)).float()
-    target_rounded_T = target.to(dtype).T.contiguous()
     target_squared = (target * target).sum(1)[None]
+    target_rounded_T = target.to(dtype).T.contiguous() if target_products is None else None
+
+    def products_with_target(source: torch.Tensor) -> torch.Tensor:
+        if target_products is None:
+            return (source.to(dtype) @ target_rounded_T).float()
+        return target_products(source, dtype)
+
     distances = []
     for samples in source_samples:
-        source = torch.from_numpy(np.asarray(samples))
-        products = (source.to(dtype) @ target_rounded_T).float()  # (P, M)
+        source = torch.from_numpy(np.asarray(samples)).float()
+        products = products_with_target(source)  # (P, M)
         nearest = (target_squared - 2.0 * products).argmin(dim=1)
-        distances.append(float((source.float() - target[nearest]).norm(dim=1).mean()))
+        distances.append(float((source - target[nearest]).norm(dim=1).mean()))
     return distances
 
 
@@ -266,7 +278,9 @@ def retrieve(
         flat = target_grid.features.reshape(-1, target_grid.features.shape[2])
         target_features = flat[target_grid.cell_mask.reshape(-1)]
         cached = [memory.dense(record_id) for record_id in result.semantic_candidates]
-        imds = instance_matching_distances([c["imd_features"] for c in cached], target_features, bfloat16)
+        imds = instance_matching_distances(
+            [c["imd_features"] for c in cached], target_features, bfloat16, target_grid.masked_cell_products()
+        )
         rows = [
             (record_id, imd, silhouette_iou(c["silhouette"], target_grid.cell_mask))
             for record_id, imd, c in zip(result.semantic_candidates, imds, cached, strict=True)

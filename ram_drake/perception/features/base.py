@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import warnings
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
 from pathlib import Path
@@ -85,10 +86,15 @@ class DenseFeatures:
     features: np.ndarray
     box: tuple[float, float, float, float]
     cell_mask: np.ndarray
+    levels: tuple[FeatureLevel, ...]  # the encoder maps the features were sampled from
 
     def cell_centers_uv(self) -> np.ndarray:
         """(Hg, Wg, 2) pixel (u, v) of every cell centre."""
         return grid_points(self.box, self.features.shape[:2])
+
+    def masked_cell_products(self) -> HypercolumnProducts:
+        """Products of query hypercolumns with the features of the cells on the mask, row-major."""
+        return HypercolumnProducts(self.levels, self.cell_centers_uv()[self.cell_mask])
 
 
 def grid_points(box: tuple[float, float, float, float], grid_shape: tuple[int, int]) -> np.ndarray:
@@ -124,6 +130,76 @@ class FeatureLevel:
             self.values[None], grid, mode="bilinear", padding_mode="border", align_corners=False
         )
         return out[0, :, 0, :].T  # (N, C)
+
+    def bilinear_corners(self, uv: np.ndarray) -> tuple[torch.Tensor, torch.Tensor]:
+        """The map pixels sample(uv) combines: flat indices y w + x (N, 4) and weights (N, 4)."""
+        su, sv = self.stride_uv or (self.stride, self.stride)
+        _, h, w = self.values.shape
+        uv_t = torch.as_tensor(np.asarray(uv, dtype=np.float32))
+        # grid_sample's border padding clamps the map-pixel coordinates before interpolating.
+        x = ((uv_t[:, 0] + 0.5) / su - 0.5).clamp(0, w - 1)
+        y = ((uv_t[:, 1] + 0.5) / sv - 0.5).clamp(0, h - 1)
+        x0, y0 = x.floor(), y.floor()
+        wx, wy = x - x0, y - y0
+        x0, y0 = x0.long(), y0.long()
+        x1, y1 = (x0 + 1).clamp(max=w - 1), (y0 + 1).clamp(max=h - 1)
+        index = torch.stack([y0 * w + x0, y0 * w + x1, y1 * w + x0, y1 * w + x1], dim=1)
+        weight = torch.stack([(1 - wx) * (1 - wy), wx * (1 - wy), (1 - wx) * wy, wx * wy], dim=1)
+        return index, weight
+
+
+def sparse_rows(columns: torch.Tensor, weights: torch.Tensor, width: int) -> torch.Tensor:
+    """The (N, width) sparse CSR matrix whose row i holds weights[i] (N, K) at columns[i] (N, K)
+    (repeated columns add up)."""
+    rows = torch.arange(len(columns))[:, None].expand_as(columns)
+    matrix = torch.sparse_coo_tensor(
+        torch.stack([rows.reshape(-1), columns.reshape(-1)]),
+        weights.reshape(-1),
+        (len(columns), width),
+        check_invariants=False,
+    )
+    with warnings.catch_warnings():  # torch calls its CSR layout beta; products with it are what we use
+        warnings.filterwarnings("ignore", "Sparse CSR tensor support is in beta", UserWarning)
+        return matrix.coalesce().to_sparse_csr()
+
+
+class HypercolumnProducts:
+    """Dot products of query hypercolumns (P, C) with an image's hypercolumns at N fixed pixels,
+    computed on each level's own map pixels.
+
+    Per level l, the hypercolumn at pixel p is the bilinear sample F_l(p) = sum_k w_k F_l[p_k] of 4
+    map pixels over its norm, so q . h(p) = sum_l sum_k (w_k / |F_l(p)|) (q_l . F_l[p_k]): the
+    queries meet only the map pixels the N pixels touch (for a 32 x 32 grid over an object, about a
+    tenth of the multiply-adds of products with the N hypercolumns), then a sparse matrix of the
+    weights over the norms spreads those products to the pixels. The same products as
+    EncodedImage.sample's hypercolumns give, up to float rounding.
+    """
+
+    def __init__(self, levels: tuple[FeatureLevel, ...], uv: np.ndarray):
+        self.channels = [level.values.shape[0] for level in levels]
+        self.pixel_features = []
+        spread_columns, spread_weights = [], []
+        offset = 0
+        for level in levels:
+            index, weight = level.bilinear_corners(uv)
+            pixels, corner = torch.unique(index, return_inverse=True)
+            features = level.values.reshape(level.values.shape[0], -1)[:, pixels].T.contiguous()  # (n, C_l)
+            sampled = sparse_rows(corner, weight, len(pixels)) @ features  # (N, C_l): level.sample(uv)
+            norm = sampled.norm(dim=1).clamp_min(1e-12)  # functional.normalize's eps
+            self.pixel_features.append(features)
+            spread_columns.append(corner + offset)
+            spread_weights.append(weight / norm[:, None])
+            offset += len(pixels)
+        self.spread = sparse_rows(torch.cat(spread_columns, 1), torch.cat(spread_weights, 1), offset)
+
+    def __call__(self, queries: torch.Tensor, dtype: torch.dtype = torch.float32) -> torch.Tensor:
+        """(P, N) products of queries (P, C); dtype: the precision of the per-level products."""
+        parts, start = [], 0
+        for channels, features in zip(self.channels, self.pixel_features, strict=True):
+            level_queries = queries[:, start : start + channels].to(dtype)
+            parts.append((level_queries @ features.to(dtype).T).float())
+            start += channels
+        return (self.spread @ torch.cat(parts, dim=1).T).T
 
 
 class EncodedImage:
@@ -189,7 +265,7 @@ class EncodedImage:
             vm, um = np.nonzero(mask)
             d = np.hypot(flat[:, 0] - um.mean(), flat[:, 1] - vm.mean())
             cell_mask.reshape(-1)[int(np.argmin(d))] = True
-        return DenseFeatures(features, box, cell_mask)
+        return DenseFeatures(features, box, cell_mask, tuple(self.levels))
 
 
 PICKLE_PROTOCOLS = tuple(bytes([0x80, protocol]) for protocol in range(2, 6))
