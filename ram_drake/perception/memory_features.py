@@ -19,14 +19,18 @@ carries FEATURES_VERSION, so a store cached before a feature was added is cached
 from __future__ import annotations
 
 import hashlib
+import math
 import sys
-from collections.abc import Callable
+from abc import ABC, abstractmethod
+from collections import OrderedDict
+from collections.abc import Callable, Sequence
 
 import numpy as np
 
 from ram_drake.memory.record import AffordanceRecord
 from ram_drake.perception.errors import PerceptionError
 from ram_drake.perception.features.base import FeatureBackend
+from ram_drake.perception.index import EmbeddingIndex, top_k
 
 IMD_GRID = 32
 IMD_SAMPLES = 256
@@ -44,6 +48,7 @@ FEATURE_NAMES = (
     "context_features",
 )
 INDEX_NAMES = ("global", "semantic")
+DENSE_CACHE_RECORDS = 4096  # records whose dense arrays a MemoryFeatures keeps in memory (~1 MB each)
 
 
 def feature_namespace(backend: FeatureBackend) -> str:
@@ -146,38 +151,167 @@ def ensure_memory_features(
     return len(missing)
 
 
-class MemoryFeatures:
+def fraction_of_rows(record_ids: Sequence[str], fraction: float) -> np.ndarray:
+    """Indices (ascending) of the ceil(fraction * n) records (at least one) of one task's record ids
+    kept by a memory fraction: those first in the order of a hash of their ids, so the subset is the
+    same in every run and a smaller fraction's subset lies inside a larger one's."""
+    if fraction >= 1.0:
+        return np.arange(len(record_ids))
+    ranked = sorted(range(len(record_ids)), key=lambda i: hashlib.sha1(record_ids[i].encode()).digest())
+    return np.sort(np.array(ranked[: max(1, math.ceil(fraction * len(record_ids) - 1e-9))], dtype=np.int64))
+
+
+class RowIds(Sequence[str]):
+    """The record ids of some memory rows, looked up as they are read (a task of a large memory has
+    1e5 rows: a query should not spell out every id). Equal to any sequence of the same ids."""
+
+    def __init__(self, memory: MemoryRows, positions: np.ndarray):
+        self.memory = memory
+        self.positions = np.asarray(positions, dtype=np.int64)
+
+    def __len__(self) -> int:
+        return len(self.positions)
+
+    def __getitem__(self, item):
+        if isinstance(item, slice):
+            return self.memory.record_ids(self.positions[item])
+        return self.memory.record_ids(self.positions[[item]])[0]
+
+    def __eq__(self, other: object) -> bool:
+        return isinstance(other, Sequence) and list(self) == list(other)
+
+    __hash__ = None  # type: ignore[assignment]
+
+    def __repr__(self) -> str:
+        return f"RowIds({len(self)} records)"
+
+
+class MemoryRows(ABC):
+    """What retrieval reads of a memory whose records are rows 0..N-1: each row's task and object
+    name, its global embedding and semantic vector (read by positions), its dense arrays and its
+    record (by record id), and per task an EmbeddingIndex over the task's global embeddings (built
+    on first use; task_index_build_s says how long each took).
+    """
+
+    def __init__(self, row_tasks: np.ndarray, tasks: list[str], object_names: list[str], dimension: int):
+        """row_tasks: (N,) each row's index into tasks (distinct task texts); dimension: of the
+        global embeddings."""
+        self.tasks = list(tasks)
+        self.object_names = sorted(set(object_names))
+        self.dimension = dimension
+        self._task_rows = {task: np.flatnonzero(row_tasks == i) for i, task in enumerate(self.tasks)}
+        self._kept_rows: dict[tuple[str, float], np.ndarray] = {}
+        self._indexes: dict[tuple[str, float], EmbeddingIndex] = {}
+        self.task_index_build_s: dict[tuple[str, float], float] = {}
+
+    def __len__(self) -> int:
+        return sum(len(rows) for rows in self._task_rows.values())
+
+    @abstractmethod
+    def record_ids(self, positions: np.ndarray) -> list[str]:
+        """The record ids of rows at positions."""
+
+    @abstractmethod
+    def global_rows(self, positions: np.ndarray) -> np.ndarray:
+        """(n, D) float32 unit global embeddings of rows at positions."""
+
+    @abstractmethod
+    def semantic_rows(self, positions: np.ndarray) -> np.ndarray:
+        """(n, S) float32 semantic vectors of rows at positions."""
+
+    @abstractmethod
+    def record(self, record_id: str) -> AffordanceRecord:
+        """The record with that id."""
+
+    @abstractmethod
+    def dense(self, record_id: str) -> dict[str, np.ndarray]:
+        """The record's cached arrays (imd_features, silhouette, waypoint_features, ...)."""
+
+    def task_rows(self, task: str, fraction: float = 1.0) -> np.ndarray:
+        """(n,) ascending positions of the task's rows that a memory fraction keeps
+        (fraction_of_rows over the task's record ids)."""
+        key = (task, fraction)
+        if key not in self._kept_rows:
+            rows = self._task_rows[task]
+            self._kept_rows[key] = rows[fraction_of_rows(RowIds(self, rows), fraction)]
+        return self._kept_rows[key]
+
+    def task_index(self, task: str, fraction: float = 1.0) -> EmbeddingIndex:
+        """The EmbeddingIndex over task_rows(task, fraction), built the first time it is asked for."""
+        key = (task, fraction)
+        if key not in self._indexes:
+            self._indexes[key] = EmbeddingIndex(
+                self.task_rows(task, fraction), self.global_rows, self.dimension
+            )
+            self.task_index_build_s[key] = self._indexes[key].build_s
+        return self._indexes[key]
+
+    def shortlist(self, tasks: Sequence[str], fraction: float, query: np.ndarray, size: int) -> np.ndarray:
+        """Ascending positions of the `size` rows of the tasks (as a memory fraction keeps them)
+        whose global embeddings are the most similar to query (inner product), or all of them when
+        they are no more; ties go to the lower position."""
+        rows = [self.task_rows(task, fraction) for task in tasks]
+        if sum(len(r) for r in rows) <= size:
+            return np.sort(np.concatenate(rows)) if rows else np.zeros(0, dtype=np.int64)
+        found = [self.task_index(task, fraction).search(query, size) for task in tasks]
+        positions, scores = (np.concatenate(parts) for parts in zip(*found, strict=True))
+        return np.sort(top_k(positions, scores, size)[0])
+
+
+class MemoryFeatures(MemoryRows):
     """A store's cached features for one backend, as a query reads them.
 
-    The global and semantic indexes are loaded once; the dense arrays of a record are read from the
-    store the first time a query needs them and kept. Call ensure_memory_features first.
+    The global and semantic indexes are loaded once, each as one contiguous float32 matrix; the
+    dense arrays of a record are read from the store the first time a query needs them and kept
+    (the DENSE_CACHE_RECORDS most recently used). Call ensure_memory_features first.
     """
 
     def __init__(self, store, backend: FeatureBackend):
         self.store = store
         self.namespace = feature_namespace(backend)
         self.records = store.records()
+        self._ids = [r.record_id for r in self.records]
         matrices = {}
         for name in INDEX_NAMES:
             index = store.read_index(self.namespace, name)
-            if index is None or index[0] != [r.record_id for r in self.records]:
+            if index is None or index[0] != self._ids:
                 raise PerceptionError(
                     f"memory {store.root} has no up-to-date {name!r} feature index for backend "
                     f"{backend.settings_key}: run ensure_memory_features(store, backend) first"
                 )
-            matrices[name] = index[1].astype(np.float32)
+            matrices[name] = np.ascontiguousarray(index[1], dtype=np.float32)
         self.global_embeddings = matrices["global"]  # (N, D)
         self.semantic_vectors = matrices["semantic"]  # (N, S)
-        self._dense: dict[str, dict[str, np.ndarray]] = {}
+        tasks = sorted({r.task for r in self.records})
+        code = {task: i for i, task in enumerate(tasks)}
+        row_tasks = np.array([code[r.task] for r in self.records], dtype=np.int64)
+        dimension = self.global_embeddings.shape[1]
+        super().__init__(row_tasks, tasks, [r.object_name for r in self.records], dimension)
+        self._dense: OrderedDict[str, dict[str, np.ndarray]] = OrderedDict()
+
+    def record_ids(self, positions: np.ndarray) -> list[str]:
+        return [self._ids[i] for i in np.asarray(positions).tolist()]
+
+    def global_rows(self, positions: np.ndarray) -> np.ndarray:
+        return self.global_embeddings[positions]
+
+    def semantic_rows(self, positions: np.ndarray) -> np.ndarray:
+        return self.semantic_vectors[positions]
+
+    def record(self, record_id: str) -> AffordanceRecord:
+        return self.store.get(record_id)
 
     def dense(self, record_id: str) -> dict[str, np.ndarray]:
-        """The record's cached arrays (imd_features, silhouette, waypoint_features, ...)."""
-        if record_id not in self._dense:
-            arrays = self.store.read_features(self.namespace, record_id)
-            if arrays is None or not set(FEATURE_NAMES) <= set(arrays):
-                raise PerceptionError(
-                    f"record {record_id} has no complete feature cache in {self.namespace}: "
-                    "rerun ensure_memory_features(store, backend)"
-                )
-            self._dense[record_id] = arrays
-        return self._dense[record_id]
+        if record_id in self._dense:
+            self._dense.move_to_end(record_id)
+            return self._dense[record_id]
+        arrays = self.store.read_features(self.namespace, record_id)
+        if arrays is None or not set(FEATURE_NAMES) <= set(arrays):
+            raise PerceptionError(
+                f"record {record_id} has no complete feature cache in {self.namespace}: "
+                "rerun ensure_memory_features(store, backend)"
+            )
+        self._dense[record_id] = arrays
+        if len(self._dense) > DENSE_CACHE_RECORDS:
+            self._dense.popitem(last=False)
+        return arrays

@@ -16,7 +16,7 @@ from ram_drake.memory.record import AffordanceRecord
 from ram_drake.perception.errors import PerceptionError
 from ram_drake.perception.features.base import DenseFeatures, FeatureBackend, check_image, check_mask
 from ram_drake.perception.lifting import Affordance3D, LiftingConfig, lift_affordance, lifting_for_contact
-from ram_drake.perception.memory_features import IMD_GRID, MemoryFeatures, ensure_memory_features
+from ram_drake.perception.memory_features import IMD_GRID, MemoryFeatures, MemoryRows, ensure_memory_features
 from ram_drake.perception.retrieval import RetrievalConfig, RetrievalResult, retrieve
 from ram_drake.perception.transfer import (
     Affordance2D,
@@ -59,17 +59,22 @@ class RamPerception:
         lifting: LiftingConfig | None = None,
         seed: int = 0,
         progress=None,
+        memory: MemoryRows | None = None,
     ):
-        """store: a MemoryStore. Missing feature caches are computed here (progress(done, total))."""
+        """store: a MemoryStore. Missing feature caches are computed here (progress(done, total)).
+        memory: the memory's rows as retrieval reads them, when already loaded (e.g. a ScaledMemory
+        made from the store's); default: MemoryFeatures(store, backend)."""
         self.store = store
         self.backend = backend
         self.retrieval_config = retrieval or RetrievalConfig()
         self.transfer_config = transfer or TransferConfig()
         self.lifting_config = lifting or LiftingConfig()
         self.seed = seed
-        ensure_memory_features(store, backend, progress=progress)
-        self.memory = MemoryFeatures(store, backend)
-        for task in store.tasks():  # warm the text-embedding cache: queries only embed the instruction
+        if memory is None:
+            ensure_memory_features(store, backend, progress=progress)
+            memory = MemoryFeatures(store, backend)
+        self.memory = memory
+        for task in memory.tasks:  # warm the text-embedding cache: queries only embed the instruction
             backend.text_embedding(task)
 
     def __call__(
@@ -110,7 +115,7 @@ class RamPerception:
 
         start = time.perf_counter()
         candidates = [
-            self.memory.store.get(record_id)
+            self.memory.record(record_id)
             for record_id in retrieval.ranked_ids[: max(self.transfer_config.candidate_records, 1)]
         ]
         sources = [self.source_affordance(record) for record in candidates]

@@ -3,9 +3,13 @@
 1. Task retrieval: the instruction's task phrase ("please open the drawer to find utensils" ->
    "open the drawer") is compared with the memory's task texts by text-embedding cosine. An exact task
    keeps its records; otherwise the most similar tasks above a floor are used (cross-task transfer).
-2. Semantic filtering: score = cos(v(I_S), v(I_T)) * s(I_S, N), N the object name. As in the authors'
-   code: sort descending, keep item 0, then keep an item only if its image similarity to the previously
-   kept item is below 0.8 (de-duplication) and its score is above the threshold; at most 30 go on.
+2. Semantic filtering: first the task's records are cut to a shortlist, the
+   RetrievalConfig.shortlist_size most similar to the target by global embedding (an
+   EmbeddingIndex per task, perception.index: a 1e6-record memory costs a query what a 500-record
+   one does; a smaller memory is not cut). Then score = cos(v(I_S), v(I_T)) * s(I_S, N), N the
+   object name. As in the authors' code: sort descending, keep item 0, then keep an item only if
+   its image similarity to the previously kept item is below 0.8 (de-duplication) and its score is
+   above the threshold; at most 30 go on.
    Both bounds are calibrated per backend (FeatureBackend.semantic_threshold, .dedup_similarity).
 3. Geometric retrieval: Instance Matching Distance IMD(S, T) = mean over source mask samples p of
    min_q ||F_S(p) - F_T(q)||_2 over the target's mask cells (one-directional), optionally combined with
@@ -17,8 +21,6 @@ task's records (the data-amount curve), and the semantic score reduced to the im
 
 from __future__ import annotations
 
-import hashlib
-import math
 import re
 import time
 from collections.abc import Sequence
@@ -32,7 +34,7 @@ from ram_drake.memory.object_names import object_name_from_task
 from ram_drake.memory.record import AffordanceRecord, RecordError
 from ram_drake.perception.errors import PerceptionError
 from ram_drake.perception.features.base import DenseFeatures, FeatureBackend, HypercolumnProducts
-from ram_drake.perception.memory_features import MemoryFeatures
+from ram_drake.perception.memory_features import MemoryRows, RowIds, fraction_of_rows
 
 _POLITE_PREFIX = re.compile(r"^(please|can you|could you|would you|kindly|robot|now|go and|go)\b[\s,]*")
 # A purpose or follow-up clause ends the task phrase: "open the drawer to find utensils".
@@ -79,6 +81,10 @@ class RetrievalConfig:
     semantic_threshold: float | None = None  # None: the backend's calibrated semantic_threshold
     dedup_similarity: float | None = None  # None: the backend's calibrated dedup_similarity
     max_candidates: int = 30
+    # The semantic filter and IMD see only this many of the task's records, the most similar by
+    # global embedding (an EmbeddingIndex per task): a 1e6-record memory costs a query what a
+    # 500-record one does. A memory with no more records per query is not cut.
+    shortlist_size: int = 500
     imd_bfloat16: bool | None = None  # bf16 IMD products; None: when the CPU has bf16 matrix units
     silhouette_weight: float = 1.0  # 0: IMD alone; cost = IMD / max IMD + w (1 - silhouette IoU)
     # Ablations beyond the stage switches: False scores records by cos(v_S, v_T) alone (no image-text
@@ -89,6 +95,8 @@ class RetrievalConfig:
     def __post_init__(self) -> None:
         if not 0.0 < self.memory_fraction <= 1.0:
             raise PerceptionError(f"memory_fraction must be in (0, 1], got {self.memory_fraction}")
+        if self.shortlist_size < 1:
+            raise PerceptionError(f"shortlist_size must be at least 1, got {self.shortlist_size}")
 
 
 @dataclass
@@ -98,12 +106,13 @@ class RetrievalResult:
     instruction: ParsedInstruction
     matched_tasks: list[tuple[str, float]]  # (memory task, text similarity) used, best first
     cross_task: bool  # True when the instruction's task was not in memory (or the ablation forced it)
-    task_candidates: list[str]  # record ids after task retrieval
-    semantic_scores: dict[str, float]  # record id -> cos(v_S, v_T) * s(I_S, N)
+    task_candidates: Sequence[str]  # record ids after task retrieval (looked up as read: RowIds)
+    semantic_scores: dict[str, float]  # record id -> cos(v_S, v_T) * s(I_S, N), shortlisted records
     semantic_candidates: list[str]  # record ids kept by the semantic filter, by score
     geometric: list[tuple[str, float, float, float]] = field(default_factory=list)  # (id, imd, iou, cost)
     best: AffordanceRecord | None = None
-    stage_ms: dict[str, float] = field(default_factory=dict)  # task_retrieval, semantic_filter, geometric
+    # task_retrieval, shortlist, semantic_filter, geometric_retrieval
+    stage_ms: dict[str, float] = field(default_factory=dict)
 
     @property
     def ranked_ids(self) -> list[str]:
@@ -215,52 +224,60 @@ def silhouette_iou(a: np.ndarray, b: np.ndarray) -> float:
 
 def memory_subset(records: Sequence[AffordanceRecord], fraction: float) -> list[int]:
     """Positions of the records kept when each task keeps ceil(fraction * its count) of its records
-    (at least one): those first in the order of a hash of their ids, so the subset is the same in
-    every run and a smaller fraction's subset lies inside a larger one's."""
-    if fraction >= 1.0:
-        return list(range(len(records)))
+    (at least one; fraction_of_rows, the rule retrieval applies to each task's rows): those first in
+    the order of a hash of their ids, so the subset is the same in every run and a smaller
+    fraction's subset lies inside a larger one's."""
     by_task: dict[str, list[int]] = {}
     for position, record in enumerate(records):
         by_task.setdefault(record.task, []).append(position)
     kept = []
     for positions in by_task.values():
-        ranked = sorted(positions, key=lambda i: hashlib.sha1(records[i].record_id.encode()).digest())
-        kept += ranked[: max(1, math.ceil(fraction * len(positions) - 1e-9))]
+        ids = [records[i].record_id for i in positions]
+        kept += [positions[i] for i in fraction_of_rows(ids, fraction)]
     return sorted(kept)
 
 
 def retrieve(
     backend: FeatureBackend,
-    memory: MemoryFeatures,
+    memory: MemoryRows,
     instruction: str,
     target_embedding: np.ndarray,
     target_grid: DenseFeatures,
     config: RetrievalConfig = RetrievalConfig(),
 ) -> RetrievalResult:
-    """Run the enabled stages for one target (its unit global embedding and 32x32 dense grid)."""
+    """Run the enabled stages for one target (its unit global embedding and 32x32 dense grid).
+
+    After task retrieval the task's rows (memory_fraction of them) are cut to the
+    config.shortlist_size most similar by global embedding (MemoryRows.shortlist, an EmbeddingIndex
+    per task); the semantic filter and IMD see only those. A memory of no more rows is not cut.
+    """
     clock = time.perf_counter()
-    records = memory.records
-    parsed = parse_instruction(instruction, sorted({r.object_name for r in records}))
-    considered = memory_subset(records, config.memory_fraction)
+    parsed = parse_instruction(instruction, memory.object_names)
     if config.use_task_retrieval:
-        memory_tasks = sorted({records[i].task for i in considered})
-        tasks, cross = retrieve_tasks(backend, memory_tasks, parsed.task, config)
-        task_set = {task for task, _ in tasks}
-        positions = [i for i in considered if records[i].task in task_set]
+        tasks, cross = retrieve_tasks(backend, memory.tasks, parsed.task, config)
+        searched = [task for task, _ in tasks]
     else:
-        tasks, cross, positions = [], False, considered
-    if not positions:
+        tasks, cross, searched = [], False, memory.tasks
+    task_rows = [memory.task_rows(task, config.memory_fraction) for task in searched]
+    if not sum(len(rows) for rows in task_rows):
         raise PerceptionError("the memory holds no records: add demonstrations before querying it")
-    result = RetrievalResult(parsed, tasks, cross, [records[i].record_id for i in positions], {}, [])
+    task_candidates = RowIds(memory, np.sort(np.concatenate(task_rows)))
+    result = RetrievalResult(parsed, tasks, cross, task_candidates, {}, [])
     result.stage_ms["task_retrieval"] = 1e3 * (time.perf_counter() - clock)
     clock = time.perf_counter()
 
-    embeddings = memory.global_embeddings[positions]
-    image_similarity = embeddings @ np.asarray(target_embedding, dtype=np.float32)
+    target_embedding = np.asarray(target_embedding, dtype=np.float32)
+    positions = memory.shortlist(searched, config.memory_fraction, target_embedding, config.shortlist_size)
+    result.stage_ms["shortlist"] = 1e3 * (time.perf_counter() - clock)
+    clock = time.perf_counter()
+
+    ids = memory.record_ids(positions)
+    embeddings = memory.global_rows(positions)
+    image_similarity = embeddings @ target_embedding
     scores = image_similarity
     if config.semantic_text_score:
-        scores = scores * backend.score_semantic_many(memory.semantic_vectors[positions], parsed.object_name)
-    result.semantic_scores = {records[i].record_id: float(s) for i, s in zip(positions, scores, strict=True)}
+        scores = scores * backend.score_semantic_many(memory.semantic_rows(positions), parsed.object_name)
+    result.semantic_scores = {record_id: float(s) for record_id, s in zip(ids, scores, strict=True)}
     if config.use_semantic_filter:
         threshold = config.semantic_threshold
         if threshold is None:
@@ -269,7 +286,7 @@ def retrieve(
         kept = semantic_filter(scores, embeddings, threshold, dedup, config.max_candidates)
     else:
         kept = list(range(len(positions)))
-    result.semantic_candidates = [records[positions[k]].record_id for k in kept]
+    result.semantic_candidates = [ids[k] for k in kept]
     result.stage_ms["semantic_filter"] = 1e3 * (time.perf_counter() - clock)
     clock = time.perf_counter()
 
@@ -290,5 +307,5 @@ def retrieve(
         order = np.argsort(costs, kind="stable")
         result.geometric = [(rows[i][0], rows[i][1], rows[i][2], float(costs[i])) for i in order]
     result.stage_ms["geometric_retrieval"] = 1e3 * (time.perf_counter() - clock)
-    result.best = memory.store.get(result.ranked_ids[0])
+    result.best = memory.record(result.ranked_ids[0])
     return result

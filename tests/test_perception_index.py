@@ -1,0 +1,140 @@
+"""The shortlist before geometric retrieval: EmbeddingIndex (exact and IVF), RowFile, ScaledMemory,
+and retrieval with a shortlist picking what exhaustive IMD picks."""
+
+import numpy as np
+import pytest
+from test_perception_support import PatchBackend
+
+import ram_drake.perception.index as index_module
+from ram_drake.memory.store import MemoryStore
+from ram_drake.perception.errors import PerceptionError
+from ram_drake.perception.index import EmbeddingIndex, RowFile, top_k
+from ram_drake.perception.memory_features import IMD_GRID, MemoryFeatures, RowIds, ensure_memory_features
+from ram_drake.perception.retrieval import RetrievalConfig, retrieve
+from ram_drake.perception.scaled_memory import ScaledMemory
+from ram_drake.perception.synthetic import build_synthetic_memory
+
+WIDTH, HEIGHT = 160, 120
+
+
+def clustered_embeddings(rows: int, dimension: int = 32, clusters: int = 20, seed: int = 0) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    centres = rng.normal(size=(clusters, dimension))
+    embeddings = centres[rng.integers(clusters, size=rows)] + 0.3 * rng.normal(size=(rows, dimension))
+    return (embeddings / np.linalg.norm(embeddings, axis=1, keepdims=True)).astype(np.float32)
+
+
+def test_top_k_orders_by_score_then_position():
+    positions, scores = top_k(np.array([5, 3, 9, 1]), np.array([0.2, 0.9, 0.9, 0.5], np.float32), 3)
+    assert positions.tolist() == [3, 9, 1] and scores.tolist() == pytest.approx([0.9, 0.9, 0.5])
+
+
+@pytest.mark.parametrize("approximate", [False, True])
+def test_embedding_index_finds_the_exact_top_k(monkeypatch, approximate):
+    embeddings = clustered_embeddings(4000)
+    if approximate:  # the faiss IVF index, re-scored exactly
+        monkeypatch.setattr(index_module, "EXACT_SEARCH_LIMIT", 100)
+    positions = np.arange(0, 8000, 2)  # the index holds every other memory row
+    index = EmbeddingIndex(positions, lambda p: embeddings[p // 2], embeddings.shape[1])
+    assert index.exact is not approximate and len(index) == 4000 and index.build_s >= 0
+    for query in embeddings[:40:4]:
+        found, similarity = index.search(query, 10)
+        expected = np.argsort(-(embeddings @ query), kind="stable")[:10]
+        assert found.tolist() == (2 * expected).tolist()
+        np.testing.assert_allclose(similarity, embeddings[expected] @ query, rtol=1e-6)
+
+
+def test_row_file_reads_rows_back_and_rejects_a_damaged_file(tmp_path):
+    rows = clustered_embeddings(100, dimension=8)
+    row_file = RowFile.write(tmp_path / "rows.f32", [rows[:60], rows[60:]], 8)
+    assert row_file.rows == 100
+    np.testing.assert_array_equal(row_file.read(np.array([99, 0, 42])), rows[[99, 0, 42]])
+    np.testing.assert_array_equal(row_file.read_range(10, 20), rows[10:20])
+    with pytest.raises(PerceptionError, match="positions"):
+        row_file.read(np.array([100]))
+    row_file.close()
+    with open(tmp_path / "rows.f32", "ab") as file:
+        file.write(b"\0\0")
+    with pytest.raises(PerceptionError, match="damaged"):
+        RowFile(tmp_path / "rows.f32", 8)
+
+
+@pytest.fixture(scope="module")
+def patch_memory(tmp_path_factory):
+    """24 records, 8 of each of open the drawer / cabinet / microwave, with PatchBackend features."""
+    store = MemoryStore.open(tmp_path_factory.mktemp("memory") / "store", create=True)
+    build_synthetic_memory(store, 24, WIDTH, HEIGHT, seed=11)
+    backend = PatchBackend()
+    ensure_memory_features(store, backend, progress=None)
+    return store, backend
+
+
+def retrieve_own_view(store, backend, memory, record, config):
+    """Retrieval for a query that is the record's own image and mask."""
+    encoded = backend.encode(store.load_image(record))
+    mask = store.load_mask(record)
+    embedding = backend.embed_encoded(encoded, mask)
+    result = retrieve(
+        backend, memory, f"please {record.task}", embedding, encoded.dense(mask, IMD_GRID), config
+    )
+    return result
+
+
+@pytest.mark.parametrize("approximate", [False, True])
+def test_retrieval_with_a_shortlist_picks_the_record_exhaustive_imd_picks(
+    monkeypatch, patch_memory, approximate
+):
+    """Every record's own view is a query whose nearest record is known (itself): a shortlist of 3
+    of a task's 8 records keeps it, and IMD over the shortlist picks it as IMD over all records does."""
+    store, backend = patch_memory
+    if approximate:
+        monkeypatch.setattr(index_module, "EXACT_SEARCH_LIMIT", 2)
+    memory = MemoryFeatures(store, backend)
+    exhaustive = RetrievalConfig(use_semantic_filter=False)  # IMD on every record of the task
+    shortlisted = RetrievalConfig(shortlist_size=3)
+    for record in store.records():
+        everything = retrieve_own_view(store, backend, memory, record, exhaustive)
+        assert len(everything.geometric) == 8 and everything.best.record_id == record.record_id
+        short = retrieve_own_view(store, backend, memory, record, shortlisted)
+        assert len(short.semantic_scores) == 3 and len(short.task_candidates) == 8
+        assert short.best.record_id == everything.best.record_id
+    assert all(index.exact is not approximate for index in memory._indexes.values())
+
+
+def test_memory_fraction_applies_to_each_task_rows(patch_memory):
+    store, backend = patch_memory
+    memory = MemoryFeatures(store, backend)
+    half = {task: memory.task_rows(task, 0.5) for task in memory.tasks}
+    assert all(len(rows) == 4 for rows in half.values())
+    for task, rows in half.items():
+        assert set(rows) <= set(memory.task_rows(task)) and set(memory.task_rows(task, 0.25)) <= set(rows)
+    record = store.records()[0]
+    result = retrieve_own_view(
+        store, backend, memory, record, RetrievalConfig(memory_fraction=0.5, shortlist_size=2)
+    )
+    assert set(result.task_candidates) == set(memory.record_ids(half[record.task]))
+    assert set(result.semantic_scores) <= set(result.task_candidates) and len(result.semantic_scores) == 2
+
+
+def test_scaled_memory_rows_are_variants_of_the_base_records(tmp_path, patch_memory):
+    store, backend = patch_memory
+    base = MemoryFeatures(store, backend)
+    scaled = ScaledMemory(base, 1000, tmp_path, noise=0.3)
+    assert len(scaled) == 1000 and scaled.tasks == base.tasks
+    ids = scaled.record_ids(np.array([0, 25, 999]))
+    assert ids[1] == f"{base.record_ids(np.array([1]))[0]}-x25"
+    record = scaled.record(ids[1])
+    assert record.record_id == ids[1] and record.task == store.records()[1].task
+    np.testing.assert_array_equal(
+        scaled.dense(ids[1])["imd_features"], base.dense(store.records()[1].record_id)["imd_features"]
+    )
+    rows = scaled.global_rows(np.array([1, 25]))
+    np.testing.assert_allclose(np.linalg.norm(rows, axis=1), 1.0, rtol=1e-5)
+    assert (rows @ base.global_embeddings[1]).min() > 0.9  # close to their base record's
+    np.testing.assert_array_equal(scaled.semantic_rows(np.array([25])), base.semantic_vectors[[1]])
+    assert RowIds(scaled, np.array([0, 25, 999])) == ids
+    for wrong in ("nonsense", f"{base.record_ids(np.array([2]))[0]}-x25", f"{ids[0][:-3]}-x1000"):
+        with pytest.raises(PerceptionError, match="not in this scaled memory"):
+            scaled.record(wrong)
+    again = ScaledMemory(base, 1000, tmp_path, noise=0.3)  # the row file is reused
+    np.testing.assert_array_equal(again.global_rows(np.array([1, 25])), rows)
