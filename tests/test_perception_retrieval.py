@@ -1,5 +1,7 @@
 """Hierarchical retrieval: instruction parsing, task retrieval, semantic filter rule, IMD, ablations."""
 
+import functools
+
 import numpy as np
 import pytest
 from test_perception_support import PatchBackend, default_backend
@@ -12,6 +14,7 @@ from ram_drake.perception.memory_features import (
     FEATURES_VERSION,
     IMD_GRID,
     MemoryFeatures,
+    compute_record_features,
     ensure_memory_features,
     feature_namespace,
 )
@@ -183,6 +186,21 @@ def test_stages_narrow_the_candidates_and_can_be_switched_off(memory_store, defa
     assert result.cross_task and result.matched_tasks[0][0] == "open the cabinet"
 
 
+def test_feature_cache_built_by_worker_processes_is_the_serial_one(tmp_path):
+    store = MemoryStore.open(tmp_path / "store", create=True)
+    build_synthetic_memory(store, 9, WIDTH, HEIGHT, seed=3)
+    backend = PatchBackend(patch=3)
+    factory = functools.partial(PatchBackend, patch=3)
+    assert ensure_memory_features(store, backend, None, workers=2, backend_factory=factory, batch_size=2) == 9
+    memory = MemoryFeatures(store, backend)
+    for position, record in enumerate(store.records()):
+        serial = compute_record_features(backend, record, store.load_image(record), store.load_mask(record))
+        np.testing.assert_array_equal(memory.global_embeddings[position], serial["global"])
+        np.testing.assert_array_equal(memory.dense(record.record_id)["imd_features"], serial["imd_features"])
+    with pytest.raises(PerceptionError, match="backend_factory"):
+        ensure_memory_features(store, PatchBackend(patch=7), None, workers=2)
+
+
 def test_memory_features_are_cached_once_per_backend_settings(tmp_path):
     # Its own store: the record appended below must not change the module's store for other tests.
     memory_store = MemoryStore.open(tmp_path / "store", create=True)
@@ -193,9 +211,15 @@ def test_memory_features_are_cached_once_per_backend_settings(tmp_path):
     other = PatchBackend(patch=3)
     assert other.settings_key != backend.settings_key
     progress = []
-    encoded = ensure_memory_features(memory_store, other, progress=lambda done, total: progress.append(done))
+    encoded = ensure_memory_features(
+        memory_store, other, progress=lambda done, total: progress.append((done, total)), batch_size=4
+    )
     assert encoded == 9
-    assert progress == list(range(1, 10))
+    assert progress == [(4, 9), (8, 9), (9, 9)]  # after each batch
+    # Interrupted after its feature files were written but before its index: resumed, nothing encoded.
+    (memory_store.root / "features" / feature_namespace(other) / "index-global.npz").unlink()
+    assert ensure_memory_features(memory_store, other, progress=None) == 0
+    assert MemoryFeatures(memory_store, other).global_embeddings.shape[0] == 9
     item = draw_synthetic_object("drawer", 99, WIDTH, HEIGHT)
     memory_store.append(
         task=item.task,

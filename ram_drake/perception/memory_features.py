@@ -23,7 +23,8 @@ import math
 import sys
 from abc import ABC, abstractmethod
 from collections import OrderedDict
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
+from functools import partial
 
 import numpy as np
 
@@ -48,6 +49,7 @@ FEATURE_NAMES = (
     "context_features",
 )
 INDEX_NAMES = ("global", "semantic")
+CACHE_BATCH_RECORDS = 32  # records encoded between progress reports (and per worker task)
 DENSE_CACHE_RECORDS = 4096  # records whose dense arrays a MemoryFeatures keeps in memory (~1 MB each)
 
 
@@ -120,14 +122,27 @@ def stderr_progress(done: int, total: int) -> None:
 
 
 def ensure_memory_features(
-    store, backend: FeatureBackend, progress: Callable[[int, int], None] | None = stderr_progress
+    store,
+    backend: FeatureBackend,
+    progress: Callable[[int, int], None] | None = stderr_progress,
+    workers: int = 1,
+    backend_factory: Callable[[], FeatureBackend] | None = None,
+    batch_size: int = CACHE_BATCH_RECORDS,
 ) -> int:
     """Compute and cache the features of every record that lacks them, and extend the indexes.
 
     store: a ram_drake.memory.store.MemoryStore. A record counts as cached when it is in the
-    namespace's "global" index (written after its features). progress(done, total) is called as
-    missing records are encoded (None: silent). Returns how many records were encoded.
+    namespace's "global" index or its feature file is complete, so a build that was interrupted
+    resumes where it stopped. Missing records are encoded in batches of batch_size, progress(done,
+    total) after each (None: silent); with workers > 1, batches go to that many processes, each
+    with its own backend from backend_factory (a picklable callable, e.g.
+    functools.partial(make_backend, name)), whose settings must be backend's. Returns how many
+    records were encoded.
     """
+    if workers < 1 or batch_size < 1:
+        raise PerceptionError(f"workers and batch_size must be at least 1, got {workers} and {batch_size}")
+    if workers > 1 and backend_factory is None:
+        raise PerceptionError("parallel feature caching needs a backend_factory that worker processes call")
     namespace = feature_namespace(backend)
     records = store.records()
     indexes = {name: store.read_index(namespace, name) for name in INDEX_NAMES}
@@ -136,11 +151,20 @@ def ensure_memory_features(
         ids = indexes["global"][0]
         for position, record_id in enumerate(ids):
             rows[record_id] = {name: indexes[name][1][position] for name in INDEX_NAMES}
-    missing = [record for record in records if record.record_id not in rows]
-    for done, record in enumerate(missing, start=1):
-        arrays = compute_record_features(backend, record, store.load_image(record), store.load_mask(record))
-        store.write_features(namespace, record.record_id, arrays)
-        rows[record.record_id] = {name: arrays[name] for name in INDEX_NAMES}
+    missing = []
+    for record in records:
+        if record.record_id in rows:
+            continue
+        arrays = store.read_features(namespace, record.record_id)
+        if arrays is not None and set(FEATURE_NAMES) <= set(arrays):  # written before an interruption
+            rows[record.record_id] = {name: arrays[name] for name in INDEX_NAMES}
+        else:
+            missing.append(record.record_id)
+    batches = [missing[start : start + batch_size] for start in range(0, len(missing), batch_size)]
+    done = 0
+    for batch_rows in _encoded_batches(store, backend, batches, workers, backend_factory):
+        rows.update(batch_rows)
+        done += len(batch_rows)
         if progress is not None:
             progress(done, len(missing))
     ids = [record.record_id for record in records]
@@ -149,6 +173,54 @@ def ensure_memory_features(
             matrix = np.stack([rows[i][name] for i in ids]) if ids else np.zeros((0, 1), np.float32)
             store.write_index(namespace, name, ids, matrix)
     return len(missing)
+
+
+def cache_record_features(store, backend: FeatureBackend, record_ids: list[str]) -> dict[str, dict]:
+    """Compute and write the feature files of these records; their index rows by record id."""
+    namespace = feature_namespace(backend)
+    rows = {}
+    for record_id in record_ids:
+        record = store.get(record_id)
+        arrays = compute_record_features(backend, record, store.load_image(record), store.load_mask(record))
+        store.write_features(namespace, record_id, arrays)
+        rows[record_id] = {name: arrays[name] for name in INDEX_NAMES}
+    return rows
+
+
+def _encoded_batches(store, backend, batches, workers, backend_factory) -> Iterator[dict[str, dict]]:
+    """Each batch's index rows, in order, as it is cached (here, or in worker processes)."""
+    if workers == 1 or len(batches) <= 1:
+        for batch in batches:
+            yield cache_record_features(store, backend, batch)
+        return
+    import multiprocessing
+
+    context = multiprocessing.get_context("spawn")  # torch's thread pools do not survive a fork
+    setup = (backend_factory, feature_namespace(backend))
+    with context.Pool(min(workers, len(batches)), _start_cache_worker, setup) as pool:
+        yield from pool.imap(partial(_cache_in_worker, str(store.root)), batches)
+
+
+_WORKER_BACKEND: list[FeatureBackend] = []  # the backend of a feature-caching worker process
+
+
+def _start_cache_worker(backend_factory: Callable[[], FeatureBackend], namespace: str) -> None:
+    import torch
+
+    torch.set_num_threads(1)
+    backend = backend_factory()
+    if feature_namespace(backend) != namespace:
+        raise PerceptionError(
+            f"backend_factory made a backend caching into {feature_namespace(backend)}, not {namespace}: "
+            "it must make the backend whose features are cached"
+        )
+    _WORKER_BACKEND.append(backend)
+
+
+def _cache_in_worker(root: str, record_ids: list[str]) -> dict[str, dict]:
+    from ram_drake.memory.store import MemoryStore
+
+    return cache_record_features(MemoryStore.open(root, check_files=False), _WORKER_BACKEND[0], record_ids)
 
 
 def fraction_of_rows(record_ids: Sequence[str], fraction: float) -> np.ndarray:
