@@ -38,10 +38,11 @@ def test_embedding_index_finds_the_exact_top_k(monkeypatch, approximate):
     index = EmbeddingIndex(positions, lambda p: embeddings[p // 2], embeddings.shape[1])
     assert index.exact is not approximate and len(index) == 4000 and index.build_s >= 0
     for query in embeddings[:40:4]:
-        found, similarity = index.search(query, 10)
+        found, similarity, rows = index.search(query, 10)
         expected = np.argsort(-(embeddings @ query), kind="stable")[:10]
         assert found.tolist() == (2 * expected).tolist()
         np.testing.assert_allclose(similarity, embeddings[expected] @ query, rtol=1e-6)
+        np.testing.assert_array_equal(rows, embeddings[expected])
 
 
 def test_row_file_reads_rows_back_and_rejects_a_damaged_file(tmp_path):
@@ -131,8 +132,8 @@ def test_scaled_memory_rows_are_variants_of_the_base_records(tmp_path, patch_mem
     rows = scaled.global_rows(np.array([1, 25]))
     np.testing.assert_allclose(np.linalg.norm(rows, axis=1), 1.0, rtol=1e-5)
     assert (rows @ base.global_embeddings[1]).min() > 0.9  # close to their base record's
-    np.testing.assert_array_equal(scaled.semantic_rows(np.array([25])), base.semantic_vectors[[1]])
-    assert RowIds(scaled, np.array([0, 25, 999])) == ids
+    np.testing.assert_array_equal(scaled.semantic_keys(np.array([25])), base.semantic_key_rows[[1]])
+    assert RowIds(scaled, [np.array([0, 999]), np.array([25])]) == ids  # merged in ascending order
     for wrong in ("nonsense", f"{base.record_ids(np.array([2]))[0]}-x25", f"{ids[0][:-3]}-x1000"):
         with pytest.raises(PerceptionError, match="not in this scaled memory"):
             scaled.record(wrong)

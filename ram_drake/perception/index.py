@@ -22,9 +22,9 @@ import numpy as np
 from ram_drake.perception.errors import PerceptionError
 
 EXACT_SEARCH_LIMIT = 50_000  # rows; more: the approximate (IVF) index with exact re-scoring
-RESCORE_FACTOR = 4  # approximate search: candidates re-scored exactly per row returned
+RESCORE_FACTOR = 2  # approximate search: candidates re-scored exactly per row returned
 IVF_TRAINING_ROWS_PER_LIST = 40  # k-means training sample per inverted list (faiss warns below 39)
-IVF_PROBED_FRACTION = 1 / 16  # share of the inverted lists a query scans ...
+IVF_PROBED_FRACTION = 1 / 32  # share of the inverted lists a query scans ...
 IVF_MIN_PROBED = 8  # ... and at least this many
 IVF_TRAINING_ITERATIONS = 10  # k-means iterations
 ADD_BATCH_ROWS = 65_536  # rows read and added at a time while building
@@ -73,11 +73,12 @@ class RowFile:
         positions = np.asarray(positions, dtype=np.int64)
         if len(positions) and (positions.min() < 0 or positions.max() >= self.rows):
             raise PerceptionError(f"row positions must be in [0, {self.rows}) for {self.path}")
-        out = np.empty((len(positions), self.dimension), dtype=np.float32)
-        descriptor, size = self._file.fileno(), self.row_bytes
-        for i, position in enumerate(positions.tolist()):
-            out[i] = np.frombuffer(os.pread(descriptor, size, position * size), dtype="<f4")
-        return out
+        out = np.empty((len(positions), self.dimension), dtype="<f4")
+        view = memoryview(out).cast("B")  # each row read straight into its place
+        descriptor, size, preadv = self._file.fileno(), self.row_bytes, os.preadv
+        for i, offset in enumerate((positions * size).tolist()):
+            preadv(descriptor, (view[i * size : (i + 1) * size],), offset)
+        return out.astype(np.float32, copy=False)
 
     def read_range(self, start: int, stop: int) -> np.ndarray:
         """(stop - start, D) float32 rows start..stop-1, in one read."""
@@ -110,18 +111,22 @@ class EmbeddingIndex:
     def __len__(self) -> int:
         return len(self.positions)
 
-    def search(self, query: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
-        """(memory positions (n,), similarities (n,)) of the n = min(k, N) most similar rows, most
-        similar first (ties: the lower position first)."""
+    def search(self, query: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(memory positions (n,), similarities (n,), embeddings (n, D)) of the n = min(k, N) most
+        similar rows, most similar first (ties: the lower position first)."""
         query = np.asarray(query, dtype=np.float32)
         k = min(k, len(self.positions))
         if self.exact:
-            return top_k(self.positions, self.embeddings @ query, k)
+            order = top_k(np.arange(len(self.positions)), self.embeddings @ query, k)[0]
+            rows = self.embeddings[order]
+            return self.positions[order], rows @ query, rows
         lists = self.faiss_index.nlist
         self.faiss_index.nprobe = min(lists, max(IVF_MIN_PROBED, round(lists * IVF_PROBED_FRACTION)))
         _, found = self.faiss_index.search(query[None], min(RESCORE_FACTOR * k, len(self.positions)))
         candidates = np.sort(self.positions[found[0][found[0] >= 0]])
-        return top_k(candidates, self.rows(candidates) @ query, k)
+        rows = self.rows(candidates)
+        order = top_k(np.arange(len(candidates)), rows @ query, k)[0]
+        return candidates[order], rows[order] @ query, rows[order]
 
 
 def top_k(positions: np.ndarray, scores: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:

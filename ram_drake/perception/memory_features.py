@@ -50,6 +50,7 @@ FEATURE_NAMES = (
 )
 INDEX_NAMES = ("global", "semantic")
 CACHE_BATCH_RECORDS = 32  # records encoded between progress reports (and per worker task)
+KEY_BATCH_ROWS = 4096  # semantic vectors reduced to keys at a time
 DENSE_CACHE_RECORDS = 4096  # records whose dense arrays a MemoryFeatures keeps in memory (~1 MB each)
 
 
@@ -235,14 +236,23 @@ def fraction_of_rows(record_ids: Sequence[str], fraction: float) -> np.ndarray:
 
 class RowIds(Sequence[str]):
     """The record ids of some memory rows, looked up as they are read (a task of a large memory has
-    1e5 rows: a query should not spell out every id). Equal to any sequence of the same ids."""
+    1e5 rows: a query should not spell out, or even sort, every one). parts: ascending, disjoint
+    arrays of positions (e.g. one per task), read in ascending order. Equal to any sequence of the
+    same ids."""
 
-    def __init__(self, memory: MemoryRows, positions: np.ndarray):
+    def __init__(self, memory: MemoryRows, parts: Sequence[np.ndarray]):
         self.memory = memory
-        self.positions = np.asarray(positions, dtype=np.int64)
+        self._parts = [np.asarray(part, dtype=np.int64) for part in parts]
+        self._positions: np.ndarray | None = None
+
+    @property
+    def positions(self) -> np.ndarray:
+        if self._positions is None:
+            self._positions = merge_ascending(self._parts)
+        return self._positions
 
     def __len__(self) -> int:
-        return len(self.positions)
+        return sum(len(part) for part in self._parts)
 
     def __getitem__(self, item):
         if isinstance(item, slice):
@@ -288,8 +298,8 @@ class MemoryRows(ABC):
         """(n, D) float32 unit global embeddings of rows at positions."""
 
     @abstractmethod
-    def semantic_rows(self, positions: np.ndarray) -> np.ndarray:
-        """(n, S) float32 semantic vectors of rows at positions."""
+    def semantic_keys(self, positions: np.ndarray) -> np.ndarray:
+        """The backend's semantic_keys of the semantic vectors of rows at positions."""
 
     @abstractmethod
     def record(self, record_id: str) -> AffordanceRecord:
@@ -305,7 +315,7 @@ class MemoryRows(ABC):
         key = (task, fraction)
         if key not in self._kept_rows:
             rows = self._task_rows[task]
-            self._kept_rows[key] = rows[fraction_of_rows(RowIds(self, rows), fraction)]
+            self._kept_rows[key] = rows[fraction_of_rows(RowIds(self, [rows]), fraction)]
         return self._kept_rows[key]
 
     def task_index(self, task: str, fraction: float = 1.0) -> EmbeddingIndex:
@@ -318,16 +328,28 @@ class MemoryRows(ABC):
             self.task_index_build_s[key] = self._indexes[key].build_s
         return self._indexes[key]
 
-    def shortlist(self, tasks: Sequence[str], fraction: float, query: np.ndarray, size: int) -> np.ndarray:
-        """Ascending positions of the `size` rows of the tasks (as a memory fraction keeps them)
-        whose global embeddings are the most similar to query (inner product), or all of them when
-        they are no more; ties go to the lower position."""
+    def shortlist(
+        self, tasks: Sequence[str], fraction: float, query: np.ndarray, size: int
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """(ascending positions (n,), their global embeddings (n, D)) of the `size` rows of the tasks
+        (as a memory fraction keeps them) whose global embeddings are the most similar to query
+        (inner product), or of all of them when they are no more; ties go to the lower position."""
         rows = [self.task_rows(task, fraction) for task in tasks]
         if sum(len(r) for r in rows) <= size:
-            return np.sort(np.concatenate(rows)) if rows else np.zeros(0, dtype=np.int64)
+            positions = merge_ascending(rows)
+            return positions, self.global_rows(positions)
         found = [self.task_index(task, fraction).search(query, size) for task in tasks]
-        positions, scores = (np.concatenate(parts) for parts in zip(*found, strict=True))
-        return np.sort(top_k(positions, scores, size)[0])
+        positions, scores, embeddings = (np.concatenate(parts) for parts in zip(*found, strict=True))
+        kept = top_k(np.arange(len(positions)), scores, size)[0]
+        kept = kept[np.argsort(positions[kept], kind="stable")]
+        return positions[kept], embeddings[kept]
+
+
+def merge_ascending(parts: Sequence[np.ndarray]) -> np.ndarray:
+    """The union of ascending, disjoint position arrays, ascending."""
+    if len(parts) == 1:
+        return parts[0]
+    return np.sort(np.concatenate(parts)) if parts else np.zeros(0, dtype=np.int64)
 
 
 class MemoryFeatures(MemoryRows):
@@ -354,6 +376,11 @@ class MemoryFeatures(MemoryRows):
             matrices[name] = np.ascontiguousarray(index[1], dtype=np.float32)
         self.global_embeddings = matrices["global"]  # (N, D)
         self.semantic_vectors = matrices["semantic"]  # (N, S)
+        batches = range(0, len(self.semantic_vectors), KEY_BATCH_ROWS)
+        keys = [
+            backend.semantic_keys(self.semantic_vectors[start : start + KEY_BATCH_ROWS]) for start in batches
+        ]
+        self.semantic_key_rows = np.concatenate(keys) if keys else np.zeros((0, 1), np.float32)  # (N, K)
         tasks = sorted({r.task for r in self.records})
         code = {task: i for i, task in enumerate(tasks)}
         row_tasks = np.array([code[r.task] for r in self.records], dtype=np.int64)
@@ -367,8 +394,8 @@ class MemoryFeatures(MemoryRows):
     def global_rows(self, positions: np.ndarray) -> np.ndarray:
         return self.global_embeddings[positions]
 
-    def semantic_rows(self, positions: np.ndarray) -> np.ndarray:
-        return self.semantic_vectors[positions]
+    def semantic_keys(self, positions: np.ndarray) -> np.ndarray:
+        return self.semantic_key_rows[positions]
 
     def record(self, record_id: str) -> AffordanceRecord:
         return self.store.get(record_id)

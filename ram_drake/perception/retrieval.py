@@ -258,25 +258,25 @@ def retrieve(
         searched = [task for task, _ in tasks]
     else:
         tasks, cross, searched = [], False, memory.tasks
-    task_rows = [memory.task_rows(task, config.memory_fraction) for task in searched]
-    if not sum(len(rows) for rows in task_rows):
+    task_candidates = RowIds(memory, [memory.task_rows(task, config.memory_fraction) for task in searched])
+    if not len(task_candidates):
         raise PerceptionError("the memory holds no records: add demonstrations before querying it")
-    task_candidates = RowIds(memory, np.sort(np.concatenate(task_rows)))
     result = RetrievalResult(parsed, tasks, cross, task_candidates, {}, [])
     result.stage_ms["task_retrieval"] = 1e3 * (time.perf_counter() - clock)
     clock = time.perf_counter()
 
     target_embedding = np.asarray(target_embedding, dtype=np.float32)
-    positions = memory.shortlist(searched, config.memory_fraction, target_embedding, config.shortlist_size)
+    positions, embeddings = memory.shortlist(
+        searched, config.memory_fraction, target_embedding, config.shortlist_size
+    )
     result.stage_ms["shortlist"] = 1e3 * (time.perf_counter() - clock)
     clock = time.perf_counter()
 
     ids = memory.record_ids(positions)
-    embeddings = memory.global_rows(positions)
     image_similarity = embeddings @ target_embedding
     scores = image_similarity
     if config.semantic_text_score:
-        scores = scores * backend.score_semantic_many(memory.semantic_rows(positions), parsed.object_name)
+        scores = scores * backend.score_semantic_keys(memory.semantic_keys(positions), parsed.object_name)
     result.semantic_scores = {record_id: float(s) for record_id, s in zip(ids, scores, strict=True)}
     if config.use_semantic_filter:
         threshold = config.semantic_threshold

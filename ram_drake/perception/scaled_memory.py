@@ -7,7 +7,8 @@ needs them), under its own record id ("<base id>-x<i>"), with a global embedding
 base's plus Gaussian noise of norm about `noise`, renormalised, so the variants of a base record
 spread around it (cosine about 1 / sqrt(1 + noise^2)) as views of similar objects would. Only the
 global embeddings are stored per row: N x D float32 in a RowFile (5.1 GB for 1e6 1280-d rows),
-generated once in batches and read back by pread; the semantic vectors are the base records'.
+generated once in batches and read back by pread; the semantic vectors (and keys) are the base
+records'.
 """
 
 from __future__ import annotations
@@ -89,8 +90,8 @@ class ScaledMemory(MemoryRows):
     def global_rows(self, positions: np.ndarray) -> np.ndarray:
         return self.row_file.read(positions)
 
-    def semantic_rows(self, positions: np.ndarray) -> np.ndarray:
-        return self.base.semantic_vectors[np.asarray(positions) % len(self._base_ids)]
+    def semantic_keys(self, positions: np.ndarray) -> np.ndarray:
+        return self.base.semantic_key_rows[np.asarray(positions) % len(self._base_ids)]
 
     def record(self, record_id: str) -> AffordanceRecord:
         base_row = self._base_row(record_id)

@@ -377,6 +377,15 @@ class FeatureBackend(ABC):
         """(N,) scores of N images' semantic vectors (N, S) against one text (backends may batch it)."""
         return np.array([self.score_semantic(row, text) for row in semantic], dtype=np.float32)
 
+    def semantic_keys(self, semantic: np.ndarray) -> np.ndarray:
+        """What of N semantic vectors (N, S) the scores against any text need, computed once per
+        memory (a backend may reduce them, e.g. ConSE to its concept vectors); default: themselves."""
+        return np.asarray(semantic, dtype=np.float32)
+
+    def score_semantic_keys(self, keys: np.ndarray, text: str) -> np.ndarray:
+        """(N,) score_semantic_many of the semantic vectors whose semantic_keys are keys (N, K)."""
+        return self.score_semantic_many(keys, text)
+
     def score_encoded(self, encoded: EncodedImage, mask: np.ndarray | None, text: str) -> float:
         return self.score_semantic(self.semantic_vector(encoded, mask), text)
 

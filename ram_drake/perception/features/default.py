@@ -155,8 +155,14 @@ class DefaultBackend(FeatureBackend):
         return float(self.score_semantic_many(np.asarray(semantic)[None], text)[0])
 
     def score_semantic_many(self, semantic: np.ndarray, text: str) -> np.ndarray:
+        return self.score_semantic_keys(self.semantic_keys(semantic), text)
+
+    def semantic_keys(self, semantic: np.ndarray) -> np.ndarray:
+        """(N, 384) unit ConSE concepts: the probability-weighted top-T class-name embeddings."""
         top = torch.tensor(np.asarray(semantic, dtype=np.float32)).topk(self.conse_top_t, dim=1)
         weights = top.values / top.values.sum(dim=1, keepdim=True)  # (N, T)
         concept = (weights[..., None] * self.class_embeddings[top.indices]).sum(dim=1)  # (N, 384)
-        concept = functional.normalize(concept, dim=1)
-        return (concept @ torch.tensor(self.text_embedding(text))).numpy()
+        return functional.normalize(concept, dim=1).numpy()
+
+    def score_semantic_keys(self, keys: np.ndarray, text: str) -> np.ndarray:
+        return (torch.from_numpy(np.asarray(keys)) @ torch.tensor(self.text_embedding(text))).numpy()

@@ -54,6 +54,12 @@ class DenseWithSemanticCompanion(FeatureBackend):
     def score_semantic_many(self, semantic: np.ndarray, text: str) -> np.ndarray:
         return self.semantic.score_semantic_many(semantic, text)
 
+    def semantic_keys(self, semantic: np.ndarray) -> np.ndarray:
+        return self.semantic.semantic_keys(semantic)
+
+    def score_semantic_keys(self, keys: np.ndarray, text: str) -> np.ndarray:
+        return self.semantic.score_semantic_keys(keys, text)
+
 
 def resized_input_size(height: int, width: int, long_side: int, multiple: int) -> tuple[int, int]:
     """(h, w) with the longer side about long_side, both multiples of `multiple`, aspect kept."""
