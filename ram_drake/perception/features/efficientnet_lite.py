@@ -35,7 +35,8 @@ HEAD_CHANNELS = 1280
 
 
 class SamePaddingConv2d(nn.Conv2d):
-    """nn.Conv2d with TensorFlow "SAME" padding: output size ceil(input / stride), extra pad after."""
+    """nn.Conv2d with TensorFlow "SAME" padding: output size ceil(input / stride), extra pad after
+    (symmetric padding is the convolution's own, without a padded copy of the input)."""
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         pads = []
@@ -45,9 +46,12 @@ class SamePaddingConv2d(nn.Conv2d):
             out = math.ceil(size / stride)
             total = max((out - 1) * stride + kernel - size, 0)
             pads += [total // 2, total - total // 2]
-        if any(pads):
-            x = functional.pad(x, pads)
-        return functional.conv2d(x, self.weight, self.bias, self.stride, 0, self.dilation, self.groups)
+        left, right, top, bottom = pads
+        if left != right or top != bottom:  # asymmetric: pad first (a copy of the input)
+            x, left, top = functional.pad(x, pads), 0, 0
+        return functional.conv2d(
+            x, self.weight, self.bias, self.stride, (top, left), self.dilation, self.groups
+        )
 
 
 def fold_batch_norm(conv: nn.Conv2d, norm: nn.BatchNorm2d) -> tuple[nn.Conv2d, nn.Module]:
@@ -82,8 +86,8 @@ class MBConvBlock(nn.Module):
         self._project_conv, self._bn2 = fold_batch_norm(self._project_conv, self._bn2)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        y = functional.relu6(self._bn0(self._expand_conv(x))) if self.expand else x
-        y = functional.relu6(self._bn1(self._depthwise_conv(y)))
+        y = functional.relu6(self._bn0(self._expand_conv(x)), inplace=True) if self.expand else x
+        y = functional.relu6(self._bn1(self._depthwise_conv(y)), inplace=True)
         y = self._bn2(self._project_conv(y))
         return x + y if self.skip else y
 
@@ -119,12 +123,12 @@ class EfficientNetLite0(nn.Module):
         Block i's map has stride 8 for i in 3-4, 16 for 5-10, 32 for 11-15; the head has stride 32.
         """
         levels: dict[str, torch.Tensor] = {}
-        x = functional.relu6(self._bn0(self._conv_stem(x)))
+        x = functional.relu6(self._bn0(self._conv_stem(x)), inplace=True)
         for index, block in enumerate(self._blocks):
             x = block(x)
             if index in block_indices:
                 levels[f"block{index}"] = x
-        levels["head"] = functional.relu6(self._bn1(self._conv_head(x)))
+        levels["head"] = functional.relu6(self._bn1(self._conv_head(x)), inplace=True)
         return levels
 
     def fold_batch_norms(self) -> EfficientNetLite0:
