@@ -178,6 +178,20 @@ def total_least_squares_line(points: np.ndarray) -> tuple[np.ndarray, np.ndarray
     return centroid, vt[0]
 
 
+def line_hypothesis(
+    points: np.ndarray, sample: np.ndarray, threshold: float
+) -> tuple[np.ndarray, tuple[int, float]] | None:
+    """The inliers (N,) of the total-least-squares line through sample and their ranking key (inlier
+    count, minus their distance sum), or None for a degenerate sample (coincident points)."""
+    if np.ptp(sample, axis=0).max() < 1e-9:
+        return None
+    centroid, direction = total_least_squares_line(sample)
+    normal = np.array([-direction[1], direction[0]])
+    distance = np.abs((points - centroid) @ normal)
+    inliers = distance < threshold
+    return inliers, (int(inliers.sum()), -float(distance[inliers].sum()))
+
+
 def fit_line_ransac(
     points: np.ndarray,
     rng: np.random.Generator,
@@ -199,15 +213,17 @@ def fit_line_ransac(
         raise PerceptionError("all transferred waypoints coincide: no direction can be fitted")
     min_samples = min(max(min_samples, 2), n)
     best_inliers, best_key = None, None
+    # A hypothesis depends only on which points were drawn (a few waypoints give few distinct sets):
+    # each is scored once, however often it is drawn.
+    hypotheses: dict[tuple[int, ...], tuple[np.ndarray, tuple[int, float]] | None] = {}
     for _ in range(trials):
-        sample = points[rng.choice(n, size=min_samples, replace=False)]
-        if np.ptp(sample, axis=0).max() < 1e-9:
+        drawn = rng.choice(n, size=min_samples, replace=False)
+        chosen = tuple(sorted(drawn.tolist()))
+        if chosen not in hypotheses:
+            hypotheses[chosen] = line_hypothesis(points, points[drawn], threshold)
+        if hypotheses[chosen] is None:
             continue
-        centroid, direction = total_least_squares_line(sample)
-        normal = np.array([-direction[1], direction[0]])
-        distance = np.abs((points - centroid) @ normal)
-        inliers = distance < threshold
-        key = (int(inliers.sum()), -float(distance[inliers].sum()))
+        inliers, key = hypotheses[chosen]
         if best_key is None or key > best_key:
             best_inliers, best_key = inliers, key
     if best_inliers is None or best_inliers.sum() < 2:
