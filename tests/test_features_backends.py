@@ -86,7 +86,7 @@ def test_products_on_the_maps_pixels_equal_products_with_sampled_hypercolumns(de
     dense = default.encode(image).dense(mask, 32)
     cells = dense.features.reshape(-1, 1752)[dense.cell_mask.reshape(-1)]
     queries = torch.from_numpy(np.random.default_rng(1).normal(size=(300, 1752)).astype(np.float32))
-    expected = queries @ torch.from_numpy(cells).T
+    expected = torch.from_numpy(cells) @ queries.T
     torch.testing.assert_close(dense.masked_cell_products()(queries), expected, rtol=1e-4, atol=1e-4)
 
 

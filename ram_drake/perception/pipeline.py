@@ -74,8 +74,9 @@ class RamPerception:
             ensure_memory_features(store, backend, progress=progress)
             memory = MemoryFeatures(store, backend)
         self.memory = memory
-        for task in memory.tasks:  # warm the text-embedding cache: queries only embed the instruction
-            backend.text_embedding(task)
+        # Warm the text-embedding cache: queries only embed the instruction.
+        for text in [*memory.tasks, *memory.object_names]:
+            backend.text_embedding(text)
 
     def __call__(
         self,

@@ -191,19 +191,16 @@ def instance_matching_distances(
     """
     dtype = torch.bfloat16 if bfloat16 else torch.float32
     target = torch.from_numpy(np.asarray(target_features)).float()
-    target_squared = (target * target).sum(1)[None]
-    target_rounded_T = target.to(dtype).T.contiguous() if target_products is None else None
-
-    def products_with_target(source: torch.Tensor) -> torch.Tensor:
-        if target_products is None:
-            return (source.to(dtype) @ target_rounded_T).float()
-        return target_products(source, dtype)
-
+    target_squared = (target * target).sum(1)[:, None]
+    target_rounded = target.to(dtype) if target_products is None else None
     distances = []
     for samples in source_samples:
         source = torch.from_numpy(np.asarray(samples)).float()
-        products = products_with_target(source)  # (P, M)
-        nearest = (target_squared - 2.0 * products).argmin(dim=1)
+        if target_products is None:
+            products = (target_rounded @ source.to(dtype).T).float()  # (M, P)
+        else:
+            products = target_products(source, dtype)
+        nearest = products.mul_(-2.0).add_(target_squared).argmin(dim=0)
         distances.append(float((source - target[nearest]).norm(dim=1).mean()))
     return distances
 

@@ -129,7 +129,7 @@ class FeatureLevel:
         out = functional.grid_sample(
             self.values[None], grid, mode="bilinear", padding_mode="border", align_corners=False
         )
-        return out[0, :, 0, :].T  # (N, C)
+        return out[0, :, 0, :].T.contiguous()  # (N, C), rows contiguous for the per-row norms after
 
     def bilinear_corners(self, uv: np.ndarray) -> tuple[torch.Tensor, torch.Tensor]:
         """The map pixels sample(uv) combines: flat indices y w + x (N, 4) and weights (N, 4)."""
@@ -164,7 +164,7 @@ def sparse_rows(columns: torch.Tensor, weights: torch.Tensor, width: int) -> tor
 
 
 class HypercolumnProducts:
-    """Dot products of query hypercolumns (P, C) with an image's hypercolumns at N fixed pixels,
+    """Dot products of an image's hypercolumns at N fixed pixels with query hypercolumns (P, C),
     computed on each level's own map pixels.
 
     Per level l, the hypercolumn at pixel p is the bilinear sample F_l(p) = sum_k w_k F_l[p_k] of 4
@@ -193,13 +193,19 @@ class HypercolumnProducts:
         self.spread = sparse_rows(torch.cat(spread_columns, 1), torch.cat(spread_weights, 1), offset)
 
     def __call__(self, queries: torch.Tensor, dtype: torch.dtype = torch.float32) -> torch.Tensor:
-        """(P, N) products of queries (P, C); dtype: the precision of the per-level products."""
-        parts, start = [], 0
+        """(N, P) products of the N pixels' hypercolumns with queries (P, C); dtype: the precision
+        of the per-level products."""
+        pixel_products = torch.empty(sum(len(f) for f in self.pixel_features), len(queries))
+        start, row = 0, 0
         for channels, features in zip(self.channels, self.pixel_features, strict=True):
-            level_queries = queries[:, start : start + channels].to(dtype)
-            parts.append((level_queries @ features.to(dtype).T).float())
-            start += channels
-        return (self.spread @ torch.cat(parts, dim=1).T).T
+            level_queries = queries[:, start : start + channels]
+            rows = pixel_products[row : row + len(features)]
+            if dtype == torch.float32:
+                torch.matmul(features, level_queries.T, out=rows)
+            else:
+                rows.copy_(features.to(dtype) @ level_queries.to(dtype).T)
+            start, row = start + channels, row + len(features)
+        return self.spread @ pixel_products
 
 
 class EncodedImage:
