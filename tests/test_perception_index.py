@@ -50,7 +50,6 @@ def test_row_file_reads_rows_back_and_rejects_a_damaged_file(tmp_path):
     row_file = RowFile.write(tmp_path / "rows.f32", [rows[:60], rows[60:]], 8)
     assert row_file.rows == 100
     np.testing.assert_array_equal(row_file.read(np.array([99, 0, 42])), rows[[99, 0, 42]])
-    np.testing.assert_array_equal(row_file.read_range(10, 20), rows[10:20])
     with pytest.raises(PerceptionError, match="positions"):
         row_file.read(np.array([100]))
     row_file.close()

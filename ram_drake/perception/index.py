@@ -27,7 +27,7 @@ IVF_TRAINING_ROWS_PER_LIST = 40  # k-means training sample per inverted list (fa
 IVF_PROBED_FRACTION = 1 / 32  # share of the inverted lists a query scans ...
 IVF_MIN_PROBED = 8  # ... and at least this many
 IVF_TRAINING_ITERATIONS = 10  # k-means iterations
-ADD_BATCH_ROWS = 65_536  # rows read and added at a time while building
+ADD_BATCH_ROWS = 16_384  # rows read and added at a time while building
 
 # rows(positions) -> (n, D) float32 embeddings of those memory rows (ascending positions).
 RowReader = Callable[[np.ndarray], np.ndarray]
@@ -51,7 +51,7 @@ class RowFile:
                 "it is damaged or was written with another dimension; delete it to rebuild it"
             )
         self.rows = size // self.row_bytes
-        self._file = open(self.path, "rb")  # noqa: SIM115 (closed by close(), the file outlives a with)
+        self._file = open(self.path, "rb")  # open while the RowFile is read; close() closes it
 
     @classmethod
     def write(cls, path: str | os.PathLike, batches, dimension: int) -> RowFile:
@@ -79,11 +79,6 @@ class RowFile:
         for i, offset in enumerate((positions * size).tolist()):
             preadv(descriptor, (view[i * size : (i + 1) * size],), offset)
         return out.astype(np.float32, copy=False)
-
-    def read_range(self, start: int, stop: int) -> np.ndarray:
-        """(stop - start, D) float32 rows start..stop-1, in one read."""
-        data = os.pread(self._file.fileno(), (stop - start) * self.row_bytes, start * self.row_bytes)
-        return np.frombuffer(data, dtype="<f4").reshape(stop - start, self.dimension).copy()
 
     def close(self) -> None:
         self._file.close()

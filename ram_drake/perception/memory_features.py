@@ -270,9 +270,9 @@ class RowIds(Sequence[str]):
 
 class MemoryRows(ABC):
     """What retrieval reads of a memory whose records are rows 0..N-1: each row's task and object
-    name, its global embedding and semantic vector (read by positions), its dense arrays and its
+    name, its global embedding and semantic keys (read by positions), its dense arrays and its
     record (by record id), and per task an EmbeddingIndex over the task's global embeddings (built
-    on first use; task_index_build_s says how long each took).
+    on first use).
     """
 
     def __init__(self, row_tasks: np.ndarray, tasks: list[str], object_names: list[str], dimension: int):
@@ -284,7 +284,6 @@ class MemoryRows(ABC):
         self._task_rows = {task: np.flatnonzero(row_tasks == i) for i, task in enumerate(self.tasks)}
         self._kept_rows: dict[tuple[str, float], np.ndarray] = {}
         self._indexes: dict[tuple[str, float], EmbeddingIndex] = {}
-        self.task_index_build_s: dict[tuple[str, float], float] = {}
 
     def __len__(self) -> int:
         return sum(len(rows) for rows in self._task_rows.values())
@@ -325,7 +324,6 @@ class MemoryRows(ABC):
             self._indexes[key] = EmbeddingIndex(
                 self.task_rows(task, fraction), self.global_rows, self.dimension
             )
-            self.task_index_build_s[key] = self._indexes[key].build_s
         return self._indexes[key]
 
     def shortlist(

@@ -83,7 +83,7 @@ class RetrievalConfig:
     max_candidates: int = 30
     # The semantic filter and IMD see only this many of the task's records, the most similar by
     # global embedding (an EmbeddingIndex per task): a 1e6-record memory costs a query what a
-    # 500-record one does. A memory with no more records per query is not cut.
+    # 500-record one does. A task with no more records is not cut.
     shortlist_size: int = 500
     imd_bfloat16: bool | None = None  # bf16 IMD products; None: when the CPU has bf16 matrix units
     silhouette_weight: float = 1.0  # 0: IMD alone; cost = IMD / max IMD + w (1 - silhouette IoU)
@@ -115,7 +115,7 @@ class RetrievalResult:
     stage_ms: dict[str, float] = field(default_factory=dict)
 
     @property
-    def ranked_ids(self) -> list[str]:
+    def ranked_ids(self) -> Sequence[str]:
         """The final ranking (geometric if run, else semantic, else task order)."""
         if self.geometric:
             return [row[0] for row in self.geometric]
