@@ -96,6 +96,30 @@ def test_perf_reports_zero_model_loads_and_one_extraction_per_query(default):
     assert report["model_loads_per_query"] == 0.0
     assert report["feature_extractions_per_query"] == 1.0
     assert set(report["stage_ms"]) == set(STAGE_NAMES) and report["total_ms"] > 0
+    assert report["peak_resident_mb"] > 0 and report["retrieval_ms"] > 0 and len(report["retrieved"]) == 2
+
+
+def test_perf_scales_a_memory_beyond_its_images_and_keeps_it_in_memory_dir(default, tmp_path):
+    def measure():
+        return run_perception_perf(
+            records=60,
+            queries=2,
+            width=WIDTH,
+            height=HEIGHT,
+            backend=default,
+            progress=lambda done, total: None,
+            threads=1,
+            memory_dir=tmp_path,
+            base_records=6,
+        )
+
+    report = measure()
+    assert report["records"] == 60 and report["threads"] == 1
+    assert report["model_loads_per_query"] == 0.0 and report["feature_extractions_per_query"] == 1.0
+    assert report["setup_s"]["index_build"] >= 0 and report["setup_s"]["scaled_embeddings"] > 0
+    assert len(MemoryStore.open(tmp_path / "synthetic-6-160x120-seed0")) == 6  # 6 images, 60 rows
+    assert len(list(tmp_path.glob("global-60-*.f32"))) == 1
+    assert measure()["retrieved"] == report["retrieved"]  # the kept memory, the same answers
 
 
 @pytest.fixture

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 
 from ram_drake import arguments
 from ram_drake.perception.features import BACKEND_NAMES
@@ -90,6 +91,19 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "--backend-option", action="append", default=[], metavar="KEY=VALUE", help=BACKEND_OPTION_HELP
     )
     perception.add_argument("--queries", type=int, default=5)
+    perception.add_argument(
+        "--threads", type=int, help="torch threads, set once before anything runs (default: torch's)"
+    )
+    perception.add_argument(
+        "--cache-workers", type=int, default=1, help="processes caching the memory's features (default 1)"
+    )
+    perception.add_argument(
+        "--memory-dir",
+        type=Path,
+        help="build the synthetic memory here and keep it for the next run (default: a temporary "
+        "directory); above 660 records it also holds the scaled memory's global embeddings "
+        "(5.1 GB for 1,000,000 records)",
+    )
     perception.add_argument("--width", type=int, default=640)
     perception.add_argument("--height", type=int, default=480)
     perception.add_argument(
@@ -355,13 +369,21 @@ def run_perf_perception(args: argparse.Namespace) -> None:
 
     from ram_drake.perception.perf import run_perception_perf
 
-    if args.records < 1 or args.queries < 1:
-        raise ValueError("--records and --queries must be at least 1")
+    if min(args.records, args.queries, args.cache_workers, args.threads or 1) < 1:
+        raise ValueError("--records, --queries, --threads and --cache-workers must be at least 1")
     from ram_drake.perception.features import parse_backend_options
 
     options = parse_backend_options(args.backend_option)
     report = run_perception_perf(
-        args.records, args.backend, args.queries, args.width, args.height, backend_options=options
+        args.records,
+        args.backend,
+        args.queries,
+        args.width,
+        args.height,
+        backend_options=options,
+        threads=args.threads,
+        cache_workers=args.cache_workers,
+        memory_dir=args.memory_dir,
     )
     if args.json:
         print(json.dumps(report))
@@ -373,7 +395,10 @@ def run_perf_perception(args: argparse.Namespace) -> None:
     for stage, ms in report["stage_ms"].items():
         print(f"  {stage:<20} {ms:8.1f}")
     print(f"  {'total':<20} {report['total_ms']:8.1f}")
+    print(f"  {'retrieval stages':<20} {report['retrieval_ms']:8.1f}")
     print(
         f"model loads per query {report['model_loads_per_query']:g}, "
-        f"feature extractions per query {report['feature_extractions_per_query']:g}"
+        f"feature extractions per query {report['feature_extractions_per_query']:g}, "
+        f"peak resident memory {report['peak_resident_mb']:.0f} MB, "
+        f"index build {report['setup_s']['index_build']:.1f} s"
     )

@@ -1,10 +1,19 @@
-"""`ram-drake perf perception`: per-stage timings of RAM perception on a synthetic memory."""
+"""`ram-drake perf perception`: per-stage timings of RAM perception on a synthetic memory.
+
+Up to base_records (default SCALED_ABOVE) records the memory is a store of synthetic images
+(perception.synthetic), its features cached by the backend; above it, a ScaledMemory of that many
+rows made from a store of base_records images: global embeddings for every row (a RowFile on disk),
+dense maps of the base records read only for a query's shortlist.
+"""
 
 from __future__ import annotations
 
+import functools
+import resource
 import sys
 import tempfile
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -15,7 +24,26 @@ from ram_drake.perception.synthetic import (
     synthetic_intrinsics,
 )
 
-STAGE_NAMES = ("encode", "task_retrieval", "semantic_filter", "geometric_retrieval", "transfer", "lifting")
+STAGE_NAMES = (
+    "encode",
+    "task_retrieval",
+    "shortlist",
+    "semantic_filter",
+    "geometric_retrieval",
+    "transfer",
+    "lifting",
+)
+SCALED_ABOVE = 660  # records; a larger memory is scaled from a store of this many images
+
+
+def peak_resident_mb() -> float:
+    """This process's peak resident memory (Linux reports ru_maxrss in KiB)."""
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+
+
+def embedding_progress(done: int, total: int) -> None:
+    end = "\n" if done == total else ""
+    print(f"\rgenerating global embeddings: {done}/{total}", end=end, file=sys.stderr, flush=True)
 
 
 def run_perception_perf(
@@ -28,34 +56,67 @@ def run_perception_perf(
     seed: int = 0,
     progress=None,
     backend_options: dict | None = None,
+    threads: int | None = None,
+    cache_workers: int = 1,
+    memory_dir: str | Path | None = None,
+    base_records: int = SCALED_ABOVE,
 ) -> dict:
-    """Build a synthetic memory of `records` images in a temporary directory, cache its features,
-    run `queries` queries on new synthetic views and report median stage times (ms) and, per query,
-    the model loads and feature extractions (a warm system does 0 and 1).
+    """Build a synthetic memory of `records` records, cache its features, run `queries` queries on
+    new synthetic views and report median stage times (ms), and per query the model loads and
+    feature extractions (a warm system does 0 and 1), the peak resident memory and the setup times
+    (the shortlist indexes' build included).
 
-    backend: an already loaded backend (else make_backend(backend_name, **backend_options))."""
+    backend: an already loaded backend (else make_backend(backend_name, **backend_options)).
+    threads: torch's thread count, set once before anything runs (None: torch's default).
+    cache_workers: processes caching the memory's features. memory_dir: where the memory is built
+    and kept for the next run (None: a temporary directory, removed at the end). base_records: the
+    most records built as images; a larger memory is scaled from that many."""
+    import torch
+
     from ram_drake.memory.store import MemoryStore
     from ram_drake.perception.features import make_backend
-    from ram_drake.perception.memory_features import stderr_progress
+    from ram_drake.perception.memory_features import (
+        MemoryFeatures,
+        ensure_memory_features,
+        stderr_progress,
+    )
     from ram_drake.perception.pipeline import RamPerception
+    from ram_drake.perception.scaled_memory import ScaledMemory
 
+    if threads is not None:
+        torch.set_num_threads(threads)
     progress = progress or stderr_progress
-    with tempfile.TemporaryDirectory(prefix="ram-drake-perf-") as root:
+    scaled_progress = None if progress is not stderr_progress else embedding_progress
+    images = min(records, base_records)
+    with tempfile.TemporaryDirectory(prefix="ram-drake-perf-") as scratch:
+        root = Path(memory_dir or scratch)
         start = time.perf_counter()
-        store = MemoryStore.open(f"{root}/memory", create=True)
-        build_synthetic_memory(store, records, width, height, seed=seed)
+        store = MemoryStore.open(root / f"synthetic-{images}-{width}x{height}-seed{seed}", create=True)
+        if len(store) < images:  # a memory_dir keeps what an earlier run built
+            build_synthetic_memory(store, images, width, height, seed=seed, first=len(store))
         build_s = time.perf_counter() - start
 
         start = time.perf_counter()
         backend = backend or make_backend(backend_name, **(backend_options or {}))
         load_s = time.perf_counter() - start
         start = time.perf_counter()
-        perception = RamPerception(store, backend, seed=seed, progress=progress)
+        factory = functools.partial(make_backend, backend_name, **(backend_options or {}))
+        ensure_memory_features(store, backend, progress, cache_workers, factory)
+        memory = MemoryFeatures(store, backend)
         cache_s = time.perf_counter() - start
+        start = time.perf_counter()
+        if records > images:
+            memory = ScaledMemory(memory, records, root, seed=seed, progress=scaled_progress)
+        scale_s = time.perf_counter() - start
+        perception = RamPerception(store, backend, seed=seed, memory=memory)
+        start = time.perf_counter()
+        for task in memory.tasks:
+            memory.task_index(task)
+        index_s = time.perf_counter() - start
 
         intrinsics = synthetic_intrinsics(width, height)
         kinds = tuple(KINDS)
-        stage_rows, totals, loads, extractions = [], [], [], []
+        stage_rows, totals, loads, extractions, retrieved = [], [], [], [], []
         for index in range(queries):
             kind = kinds[index % len(kinds)]
             target = draw_synthetic_object(kind, 10_000_019 + seed * 7919 + index, width, height)
@@ -72,16 +133,29 @@ def run_perception_perf(
             stages.pop("retrieval")
             stages.update(result.retrieval.stage_ms)
             stage_rows.append(stages)
+            retrieved.append(result.retrieval.ranked_ids[0])
             print(f"query {index + 1}/{queries}: {totals[-1]:.0f} ms", file=sys.stderr, flush=True)
+    stage_ms = {name: float(np.median([row[name] for row in stage_rows])) for name in STAGE_NAMES}
+    retrieval_stages = ("task_retrieval", "shortlist", "semantic_filter", "geometric_retrieval")
     return {
         "records": records,
         "image_size": [width, height],
         "backend": backend.name,
         "backend_settings_key": backend.settings_key,
         "queries": queries,
-        "stage_ms": {name: float(np.median([row[name] for row in stage_rows])) for name in STAGE_NAMES},
+        "threads": torch.get_num_threads(),
+        "stage_ms": stage_ms,
+        "retrieval_ms": float(np.median([sum(row[name] for name in retrieval_stages) for row in stage_rows])),
         "total_ms": float(np.median(totals)),
         "model_loads_per_query": float(np.mean(loads)),
         "feature_extractions_per_query": float(np.mean(extractions)),
-        "setup_s": {"memory_build": build_s, "backend_load": load_s, "feature_cache": cache_s},
+        "peak_resident_mb": peak_resident_mb(),
+        "retrieved": retrieved,
+        "setup_s": {
+            "memory_build": build_s,
+            "backend_load": load_s,
+            "feature_cache": cache_s,
+            "scaled_embeddings": scale_s,
+            "index_build": index_s,
+        },
     }

@@ -160,10 +160,12 @@ def build_synthetic_memory(
     height: int = 480,
     seed: int = 0,
     kinds: tuple[str, ...] = tuple(KINDS),
+    first: int = 0,
 ) -> list[str]:
-    """Append `count` synthetic records (kinds in turn) to a MemoryStore; returns their ids."""
+    """Append synthetic records first..count-1 (kinds in turn) to a MemoryStore; returns their ids.
+    first > 0 completes a memory that holds records 0..first-1 of the same seed and size."""
     ids = []
-    for index in range(count):
+    for index in range(first, count):
         kind = kinds[index % len(kinds)]
         item = draw_synthetic_object(kind, seed * 1_000_003 + index, width, height)
         record = store.append(
