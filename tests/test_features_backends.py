@@ -55,6 +55,41 @@ def test_default_backend_runs_offline_with_the_documented_shapes(default, image)
     assert probabilities.shape == (1000,) and np.isclose(probabilities.sum(), 1.0, atol=1e-5)
 
 
+def test_folded_batch_norms_compute_the_same_network():
+    from ram_drake.perception.features.efficientnet_lite import EfficientNetLite0
+
+    torch.manual_seed(0)
+    network = EfficientNetLite0().eval()
+    for norm in (m for m in network.modules() if isinstance(m, torch.nn.BatchNorm2d)):
+        norm.running_mean.uniform_(-0.5, 0.5)
+        norm.running_var.uniform_(0.5, 2.0)
+        norm.weight.data.uniform_(0.5, 1.5)
+        norm.bias.data.uniform_(-0.2, 0.2)
+    x = torch.randn(1, 3, 64, 96)
+    with torch.inference_mode():
+        before = network.forward_levels(x, (4, 10))
+        network.fold_batch_norms()
+        after = network.forward_levels(x, (4, 10))
+    assert not any(isinstance(m, torch.nn.BatchNorm2d) for m in network.modules())
+    for name, values in before.items():
+        torch.testing.assert_close(after[name], values, rtol=1e-4, atol=1e-4)
+    with pytest.raises(ValueError, match="eval mode"):
+        EfficientNetLite0().fold_batch_norms()
+
+
+@pytest.mark.parametrize("mask_kind", ["box", "blob"])
+def test_products_on_the_maps_pixels_equal_products_with_sampled_hypercolumns(default, image, mask_kind):
+    mask = MASK.copy()
+    if mask_kind == "blob":  # cells off the mask, and a box reaching the image border (clamped samples)
+        v, u = np.mgrid[:HEIGHT, :WIDTH]
+        mask = (u - 120) ** 2 / 40**2 + (v - 60) ** 2 / 70**2 <= 1
+    dense = default.encode(image).dense(mask, 32)
+    cells = dense.features.reshape(-1, 1752)[dense.cell_mask.reshape(-1)]
+    queries = torch.from_numpy(np.random.default_rng(1).normal(size=(300, 1752)).astype(np.float32))
+    expected = torch.from_numpy(cells) @ queries.T
+    torch.testing.assert_close(dense.masked_cell_products()(queries), expected, rtol=1e-4, atol=1e-4)
+
+
 def test_bfloat16_autocast_keeps_the_features(default, image):
     from ram_drake.perception.features.default import DefaultBackend
 

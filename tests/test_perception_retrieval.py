@@ -1,5 +1,7 @@
 """Hierarchical retrieval: instruction parsing, task retrieval, semantic filter rule, IMD, ablations."""
 
+import functools
+
 import numpy as np
 import pytest
 from test_perception_support import PatchBackend, default_backend
@@ -12,12 +14,14 @@ from ram_drake.perception.memory_features import (
     FEATURES_VERSION,
     IMD_GRID,
     MemoryFeatures,
+    compute_record_features,
     ensure_memory_features,
     feature_namespace,
 )
 from ram_drake.perception.retrieval import (
     RetrievalConfig,
     instance_matching_distance,
+    instance_matching_distances,
     parse_instruction,
     retrieve,
     retrieve_tasks,
@@ -101,6 +105,21 @@ def test_imd_and_silhouette_known_answers():
     assert silhouette_iou(a, a) == 1.0 and silhouette_iou(a, b) == pytest.approx(4 / 12)
 
 
+def test_imd_with_products_on_the_maps_pixels_is_the_imd_with_hypercolumns(default, memory_store):
+    records = memory_store.records()
+    target = default.encode(memory_store.load_image(records[0])).dense(memory_store.load_mask(records[0]), 32)
+    target_features = target.features.reshape(-1, 1752)[target.cell_mask.reshape(-1)]
+    sources = []
+    for record in records[1:5]:
+        grid = default.encode(memory_store.load_image(record)).dense(memory_store.load_mask(record), 32)
+        sources.append(grid.features.reshape(-1, 1752)[grid.cell_mask.reshape(-1)][:256].astype(np.float16))
+    exhaustive = instance_matching_distances(sources, target_features)
+    on_pixels = instance_matching_distances(
+        sources, target_features, target_products=target.masked_cell_products()
+    )
+    np.testing.assert_allclose(on_pixels, exhaustive, rtol=1e-5)
+
+
 def query(backend, store, index, instruction, config):
     ensure_memory_features(store, backend, progress=None)
     memory = MemoryFeatures(store, backend)
@@ -167,6 +186,21 @@ def test_stages_narrow_the_candidates_and_can_be_switched_off(memory_store, defa
     assert result.cross_task and result.matched_tasks[0][0] == "open the cabinet"
 
 
+def test_feature_cache_built_by_worker_processes_is_the_serial_one(tmp_path):
+    store = MemoryStore.open(tmp_path / "store", create=True)
+    build_synthetic_memory(store, 9, WIDTH, HEIGHT, seed=3)
+    backend = PatchBackend(patch=3)
+    factory = functools.partial(PatchBackend, patch=3)
+    assert ensure_memory_features(store, backend, None, workers=2, backend_factory=factory, batch_size=2) == 9
+    memory = MemoryFeatures(store, backend)
+    for position, record in enumerate(store.records()):
+        serial = compute_record_features(backend, record, store.load_image(record), store.load_mask(record))
+        np.testing.assert_array_equal(memory.global_embeddings[position], serial["global"])
+        np.testing.assert_array_equal(memory.dense(record.record_id)["imd_features"], serial["imd_features"])
+    with pytest.raises(PerceptionError, match="backend_factory"):
+        ensure_memory_features(store, PatchBackend(patch=7), None, workers=2)
+
+
 def test_memory_features_are_cached_once_per_backend_settings(tmp_path):
     # Its own store: the record appended below must not change the module's store for other tests.
     memory_store = MemoryStore.open(tmp_path / "store", create=True)
@@ -177,9 +211,15 @@ def test_memory_features_are_cached_once_per_backend_settings(tmp_path):
     other = PatchBackend(patch=3)
     assert other.settings_key != backend.settings_key
     progress = []
-    encoded = ensure_memory_features(memory_store, other, progress=lambda done, total: progress.append(done))
+    encoded = ensure_memory_features(
+        memory_store, other, progress=lambda done, total: progress.append((done, total)), batch_size=4
+    )
     assert encoded == 9
-    assert progress == list(range(1, 10))
+    assert progress == [(4, 9), (8, 9), (9, 9)]  # after each batch
+    # Interrupted after its feature files were written but before its index: resumed, nothing encoded.
+    (memory_store.root / "features" / feature_namespace(other) / "index-global.npz").unlink()
+    assert ensure_memory_features(memory_store, other, progress=None) == 0
+    assert MemoryFeatures(memory_store, other).global_embeddings.shape[0] == 9
     item = draw_synthetic_object("drawer", 99, WIDTH, HEIGHT)
     memory_store.append(
         task=item.task,

@@ -19,14 +19,19 @@ carries FEATURES_VERSION, so a store cached before a feature was added is cached
 from __future__ import annotations
 
 import hashlib
+import math
 import sys
-from collections.abc import Callable
+from abc import ABC, abstractmethod
+from collections import OrderedDict
+from collections.abc import Callable, Iterator, Sequence
+from functools import partial
 
 import numpy as np
 
 from ram_drake.memory.record import AffordanceRecord
 from ram_drake.perception.errors import PerceptionError
 from ram_drake.perception.features.base import FeatureBackend
+from ram_drake.perception.index import EmbeddingIndex, top_k
 
 IMD_GRID = 32
 IMD_SAMPLES = 256
@@ -44,6 +49,9 @@ FEATURE_NAMES = (
     "context_features",
 )
 INDEX_NAMES = ("global", "semantic")
+CACHE_BATCH_RECORDS = 32  # records encoded between progress reports (and per worker task)
+KEY_BATCH_ROWS = 4096  # semantic vectors reduced to keys at a time
+DENSE_CACHE_RECORDS = 4096  # records whose dense arrays a MemoryFeatures keeps in memory (~1 MB each)
 
 
 def feature_namespace(backend: FeatureBackend) -> str:
@@ -115,14 +123,27 @@ def stderr_progress(done: int, total: int) -> None:
 
 
 def ensure_memory_features(
-    store, backend: FeatureBackend, progress: Callable[[int, int], None] | None = stderr_progress
+    store,
+    backend: FeatureBackend,
+    progress: Callable[[int, int], None] | None = stderr_progress,
+    workers: int = 1,
+    backend_factory: Callable[[], FeatureBackend] | None = None,
+    batch_size: int = CACHE_BATCH_RECORDS,
 ) -> int:
     """Compute and cache the features of every record that lacks them, and extend the indexes.
 
     store: a ram_drake.memory.store.MemoryStore. A record counts as cached when it is in the
-    namespace's "global" index (written after its features). progress(done, total) is called as
-    missing records are encoded (None: silent). Returns how many records were encoded.
+    namespace's "global" index or its feature file is complete, so a build that was interrupted
+    resumes where it stopped. Missing records are encoded in batches of batch_size, progress(done,
+    total) after each (None: silent); with workers > 1, batches go to that many processes, each
+    with its own backend from backend_factory (a picklable callable, e.g.
+    functools.partial(make_backend, name)), whose settings must be backend's. Returns how many
+    records were encoded.
     """
+    if workers < 1 or batch_size < 1:
+        raise PerceptionError(f"workers and batch_size must be at least 1, got {workers} and {batch_size}")
+    if workers > 1 and backend_factory is None:
+        raise PerceptionError("parallel feature caching needs a backend_factory that worker processes call")
     namespace = feature_namespace(backend)
     records = store.records()
     indexes = {name: store.read_index(namespace, name) for name in INDEX_NAMES}
@@ -131,11 +152,20 @@ def ensure_memory_features(
         ids = indexes["global"][0]
         for position, record_id in enumerate(ids):
             rows[record_id] = {name: indexes[name][1][position] for name in INDEX_NAMES}
-    missing = [record for record in records if record.record_id not in rows]
-    for done, record in enumerate(missing, start=1):
-        arrays = compute_record_features(backend, record, store.load_image(record), store.load_mask(record))
-        store.write_features(namespace, record.record_id, arrays)
-        rows[record.record_id] = {name: arrays[name] for name in INDEX_NAMES}
+    missing = []
+    for record in records:
+        if record.record_id in rows:
+            continue
+        arrays = store.read_features(namespace, record.record_id)
+        if arrays is not None and set(FEATURE_NAMES) <= set(arrays):  # written before an interruption
+            rows[record.record_id] = {name: arrays[name] for name in INDEX_NAMES}
+        else:
+            missing.append(record.record_id)
+    batches = [missing[start : start + batch_size] for start in range(0, len(missing), batch_size)]
+    done = 0
+    for batch_rows in _encoded_batches(store, backend, batches, workers, backend_factory):
+        rows.update(batch_rows)
+        done += len(batch_rows)
         if progress is not None:
             progress(done, len(missing))
     ids = [record.record_id for record in records]
@@ -146,38 +176,239 @@ def ensure_memory_features(
     return len(missing)
 
 
-class MemoryFeatures:
+def cache_record_features(store, backend: FeatureBackend, record_ids: list[str]) -> dict[str, dict]:
+    """Compute and write the feature files of these records; their index rows by record id."""
+    namespace = feature_namespace(backend)
+    rows = {}
+    for record_id in record_ids:
+        record = store.get(record_id)
+        arrays = compute_record_features(backend, record, store.load_image(record), store.load_mask(record))
+        store.write_features(namespace, record_id, arrays)
+        rows[record_id] = {name: arrays[name] for name in INDEX_NAMES}
+    return rows
+
+
+def _encoded_batches(store, backend, batches, workers, backend_factory) -> Iterator[dict[str, dict]]:
+    """Each batch's index rows, in order, as it is cached (here, or in worker processes)."""
+    if workers == 1 or len(batches) <= 1:
+        for batch in batches:
+            yield cache_record_features(store, backend, batch)
+        return
+    import multiprocessing
+
+    context = multiprocessing.get_context("spawn")  # torch's thread pools do not survive a fork
+    setup = (backend_factory, feature_namespace(backend))
+    with context.Pool(min(workers, len(batches)), _start_cache_worker, setup) as pool:
+        yield from pool.imap(partial(_cache_in_worker, str(store.root)), batches)
+
+
+_WORKER_BACKEND: list[FeatureBackend] = []  # the backend of a feature-caching worker process
+
+
+def _start_cache_worker(backend_factory: Callable[[], FeatureBackend], namespace: str) -> None:
+    import torch
+
+    torch.set_num_threads(1)
+    backend = backend_factory()
+    if feature_namespace(backend) != namespace:
+        raise PerceptionError(
+            f"backend_factory made a backend caching into {feature_namespace(backend)}, not {namespace}: "
+            "it must make the backend whose features are cached"
+        )
+    _WORKER_BACKEND.append(backend)
+
+
+def _cache_in_worker(root: str, record_ids: list[str]) -> dict[str, dict]:
+    from ram_drake.memory.store import MemoryStore
+
+    return cache_record_features(MemoryStore.open(root, check_files=False), _WORKER_BACKEND[0], record_ids)
+
+
+def fraction_of_rows(record_ids: Sequence[str], fraction: float) -> np.ndarray:
+    """Indices (ascending) of the ceil(fraction * n) records (at least one) of one task's record ids
+    kept by a memory fraction: those first in the order of a hash of their ids, so the subset is the
+    same in every run and a smaller fraction's subset lies inside a larger one's."""
+    if fraction >= 1.0:
+        return np.arange(len(record_ids))
+    ranked = sorted(range(len(record_ids)), key=lambda i: hashlib.sha1(record_ids[i].encode()).digest())
+    return np.sort(np.array(ranked[: max(1, math.ceil(fraction * len(record_ids) - 1e-9))], dtype=np.int64))
+
+
+class RowIds(Sequence[str]):
+    """The record ids of some memory rows, looked up as they are read (a task of a large memory has
+    1e5 rows: a query should not spell out, or even sort, every one). parts: ascending, disjoint
+    arrays of positions (e.g. one per task), read in ascending order. Equal to any sequence of the
+    same ids."""
+
+    def __init__(self, memory: MemoryRows, parts: Sequence[np.ndarray]):
+        self.memory = memory
+        self._parts = [np.asarray(part, dtype=np.int64) for part in parts]
+        self._positions: np.ndarray | None = None
+
+    @property
+    def positions(self) -> np.ndarray:
+        if self._positions is None:
+            self._positions = merge_ascending(self._parts)
+        return self._positions
+
+    def __len__(self) -> int:
+        return sum(len(part) for part in self._parts)
+
+    def __getitem__(self, item):
+        if isinstance(item, slice):
+            return self.memory.record_ids(self.positions[item])
+        return self.memory.record_ids(self.positions[[item]])[0]
+
+    def __eq__(self, other: object) -> bool:
+        return isinstance(other, Sequence) and list(self) == list(other)
+
+    __hash__ = None  # type: ignore[assignment]
+
+    def __repr__(self) -> str:
+        return f"RowIds({len(self)} records)"
+
+
+class MemoryRows(ABC):
+    """What retrieval reads of a memory whose records are rows 0..N-1: each row's task and object
+    name, its global embedding and semantic keys (read by positions), its dense arrays and its
+    record (by record id), and per task an EmbeddingIndex over the task's global embeddings (built
+    on first use).
+    """
+
+    def __init__(self, row_tasks: np.ndarray, tasks: list[str], object_names: list[str], dimension: int):
+        """row_tasks: (N,) each row's index into tasks (distinct task texts); dimension: of the
+        global embeddings."""
+        self.tasks = list(tasks)
+        self.object_names = sorted(set(object_names))
+        self.dimension = dimension
+        self._task_rows = {task: np.flatnonzero(row_tasks == i) for i, task in enumerate(self.tasks)}
+        self._kept_rows: dict[tuple[str, float], np.ndarray] = {}
+        self._indexes: dict[tuple[str, float], EmbeddingIndex] = {}
+
+    def __len__(self) -> int:
+        return sum(len(rows) for rows in self._task_rows.values())
+
+    @abstractmethod
+    def record_ids(self, positions: np.ndarray) -> list[str]:
+        """The record ids of rows at positions."""
+
+    @abstractmethod
+    def global_rows(self, positions: np.ndarray) -> np.ndarray:
+        """(n, D) float32 unit global embeddings of rows at positions."""
+
+    @abstractmethod
+    def semantic_keys(self, positions: np.ndarray) -> np.ndarray:
+        """The backend's semantic_keys of the semantic vectors of rows at positions."""
+
+    @abstractmethod
+    def record(self, record_id: str) -> AffordanceRecord:
+        """The record with that id."""
+
+    @abstractmethod
+    def dense(self, record_id: str) -> dict[str, np.ndarray]:
+        """The record's cached arrays (imd_features, silhouette, waypoint_features, ...)."""
+
+    def task_rows(self, task: str, fraction: float = 1.0) -> np.ndarray:
+        """(n,) ascending positions of the task's rows that a memory fraction keeps
+        (fraction_of_rows over the task's record ids)."""
+        key = (task, fraction)
+        if key not in self._kept_rows:
+            rows = self._task_rows[task]
+            self._kept_rows[key] = rows[fraction_of_rows(RowIds(self, [rows]), fraction)]
+        return self._kept_rows[key]
+
+    def task_index(self, task: str, fraction: float = 1.0) -> EmbeddingIndex:
+        """The EmbeddingIndex over task_rows(task, fraction), built the first time it is asked for."""
+        key = (task, fraction)
+        if key not in self._indexes:
+            self._indexes[key] = EmbeddingIndex(
+                self.task_rows(task, fraction), self.global_rows, self.dimension
+            )
+        return self._indexes[key]
+
+    def shortlist(
+        self, tasks: Sequence[str], fraction: float, query: np.ndarray, size: int
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """(ascending positions (n,), their global embeddings (n, D)) of the `size` rows of the tasks
+        (as a memory fraction keeps them) whose global embeddings are the most similar to query
+        (inner product), or of all of them when they are no more; ties go to the lower position."""
+        rows = [self.task_rows(task, fraction) for task in tasks]
+        if sum(len(r) for r in rows) <= size:
+            positions = merge_ascending(rows)
+            return positions, self.global_rows(positions)
+        found = [self.task_index(task, fraction).search(query, size) for task in tasks]
+        positions, scores, embeddings = (np.concatenate(parts) for parts in zip(*found, strict=True))
+        kept = top_k(np.arange(len(positions)), scores, size)[0]
+        kept = kept[np.argsort(positions[kept], kind="stable")]
+        return positions[kept], embeddings[kept]
+
+
+def merge_ascending(parts: Sequence[np.ndarray]) -> np.ndarray:
+    """The union of ascending, disjoint position arrays, ascending."""
+    if len(parts) == 1:
+        return parts[0]
+    return np.sort(np.concatenate(parts)) if parts else np.zeros(0, dtype=np.int64)
+
+
+class MemoryFeatures(MemoryRows):
     """A store's cached features for one backend, as a query reads them.
 
-    The global and semantic indexes are loaded once; the dense arrays of a record are read from the
-    store the first time a query needs them and kept. Call ensure_memory_features first.
+    The global and semantic indexes are loaded once, each as one contiguous float32 matrix; the
+    dense arrays of a record are read from the store the first time a query needs them and kept
+    (the DENSE_CACHE_RECORDS most recently used). Call ensure_memory_features first.
     """
 
     def __init__(self, store, backend: FeatureBackend):
         self.store = store
         self.namespace = feature_namespace(backend)
         self.records = store.records()
+        self._ids = [r.record_id for r in self.records]
         matrices = {}
         for name in INDEX_NAMES:
             index = store.read_index(self.namespace, name)
-            if index is None or index[0] != [r.record_id for r in self.records]:
+            if index is None or index[0] != self._ids:
                 raise PerceptionError(
                     f"memory {store.root} has no up-to-date {name!r} feature index for backend "
                     f"{backend.settings_key}: run ensure_memory_features(store, backend) first"
                 )
-            matrices[name] = index[1].astype(np.float32)
+            matrices[name] = np.ascontiguousarray(index[1], dtype=np.float32)
         self.global_embeddings = matrices["global"]  # (N, D)
         self.semantic_vectors = matrices["semantic"]  # (N, S)
-        self._dense: dict[str, dict[str, np.ndarray]] = {}
+        batches = range(0, len(self.semantic_vectors), KEY_BATCH_ROWS)
+        keys = [
+            backend.semantic_keys(self.semantic_vectors[start : start + KEY_BATCH_ROWS]) for start in batches
+        ]
+        self.semantic_key_rows = np.concatenate(keys) if keys else np.zeros((0, 1), np.float32)  # (N, K)
+        tasks = sorted({r.task for r in self.records})
+        code = {task: i for i, task in enumerate(tasks)}
+        row_tasks = np.array([code[r.task] for r in self.records], dtype=np.int64)
+        dimension = self.global_embeddings.shape[1]
+        super().__init__(row_tasks, tasks, [r.object_name for r in self.records], dimension)
+        self._dense: OrderedDict[str, dict[str, np.ndarray]] = OrderedDict()
+
+    def record_ids(self, positions: np.ndarray) -> list[str]:
+        return [self._ids[i] for i in np.asarray(positions).tolist()]
+
+    def global_rows(self, positions: np.ndarray) -> np.ndarray:
+        return self.global_embeddings[positions]
+
+    def semantic_keys(self, positions: np.ndarray) -> np.ndarray:
+        return self.semantic_key_rows[positions]
+
+    def record(self, record_id: str) -> AffordanceRecord:
+        return self.store.get(record_id)
 
     def dense(self, record_id: str) -> dict[str, np.ndarray]:
-        """The record's cached arrays (imd_features, silhouette, waypoint_features, ...)."""
-        if record_id not in self._dense:
-            arrays = self.store.read_features(self.namespace, record_id)
-            if arrays is None or not set(FEATURE_NAMES) <= set(arrays):
-                raise PerceptionError(
-                    f"record {record_id} has no complete feature cache in {self.namespace}: "
-                    "rerun ensure_memory_features(store, backend)"
-                )
-            self._dense[record_id] = arrays
-        return self._dense[record_id]
+        if record_id in self._dense:
+            self._dense.move_to_end(record_id)
+            return self._dense[record_id]
+        arrays = self.store.read_features(self.namespace, record_id)
+        if arrays is None or not set(FEATURE_NAMES) <= set(arrays):
+            raise PerceptionError(
+                f"record {record_id} has no complete feature cache in {self.namespace}: "
+                "rerun ensure_memory_features(store, backend)"
+            )
+        self._dense[record_id] = arrays
+        if len(self._dense) > DENSE_CACHE_RECORDS:
+            self._dense.popitem(last=False)
+        return arrays
