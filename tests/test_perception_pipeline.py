@@ -203,7 +203,7 @@ def test_transfer_command_errors_are_one_line(tmp_path, store_path, cached_backe
     assert cli.main([*base, "--depth", str(tmp_path / "depth.npy"), "--intrinsics", "1,2,3"]) == 2
     assert "fx,fy,cx,cy" in capsys.readouterr().err
     assert cli.main([*base, "--mask", str(tmp_path / "empty.png")]) == 2
-    assert "mask is empty" in capsys.readouterr().err
+    assert f"--mask: mask {tmp_path / 'empty.png'} is empty" in capsys.readouterr().err
     assert cli.main([*base[:-4], "--memory", str(tmp_path / "nowhere"), "--out", str(tmp_path / "o")]) == 2
     assert "does not exist" in capsys.readouterr().err
     # Files that are not images, and directories, are one-line errors too (not tracebacks).
@@ -216,7 +216,9 @@ def test_transfer_command_errors_are_one_line(tmp_path, store_path, cached_backe
         arguments = [*base, flag, str(path)] if flag == "--mask" else [*base[:1], flag, str(path), *base[3:]]
         assert cli.main(arguments) == 2
         error = capsys.readouterr().err
-        assert f"{flag} {path} is not a readable image" in error and "Traceback" not in error
+        assert f"{flag}: " in error, error
+        assert f"{path} is not an image file" in error or f"{path} is a directory" in error, error
+        assert "Traceback" not in error
         assert len(error.strip().splitlines()) == 1
 
 

@@ -204,8 +204,9 @@ class MemoryStore:
         return self._load_png(record, record.image_path, mode="RGB")
 
     def load_mask(self, record: AffordanceRecord) -> np.ndarray:
-        """The record's object mask as (H, W) bool, object pixels True."""
-        return self._load_png(record, record.mask_path, mode="L") > 127
+        """The record's object mask as (H, W) bool, object pixels True (non-zero, as every mask reader
+        reads them: memory.sources.custom.mask_image_from_bytes)."""
+        return self._load_png(record, record.mask_path, mode="L") > 0
 
     def _load_png(self, record: AffordanceRecord, relative: str, mode: str) -> np.ndarray:
         from PIL import Image, UnidentifiedImageError

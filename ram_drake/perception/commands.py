@@ -167,34 +167,33 @@ def parse_intrinsics(text: str, width: int, height: int):
 
 
 def read_rgb(path: str):
-    import numpy as np
-    from PIL import Image
+    """--rgb as (H, W, 3) uint8, decoded as memory images are (memory.sources.custom)."""
+    from ram_drake.memory.sources.custom import load_rgb_image
 
-    try:
-        with Image.open(path) as image:
-            return np.asarray(image.convert("RGB"))
-    except FileNotFoundError:
-        raise FileNotFoundError(f"--rgb {path} does not exist") from None
-    except OSError as error:  # not an image (PIL.UnidentifiedImageError), a directory, unreadable
-        raise TransferArgumentError(f"--rgb {path} is not a readable image: {error}") from None
+    return _read_image(load_rgb_image, "--rgb", path)
 
 
 def read_mask(path: str, shape: tuple[int, int]):
-    import numpy as np
-    from PIL import Image
+    """--mask as (H, W) bool, non-zero pixels the object: the rule add-custom and memory serve use."""
+    from ram_drake.memory.sources.custom import load_mask_image
 
-    try:
-        with Image.open(path) as image:
-            mask = np.asarray(image.convert("L")) > 0
-    except FileNotFoundError:
-        raise FileNotFoundError(f"--mask {path} does not exist") from None
-    except OSError as error:  # not an image (PIL.UnidentifiedImageError), a directory, unreadable
-        raise TransferArgumentError(f"--mask {path} is not a readable image: {error}") from None
+    mask = _read_image(load_mask_image, "--mask", path)
     if mask.shape != shape:
         raise TransferArgumentError(
             f"--mask is {mask.shape[1]}x{mask.shape[0]} but --rgb is {shape[1]}x{shape[0]}; they must match"
         )
     return mask
+
+
+def _read_image(load, flag: str, path: str):
+    from ram_drake.memory.sources.extraction import SourceDataError
+
+    try:
+        return load(path)
+    except FileNotFoundError:
+        raise FileNotFoundError(f"{flag} {path} does not exist") from None
+    except SourceDataError as error:  # not an image, a directory, an empty mask
+        raise TransferArgumentError(f"{flag}: {error}") from None
 
 
 def parse_numbers(text: str | None, count: int, flag: str, form: str) -> tuple[float, ...] | None:

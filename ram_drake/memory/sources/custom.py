@@ -94,18 +94,21 @@ def extract_custom_record(
 
 def load_rgb_image(path: str | os.PathLike) -> np.ndarray:
     """An image file as (H, W, 3) uint8 RGB."""
-    path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"image {path} does not exist")
-    return rgb_image_from_bytes(path.read_bytes(), str(path))
+    return rgb_image_from_bytes(_read_file(path, "image"), str(path))
 
 
 def load_mask_image(path: str | os.PathLike) -> np.ndarray:
     """A mask image file as (H, W) bool: non-zero pixels (of a grey-scale or binary image) are the object."""
+    return mask_image_from_bytes(_read_file(path, "mask"), f"mask {path}")
+
+
+def _read_file(path: str | os.PathLike, what: str) -> bytes:
     path = Path(path)
+    if path.is_dir():
+        raise SourceDataError(f"{what} {path} is a directory, not an image file")
     if not path.is_file():
-        raise FileNotFoundError(f"mask {path} does not exist")
-    return mask_image_from_bytes(path.read_bytes(), f"mask {path}")
+        raise FileNotFoundError(f"{what} {path} does not exist")
+    return path.read_bytes()
 
 
 def rgb_image_from_bytes(data: bytes, name: str = "image") -> np.ndarray:
