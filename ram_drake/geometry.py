@@ -114,6 +114,18 @@ def valid_depth_mask(depth: np.ndarray) -> np.ndarray:
     return np.isfinite(depth) & (depth > 0)
 
 
+def estimate_normals(cloud: np.ndarray, viewpoint: np.ndarray, radius: float, max_nn: int = 30) -> np.ndarray:
+    """(N, 3) unit normals of a cloud by open3d's local plane fit (hybrid search: neighbours within
+    radius, at most max_nn), each oriented towards the viewpoint (the camera; the origin of a
+    camera-frame cloud)."""
+    import open3d as o3d
+
+    points = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.asarray(cloud, dtype=float)))
+    points.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=radius, max_nn=max_nn))
+    points.orient_normals_towards_camera_location(np.asarray(viewpoint, dtype=float))
+    return np.asarray(points.normals)
+
+
 def depth_to_point_cloud(
     intrinsics: CameraIntrinsics, depth: np.ndarray, mask: np.ndarray | None = None
 ) -> tuple[np.ndarray, np.ndarray]:

@@ -3,7 +3,13 @@
 import numpy as np
 import pytest
 
-from ram_drake.geometry import CameraIntrinsics, GeometryError, depth_to_point_cloud, load_depth_image
+from ram_drake.geometry import (
+    CameraIntrinsics,
+    GeometryError,
+    depth_to_point_cloud,
+    estimate_normals,
+    load_depth_image,
+)
 
 
 @pytest.mark.parametrize("name", ["fx", "fy", "cx", "cy"])
@@ -67,3 +73,18 @@ def test_object_crop_of_an_empty_mask_is_a_typed_error():
 
     with pytest.raises(GeometryError, match="empty"):
         object_crop(np.zeros((10, 10), dtype=bool))
+
+
+def test_estimated_normals_point_towards_the_viewpoint():
+    grid = np.arange(-0.05, 0.05, 0.004)
+    x, y = (g.ravel() for g in np.meshgrid(grid, grid))
+    plane = np.stack([x, y, 0.01 * x], axis=1)  # slightly tilted about y
+    expected = np.array([-0.01, 0.0, 1.0]) / np.linalg.norm([-0.01, 0.0, 1.0])
+    np.testing.assert_allclose(
+        estimate_normals(plane, [0.0, 0.0, 1.0], radius=0.015), np.tile(expected, (len(plane), 1)), atol=1e-6
+    )
+    np.testing.assert_allclose(
+        estimate_normals(plane, [0.0, 0.0, -1.0], radius=0.015),
+        -np.tile(expected, (len(plane), 1)),
+        atol=1e-6,
+    )

@@ -6,7 +6,6 @@ import pytest
 from ram_drake.control.grasp import (
     GraspError,
     GraspSamplerConfig,
-    estimate_normals,
     sample_antipodal_grasps,
     sample_enclosing_grasps,
     sample_grasps,
@@ -206,19 +205,6 @@ def test_unusable_clouds_raise_grasp_errors():
     bar, normals = box_surface([0.2, 0.02, 0.02])
     with pytest.raises(GraspError, match="no cloud point lies within"):
         sample_antipodal_grasps(bar, rng, normals_W=normals, p_WC=[5.0, 0.0, 0.0])
-
-
-def test_estimated_normals_point_towards_the_viewpoint():
-    grid = np.arange(-0.05, 0.05, 0.004)
-    x, y = (g.ravel() for g in np.meshgrid(grid, grid))
-    plane = np.stack([x, y, 0.01 * x], axis=1)  # slightly tilted about y
-    expected = np.array([-0.01, 0.0, 1.0]) / np.linalg.norm([-0.01, 0.0, 1.0])
-    np.testing.assert_allclose(
-        estimate_normals(plane, [0.0, 0.0, 1.0]), np.tile(expected, (len(plane), 1)), atol=1e-6
-    )
-    np.testing.assert_allclose(
-        estimate_normals(plane, [0.0, 0.0, -1.0]), -np.tile(expected, (len(plane), 1)), atol=1e-6
-    )
 
 
 def test_grasps_exist_on_a_real_tabletop_frame(real_rgbd_dir):

@@ -5,13 +5,12 @@ import open3d as o3d
 import pytest
 from PIL import Image
 
-from ram_drake.geometry import CameraIntrinsics, depth_to_point_cloud, project_points
+from ram_drake.geometry import CameraIntrinsics, depth_to_point_cloud, estimate_normals, project_points
 from ram_drake.perception.errors import DepthError, PerceptionError
 from ram_drake.perception.lifting import (
     LiftingConfig,
     candidate_directions,
     cluster_normals,
-    estimate_normals,
     estimate_support_normal,
     lift_affordance,
     lifting_for_contact,
@@ -99,7 +98,7 @@ def test_plane_normals_cluster_to_the_plane_normal():
     normal = unit([0.3, -0.2, -1.0])
     depth = plane_depth(normal, [0.0, 0.0, 1.0])
     cloud, _ = depth_to_point_cloud(INTRINSICS, depth)
-    normals = estimate_normals(cloud[::3], radius=0.1, max_nn=30)
+    normals = estimate_normals(cloud[::3], np.zeros(3), radius=0.1)
     assert np.all(normals @ normal > 0.999)  # oriented toward the camera, all the same
     centres, counts = cluster_normals(normals, clusters=5, fit_stride=5, seed=0)
     assert np.all(centres @ normal > 0.999) and counts.sum() == len(normals)
@@ -198,7 +197,7 @@ def test_real_table_normals_cluster_to_one_direction(real_rgbd_dir):
     # As lift_affordance does: a 1 cm voxel grid, then the authors' normal settings.
     voxels = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(cloud)).voxel_down_sample(0.01)
     cloud = np.asarray(voxels.points)
-    normals = estimate_normals(cloud, radius=0.1, max_nn=30)
+    normals = estimate_normals(cloud, np.zeros(3), radius=0.1)
     angles = np.degrees(np.arccos(np.clip(normals @ plane, -1, 1)))
     assert np.median(angles) < 5.0 and np.mean(angles < 15.0) > 0.9
     centres, counts = cluster_normals(normals, clusters=5, fit_stride=5, seed=0)

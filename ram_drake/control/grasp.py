@@ -130,18 +130,6 @@ class GraspCandidate:
         return X_WG
 
 
-def estimate_normals(
-    cloud_W: np.ndarray, viewpoint_W: np.ndarray, radius: float = 0.015, max_nn: int = 30
-) -> np.ndarray:
-    """Unit normals (N, 3) by open3d's local plane fit, oriented towards the viewpoint (the camera)."""
-    import open3d as o3d
-
-    cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.asarray(cloud_W, dtype=float)))
-    cloud.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=radius, max_nn=max_nn))
-    cloud.orient_normals_towards_camera_location(np.asarray(viewpoint_W, dtype=float))
-    return np.asarray(cloud.normals)
-
-
 def voxel_downsample(
     cloud_W: np.ndarray, normals_W: np.ndarray | None, voxel_size: float
 ) -> tuple[np.ndarray, np.ndarray | None]:

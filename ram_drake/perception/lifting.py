@@ -28,7 +28,13 @@ import open3d as o3d
 from sklearn.cluster import KMeans
 from threadpoolctl import threadpool_limits
 
-from ram_drake.geometry import CameraIntrinsics, back_project, project_points, valid_depth_mask
+from ram_drake.geometry import (
+    CameraIntrinsics,
+    back_project,
+    estimate_normals,
+    project_points,
+    valid_depth_mask,
+)
 from ram_drake.perception.errors import DepthError, PerceptionError
 from ram_drake.perception.transfer import Affordance2D
 
@@ -181,16 +187,6 @@ def crop_cloud(
     return crop, radius
 
 
-def estimate_normals(cloud_C: np.ndarray, radius: float = 0.1, max_nn: int = 30) -> np.ndarray:
-    """(N, 3) unit normals of a camera-frame cloud, each oriented toward the camera (the origin)."""
-    cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.asarray(cloud_C, dtype=float)))
-    cloud.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=radius, max_nn=max_nn))
-    normals = np.asarray(cloud.normals)
-    flip = np.sum(normals * -np.asarray(cloud_C), axis=1) < 0  # must point from the point to the camera
-    normals[flip] *= -1
-    return normals
-
-
 def cluster_normals(
     normals: np.ndarray, clusters: int, fit_stride: int, seed: int
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -321,7 +317,7 @@ def lift_affordance(
     contact_uv = np.array([u, v], dtype=float)
     (contact_C,) = back_project(intrinsics, contact_uv[None], np.array([depth[v, u]]))
     crop, radius = crop_cloud(depth, intrinsics, contact_C, config, rng)
-    normals = estimate_normals(crop, config.normal_radius_m, config.normal_max_nn)
+    normals = estimate_normals(crop, np.zeros(3), config.normal_radius_m, config.normal_max_nn)
     if config.surface_radius_m > 0:  # a push: the surface it touches
         near = np.linalg.norm(crop - contact_C, axis=1) <= config.surface_radius_m
         if np.count_nonzero(near) >= config.clusters:
