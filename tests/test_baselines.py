@@ -17,6 +17,7 @@ from ram_drake.evaluation.benchmark import (
 from ram_drake.evaluation.executors import PerceptionSpec
 from ram_drake.memory.store import MemoryStore
 from ram_drake.perception.errors import PerceptionError
+from ram_drake.perception.lifting import LiftingConfig
 from ram_drake.perception.memory_features import IMD_GRID, MemoryFeatures, ensure_memory_features
 from ram_drake.perception.retrieval import RetrievalConfig, memory_subset, retrieve
 from ram_drake.perception.synthetic import build_synthetic_memory, draw_synthetic_object, synthetic_intrinsics
@@ -151,6 +152,17 @@ def test_random_contacts_lie_on_the_mask_with_a_lifting_candidate_and_repeat_wit
     np.testing.assert_array_equal(again.affordance_3d.direction_C, results[2].affordance_3d.direction_C)
     assert len({tuple(r.affordance_2d.contact_uv) for r in results}) == 6
     assert len({tuple(np.round(r.affordance_3d.direction_C, 6)) for r in results}) > 1
+
+
+def test_random_takes_any_candidate_where_lifting_can_use_none():
+    """Limits no direction meets (a push drawn on a face that looks up gives that in the suite): the
+    episode still gets a direction among the candidates, not a crash of the whole benchmark."""
+    item, depth, intrinsics = synthetic_scene(3)
+    nothing_usable = LiftingConfig(max_descent_deg=-90.0, max_ascent_deg=-90.0)
+    result = RandomAffordance(0, nothing_usable)(item.image, depth, intrinsics, "", item.mask, UP_C)
+    lifted = result.affordance_3d
+    assert not lifted.usable.any()
+    assert any(np.allclose(lifted.direction_C, c) for c in lifted.candidates_C)
 
 
 def test_random_needs_depth_on_the_mask():

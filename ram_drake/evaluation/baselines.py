@@ -74,7 +74,8 @@ class RandomAffordance:
 
     A contact pixel uniform over the object mask's pixels with valid depth; lifting's candidate
     directions at it (normal clusters, their negations, the support's normal) less those it rejects
-    as pointing into the support; one of them uniformly. seed: the episode's seed.
+    as pointing into the support (all of them when it rejects every one); one of them uniformly.
+    seed: the episode's seed.
     """
 
     def __init__(self, seed: int, lifting: LiftingConfig | None = None):
@@ -115,7 +116,9 @@ class RandomAffordance:
             contact_uv, np.array([1.0, 0.0]), contact_uv[None], np.ones(1), np.ones(1, bool), 1, 1.0
         )
         lifted = lift_affordance(probe, depth, intrinsics, self.seed, config, mask, up)
-        direction_C = lifted.candidates_C[int(rng.choice(np.flatnonzero(lifted.usable)))]
+        # None usable (a push drawn on a face that looks up): any candidate, as lifting then takes one.
+        choices = np.flatnonzero(lifted.usable) if lifted.usable.any() else np.arange(len(lifted.usable))
+        direction_C = lifted.candidates_C[int(rng.choice(choices))]
         lifted = replace(lifted, direction_C=direction_C)
         uv0, uv1 = project_points(
             intrinsics, np.stack([lifted.contact_C, lifted.contact_C + PROBE_LENGTH_M * direction_C])
