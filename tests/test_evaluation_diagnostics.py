@@ -143,8 +143,16 @@ def execution(found=True, on_part=True, phase="done", post_contact=True):
 def test_the_first_wrong_stage_is_named_in_pipeline_order():
     assert first_failed_stage(True, stage_inputs(task_match=False), execution()) is None
     assert first_failed_stage(False, stage_inputs(task_match=False, dtm_ok=False), execution()) == "retrieval"
-    assert first_failed_stage(False, stage_inputs(dtm_ok=False, dir3d_ok=False), execution()) == "transfer"
-    assert first_failed_stage(False, stage_inputs(dir2d_ok=False), execution()) == "transfer"
+    # The 2D contact off the part but c3D on it; the direction right in 2D, wrong in 3D.
+    assert first_failed_stage(False, stage_inputs(dtm_ok=False, dir3d_ok=False), execution()) == "lifting"
+    assert first_failed_stage(False, stage_inputs(dir2d_ok=False, dir3d_ok=False), execution()) == "transfer"
+    assert first_failed_stage(False, stage_inputs(dtm_ok=False, c3d_ok=False), execution()) == "transfer"
+    # A 2D error lifting repaired is not where the episode went wrong.
+    assert first_failed_stage(False, stage_inputs(dir2d_ok=False), execution()) == "motion"
+    assert first_failed_stage(False, stage_inputs(dtm_ok=False), execution(found=False)) == "grasp"
+    # Without lifting (no depth) transfer is judged in 2D.
+    unlifted = {**stage_inputs(dir2d_ok=False), "lifting": {}}
+    assert first_failed_stage(False, unlifted, execution()) == "transfer"
     assert first_failed_stage(False, stage_inputs(dir3d_ok=False), execution(found=False)) == "lifting"
     assert first_failed_stage(False, stage_inputs(), execution(found=False)) == "grasp"
     assert first_failed_stage(False, stage_inputs(), execution(on_part=False)) == "grasp"

@@ -336,7 +336,8 @@ def first_failed_stage(
     """The first stage (FAILURE_STAGES order) that went wrong in a failed episode; None on success.
 
     perception: perception_diagnostics' dict, {"error": ...} when perception raised, or None (an
-    oracle episode). A stage is wrong when it is off the truth by more than the tolerances above.
+    oracle episode). A stage is wrong when it is off the truth by more than the tolerances above
+    and, for transfer, when lifting did not bring that figure back within them.
     """
     if success:
         return None
@@ -347,9 +348,14 @@ def first_failed_stage(
         retrieved = retrieval["task_match"] is not None  # None: no record was retrieved (random)
         if retrieved and not (retrieval["task_match"] and retrieval["object_match"]):
             return "retrieval"
-        if not (transfer["contact_on_part"] and transfer["direction_2d_right"]):
+        lifted = "contact_on_part" in lifting  # False: not lifted (no depth), judged in 2D alone
+        # A transfer error counts where lifting did not repair it: lifting picks tau3D among surface
+        # normals by their image angle to tau2D, so a 2D direction 40-70 deg off can still lift right.
+        contact_wrong = not transfer["contact_on_part"] and not (lifted and lifting["contact_on_part"])
+        direction_wrong = not transfer["direction_2d_right"] and not (lifted and lifting["direction_right"])
+        if contact_wrong or direction_wrong:
             return "transfer"
-        if "contact_on_part" in lifting and not (lifting["contact_on_part"] and lifting["direction_right"]):
+        if lifted and not (lifting["contact_on_part"] and lifting["direction_right"]):
             return "lifting"
     if execution is not None:
         grasp, motion = execution["grasp"], execution["motion"]
