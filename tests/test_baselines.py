@@ -196,7 +196,7 @@ def test_a_random_episode_has_no_retrieval_stage_to_fail():
         return {
             "retrieval": {"record": None, "task_match": None, "object_match": None},
             "transfer": {"contact_on_part": contact_on_part, "direction_2d_right": True},
-            "lifting": {"contact_on_part": True, "direction_right": True},
+            "lifting": {"contact_on_part": contact_on_part, "direction_right": True},
         }
 
     execution = {
