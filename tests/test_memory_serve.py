@@ -283,5 +283,6 @@ def test_the_command_serves_until_interrupted(tmp_path):
         connection.close()
     finally:
         process.send_signal(signal.SIGINT)
-        assert process.wait(timeout=10) == 0
+        # Exits at once here (0.7 s for the whole test); a shared 2-core machine under load took > 10 s.
+        assert process.wait(timeout=60) == 0
     assert MemoryStore.open(tmp_path / "memory").records() == []  # created, empty
