@@ -8,7 +8,12 @@ import pytest
 from ram_drake.geometry import CameraIntrinsics, invert_pose, project_points, transform_points
 from ram_drake.memory.object_names import object_name_from_task
 from ram_drake.memory.record import RecordError
-from ram_drake.memory.sources.custom import extract_custom_record, interpolate_waypoints
+from ram_drake.memory.sources.custom import (
+    extract_custom_record,
+    interpolate_waypoints,
+    load_mask_image,
+    load_rgb_image,
+)
 from ram_drake.memory.sources.extraction import ExtractedRecord, SourceDataError, ingest_files
 from ram_drake.memory.sources.hoi import (
     HoiSequence,
@@ -539,3 +544,20 @@ def test_object_name_from_task(task, name):
 def test_object_name_from_a_task_without_object_is_an_error():
     with pytest.raises(RecordError, match="no object name found"):
         object_name_from_task("open up")
+
+
+def test_image_files_that_cannot_be_read_are_named_with_the_reason(tmp_path, monkeypatch):
+    from pathlib import Path
+
+    with pytest.raises(SourceDataError, match="is a directory, not an image file"):
+        load_rgb_image(tmp_path)
+    with pytest.raises(FileNotFoundError, match="mask .*missing.png does not exist"):
+        load_mask_image(tmp_path / "missing.png")
+    (tmp_path / "photo.png").write_bytes(b"")
+
+    def denied(self):
+        raise PermissionError(13, "Permission denied")
+
+    monkeypatch.setattr(Path, "read_bytes", denied)
+    with pytest.raises(SourceDataError, match="photo.png cannot be read: Permission denied"):
+        load_rgb_image(tmp_path / "photo.png")

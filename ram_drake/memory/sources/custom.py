@@ -108,7 +108,10 @@ def _read_file(path: str | os.PathLike, what: str) -> bytes:
         raise SourceDataError(f"{what} {path} is a directory, not an image file")
     if not path.is_file():
         raise FileNotFoundError(f"{what} {path} does not exist")
-    return path.read_bytes()
+    try:
+        return path.read_bytes()
+    except OSError as error:  # permissions, an I/O error
+        raise SourceDataError(f"{what} {path} cannot be read: {error.strerror or error}") from None
 
 
 def rgb_image_from_bytes(data: bytes, name: str = "image") -> np.ndarray:
