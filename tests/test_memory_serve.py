@@ -262,7 +262,9 @@ def test_the_api_refuses_cross_site_writes_foreign_hosts_and_malformed_annotatio
     assert len(MemoryStore.open(store_path)) == 1
 
 
-def test_the_command_serves_until_interrupted(tmp_path):
+@pytest.mark.parametrize("stop", ["SIGINT", "SIGTERM"])
+def test_the_command_serves_until_interrupted(tmp_path, stop):
+    """Started as a script's background job is (SIGINT ignored), Ctrl-C or SIGTERM still stops it."""
     import signal
     import subprocess
     import sys
@@ -271,6 +273,7 @@ def test_the_command_serves_until_interrupted(tmp_path):
         [sys.executable, "-m", "ram_drake.cli", "memory", "serve", str(tmp_path / "memory"), "--port", "0"],
         stdout=subprocess.PIPE,
         text=True,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN),
     )
     try:
         line = process.stdout.readline()
@@ -282,7 +285,9 @@ def test_the_command_serves_until_interrupted(tmp_path):
         assert response.status == 200 and b"Annotate a photo" in response.read()
         connection.close()
     finally:
-        process.send_signal(signal.SIGINT)
-        # Exits at once here (0.7 s for the whole test); a shared 2-core machine under load took > 10 s.
-        assert process.wait(timeout=60) == 0
+        process.send_signal(getattr(signal, stop))
+        try:
+            assert process.wait(timeout=30) == 0
+        finally:
+            process.kill()
     assert MemoryStore.open(tmp_path / "memory").records() == []  # created, empty

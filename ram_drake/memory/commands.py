@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import signal
 from collections import Counter
 from collections.abc import Callable
 from pathlib import Path
@@ -201,6 +202,14 @@ def serve_page(args: argparse.Namespace) -> None:
     from ram_drake.memory.serve import make_server
 
     server = make_server(args.store, args.host, args.port, allow_remote=args.allow_remote)
+
+    def stop(signum, frame):
+        raise KeyboardInterrupt
+
+    # Ctrl-C or SIGTERM stops it, also when it was started in the background of a script (the
+    # shell starts those with SIGINT ignored, and Python keeps it so).
+    signal.signal(signal.SIGINT, stop)
+    signal.signal(signal.SIGTERM, stop)
     print(f"serving the memory {args.store} at {server.url} (Ctrl-C to stop)", flush=True)
     try:
         server.serve_forever()
