@@ -8,9 +8,11 @@ import pytest
 from ram_drake.cli import main
 from ram_drake.evaluation import episode as episodes
 from ram_drake.evaluation.benchmark import (
+    BenchmarkError,
     BenchmarkMethod,
     compare_results,
     loadable,
+    memory_fingerprint,
     methods_from_names,
     read_episodes,
     run_benchmark,
@@ -214,6 +216,38 @@ def test_one_command_writes_table_1_for_ram_the_baselines_and_the_oracle(
     assert "Where2Act and VRB are left out" in table and "| VRB* (paper) | 8 | 28 | 30.77 |" in table
     assert (out / "success.png").stat().st_size > 5000
     assert "| RAM | 67 | 67 | 66.7 |" in capsys.readouterr().out
+
+
+def test_a_run_resumes_only_over_the_memory_its_rows_came_from(
+    tmp_path, memory_dir, patch_backend, monkeypatch, capsys
+):
+    calls = []
+    monkeypatch.setattr(episodes, "run_task_episode", perceiving_episode(calls))
+    argv = ["benchmark", "--affordance", "ram,oracle", "--task", "open the drawer", "--seeds", "2"]
+    argv += ["--workers", "1", "--out", str(tmp_path / "out")]
+    assert main([*argv, "--memory", str(memory_dir)]) == 0
+    rows = read_episodes(tmp_path / "out")
+    fingerprint = memory_fingerprint(memory_dir)
+    assert {row["method"]: row.get("memory") for row in rows} == {"ram": fingerprint, "oracle": None}
+    assert main([*argv, "--memory", str(memory_dir)]) == 0 and len(calls) == 4  # resumed: nothing to run
+    from ram_drake.memory.store import MemoryStore
+    from ram_drake.perception.synthetic import build_synthetic_memory
+
+    other = tmp_path / "other"
+    build_synthetic_memory(MemoryStore.open(other, create=True), 3, 160, 120, seed=5)
+    with pytest.raises(BenchmarkError, match="ram episodes run on another memory"):
+        run_benchmark(
+            tmp_path / "out",
+            ["open the drawer"],
+            seeds=2,
+            methods=methods_from_names(["ram"], PerceptionSpec(str(other))),
+            workers=1,
+        )
+    capsys.readouterr()
+    assert main([*argv, "--memory", str(other)]) == 2
+    error = capsys.readouterr().err
+    assert "another memory" in error and "give a new --out" in error and "Traceback" not in error
+    assert len(calls) == 4 and len(read_episodes(tmp_path / "out")) == 4
 
 
 def test_ablations_write_table_3_and_the_data_amount_curve(tmp_path, memory_dir, patch_backend, monkeypatch):

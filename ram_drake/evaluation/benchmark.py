@@ -15,6 +15,7 @@ methods side by side; an ablation run adds OUT/ablation.md and OUT/data_amount.p
 
 from __future__ import annotations
 
+import hashlib
 import json
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, replace
@@ -185,6 +186,8 @@ def run_benchmark(
     out_dir.mkdir(parents=True, exist_ok=True)
     names = [find_task(task).name for task in (tasks or TASKS)]
     done = {_row_key(row): row for row in read_episodes(out_dir)}
+    memories = {m.name: memory_fingerprint(m.perception.memory) for m in methods if m.perception is not None}
+    _check_same_memory(out_dir, done.values(), memories)
     seed_range = range(first_seed, first_seed + seeds)
 
     def jobs_of(method: BenchmarkMethod) -> list[EpisodeJob]:
@@ -209,6 +212,8 @@ def run_benchmark(
     count = len(jobs) - len(pending)
     with tqdm(total=len(jobs), initial=count, unit="episode", disable=not progress_bar) as bar:
         for job, row in run_jobs(pending, workers, executor, ray_address):
+            if job.method_name in memories:
+                row = {**row, "memory": memories[job.method_name]}
             with open(out_dir / EPISODES_FILE, "a") as file:
                 file.write(json.dumps(row) + "\n")
             done[job.key] = row
@@ -225,6 +230,27 @@ def run_benchmark(
     summary.update({"tasks": names, "seeds": list(seed_range), "split": split, "unavailable": missing})
     write_outputs(out_dir, summary, ablation)
     return summary
+
+
+def memory_fingerprint(memory: str | Path) -> str:
+    """A short hash of a memory's record table: a row carries the one its episode retrieved from."""
+    from ram_drake.memory.store import TABLE_FILE
+
+    path = Path(memory) / TABLE_FILE
+    return hashlib.sha256(path.read_bytes() if path.exists() else b"").hexdigest()[:12]
+
+
+def _check_same_memory(out_dir: Path, rows: Iterable[dict[str, Any]], memories: dict[str, str]) -> None:
+    """A resumed run must not mix episodes over different memories under one method's name (rows
+    from before fingerprints were kept carry none and are taken as they are)."""
+    for row in rows:
+        expected, found = memories.get(method_of(row)), row.get("memory")
+        if expected is not None and found is not None and found != expected:
+            raise BenchmarkError(
+                f"{out_dir / EPISODES_FILE} holds {method_of(row)} episodes run on another memory "
+                f"(records fingerprint {found}, this memory's is {expected}): give a new --out, or "
+                "remove that file to run them again"
+            )
 
 
 def write_outputs(out_dir: Path, summary: dict[str, Any], ablation: bool = False) -> None:
