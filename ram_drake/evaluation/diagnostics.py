@@ -452,6 +452,7 @@ def body_box(plant, plant_context, body) -> tuple[np.ndarray, tuple[float, float
     from pydrake.geometry import Box, Cylinder, Sphere
 
     inspector = plant.get_geometry_query_input_port().Eval(plant_context).inspector()
+    signs = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)], dtype=float)
     corners = []
     for geometry in plant.GetCollisionGeometriesForBody(body):
         shape = inspector.GetShape(geometry)
@@ -463,7 +464,6 @@ def body_box(plant, plant_context, body) -> tuple[np.ndarray, tuple[float, float
             half = np.full(3, shape.radius())
         else:
             continue
-        signs = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)], dtype=float)
         corners.append(transform_points(inspector.GetPoseInFrame(geometry).GetAsMatrix4(), signs * half))
     if not corners:
         raise DiagnosticsError(f"body {body.name()!r} has no box, cylinder or sphere collision geometry")

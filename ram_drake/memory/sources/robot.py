@@ -228,9 +228,11 @@ def push_contact_step(episode: RobotEpisode, k: int, settings: RobotExtractionSe
     if episode.tau_external is not None:
         tau_external = np.asarray(episode.tau_external, dtype=float)
         change = np.max(np.abs(tau_external[k:end] - tau_external[k]), axis=1)
-        touches += [k + int(t) for t in np.flatnonzero(change >= settings.contact_torque)[:1]]
-    if per_frame_mask:
-        touches += [t for t in [_first_motion(episode, k, end, settings.moved_fraction)] if t is not None]
+        felt = np.flatnonzero(change >= settings.contact_torque)
+        if len(felt):
+            touches.append(k + int(felt[0]))
+    if per_frame_mask and (moved := _first_motion(episode, k, end, settings.moved_fraction)) is not None:
+        touches.append(moved)
     if not touches:
         raise SourceDataError(
             f"the hand closed on nothing at step {k} (a push) but while it stayed closed no external "
