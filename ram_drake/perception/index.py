@@ -112,16 +112,15 @@ class EmbeddingIndex:
         query = np.asarray(query, dtype=np.float32)
         k = min(k, len(self.positions))
         if self.exact:
-            order = top_k(np.arange(len(self.positions)), self.embeddings @ query, k)[0]
-            rows = self.embeddings[order]
-            return self.positions[order], rows @ query, rows
+            order, scores = top_k(np.arange(len(self.positions)), self.embeddings @ query, k)
+            return self.positions[order], scores, self.embeddings[order]
         lists = self.faiss_index.nlist
         self.faiss_index.nprobe = min(lists, max(IVF_MIN_PROBED, round(lists * IVF_PROBED_FRACTION)))
         _, found = self.faiss_index.search(query[None], min(RESCORE_FACTOR * k, len(self.positions)))
         candidates = np.sort(self.positions[found[0][found[0] >= 0]])
         rows = self.rows(candidates)
-        order = top_k(np.arange(len(candidates)), rows @ query, k)[0]
-        return candidates[order], rows[order] @ query, rows[order]
+        order, scores = top_k(np.arange(len(candidates)), rows @ query, k)
+        return candidates[order], scores, rows[order]
 
 
 def top_k(positions: np.ndarray, scores: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
