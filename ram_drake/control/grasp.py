@@ -135,15 +135,20 @@ def voxel_downsample(
 ) -> tuple[np.ndarray, np.ndarray | None]:
     """One point per occupied voxel (the mean of its points); normals averaged and renormalised."""
     keys = np.floor(cloud_W / voxel_size).astype(np.int64)
+    keys -= keys.min(axis=0)
+    extent = keys.max(axis=0) + 1
+    if np.prod(extent.astype(float)) < 2.0**62:  # one integer per voxel, in the rows' sorted order
+        keys = (keys[:, 0] * extent[1] + keys[:, 1]) * extent[2] + keys[:, 2]
     _, voxel_of, counts = np.unique(keys, axis=0, return_inverse=True, return_counts=True)
     voxel_of = voxel_of.reshape(-1)
-    sums = np.zeros((len(counts), 3))
-    np.add.at(sums, voxel_of, cloud_W)
-    points = sums / counts[:, None]
+
+    def voxel_sums(values: np.ndarray) -> np.ndarray:
+        return np.stack([np.bincount(voxel_of, values[:, j], len(counts)) for j in range(3)], axis=1)
+
+    points = voxel_sums(cloud_W) / counts[:, None]
     if normals_W is None:
         return points, None
-    normal_sums = np.zeros((len(counts), 3))
-    np.add.at(normal_sums, voxel_of, normals_W)
+    normal_sums = voxel_sums(normals_W)
     norms = np.linalg.norm(normal_sums, axis=1)
     keep = norms > 1e-9  # opposite normals in one voxel cancel: no usable normal there
     return points[keep], normal_sums[keep] / norms[keep, None]
@@ -257,13 +262,26 @@ class GraspCloud:
         return normals
 
 
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """a x b over the last axis (broadcast), without np.cross's per-call overhead (it runs per seed)."""
+    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    return np.stack(
+        [
+            a[..., 1] * b[..., 2] - a[..., 2] * b[..., 1],
+            a[..., 2] * b[..., 0] - a[..., 0] * b[..., 2],
+            a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0],
+        ],
+        axis=-1,
+    )
+
+
 def _directions_about(axis: np.ndarray, preferred: np.ndarray, span: float, count: int) -> np.ndarray:
     """`count` unit vectors perpendicular to axis, spread over `span` rad, the first closest to preferred."""
     v0 = preferred - (preferred @ axis) * axis
     if np.linalg.norm(v0) < 1e-6:  # preferred is along the axis: start anywhere
-        v0 = np.cross(axis, [1.0, 0.0, 0.0] if abs(axis[0]) < 0.9 else [0.0, 1.0, 0.0])
+        v0 = _cross(axis, [1.0, 0.0, 0.0] if abs(axis[0]) < 0.9 else [0.0, 1.0, 0.0])
     v0 /= np.linalg.norm(v0)
-    v1 = np.cross(axis, v0)
+    v1 = _cross(axis, v0)
     angles = span * np.arange(count) / count
     return np.cos(angles)[:, None] * v0 + np.sin(angles)[:, None] * v1
 
@@ -319,7 +337,7 @@ def _antipodal_poses(
     y_G = -n_A
     p_WG = p_A + 0.5 * width * y_G
     z_G = _directions_about(y_G, preferred_at(p_WG), 2 * np.pi, config.num_rotations)
-    R_WG = np.stack([np.cross(y_G, z_G), np.broadcast_to(y_G, z_G.shape), z_G], axis=2)
+    R_WG = np.stack([_cross(y_G, z_G), np.broadcast_to(y_G, z_G.shape), z_G], axis=2)
     count = len(z_G)
     return _HandPoses(
         R_WG,
@@ -345,15 +363,19 @@ def _enclosing_poses(
     p_entry = cloud.points[i] + 0.5 * FINGER_PAD_LENGTH * z_G
     nearby = cloud.points[cloud.tree.query_ball_point(p_entry, config.approach_opening)]
     offsets = nearby - p_entry
-    band = offsets[np.abs(offsets @ z_G) <= FINGER_PAD_LENGTH / 2]
+    depth = np.abs(offsets @ z_G)
+    band = offsets[depth <= FINGER_PAD_LENGTH / 2]
+    # Every pose turns about z_G through p_entry, so only points in the pads' depth band can lie
+    # between the pads or where the fingertips land (the checks below are on the exact frames).
+    nearby = nearby[depth <= FINGER_PAD_LENGTH / 2 + 1e-9]
     if len(band) < config.min_points_between_pads:
         return "support"  # too little surface in the pads' depth band to close on
     in_plane = band - np.outer(band @ z_G, z_G)
     in_plane -= in_plane.mean(axis=0)
     long_axis = np.linalg.eigh(in_plane.T @ in_plane)[1][:, -1]
     half_span = np.pi  # the hand is symmetric: y_G and -y_G give the same grasp
-    y_G = _directions_about(z_G, np.cross(z_G, long_axis), half_span, config.num_rotations)
-    R_WG = np.stack([np.cross(y_G, z_G), y_G, np.broadcast_to(z_G, y_G.shape)], axis=2)  # (P, 3, 3)
+    y_G = _directions_about(z_G, _cross(z_G, long_axis), half_span, config.num_rotations)
+    R_WG = np.stack([_cross(y_G, z_G), y_G, np.broadcast_to(z_G, y_G.shape)], axis=2)  # (P, 3, 3)
     p_G = _in_hand_frames(nearby, _HandPoses(R_WG, np.tile(p_entry, (len(R_WG), 1)), *[None] * 4))
     between = (
         (np.abs(p_G[..., 0]) <= FINGER_PAD_WIDTH / 2)
@@ -363,11 +385,12 @@ def _enclosing_poses(
     supported = between.sum(axis=1) >= config.min_points_between_pads
     if not supported.any():
         return "support"
-    y_between = np.where(between, p_G[..., 1], np.nan)
-    y_between[~supported] = 0.0
-    low, high = np.nanargmin(y_between, axis=1), np.nanargmax(y_between, axis=1)
+    y_lowest = np.where(between, p_G[..., 1], np.inf)
+    y_highest = np.where(between, p_G[..., 1], -np.inf)
+    y_lowest[~supported] = y_highest[~supported] = 0.0
+    low, high = y_lowest.argmin(axis=1), y_highest.argmax(axis=1)
     rows = np.arange(len(low))
-    y_low, y_high = y_between[rows, low], y_between[rows, high]
+    y_low, y_high = y_lowest[rows, low], y_highest[rows, high]
     # A quick, exact part of the collision check: nothing may lie where the open fingertips land
     # (a flat front fails here, before the whole hand is checked).
     y_tip = np.abs(p_G[..., 1] - 0.5 * (y_high + y_low)[:, None])
@@ -480,6 +503,19 @@ def _pose_coverage(
     return coverage, reason
 
 
+def _within(points: np.ndarray, centre: np.ndarray, radius: float) -> np.ndarray:
+    """The points (M, 3) within radius of centre."""
+    offsets = points - centre
+    return points[np.einsum("ij,ij->i", offsets, offsets) <= radius**2]
+
+
+def _near_any(points: np.ndarray, centres: np.ndarray, radius: float) -> np.ndarray:
+    """The points that may lie within radius of some centre: those within radius of the centres'
+    bounding ball. Per-seed queries on this crop cost less than a k-d tree's Python index lists."""
+    middle = 0.5 * (centres.min(axis=0) + centres.max(axis=0))
+    return _within(points, middle, radius + float(np.linalg.norm(centres - middle, axis=1).max()))
+
+
 REJECTIONS = ("width", "antipodal", "far", "wider", "collision", "support")
 
 
@@ -523,6 +559,8 @@ def _sample(
     weights = config.antipodal_weight + config.coverage_weight + config.alignment_weight
     pad_reach = SEED_TO_TCP + _pad_reach(config)
     body_reach = SEED_TO_TCP + _hand_body_reach(config)
+    pad_points = _near_any(cloud.points, cloud.points[seeds], pad_reach)
+    body_points = _near_any(cloud.collision_points, cloud.points[seeds], body_reach)
     for i in seeds:
         near = coarse = None
         for kind in kinds:
@@ -531,10 +569,8 @@ def _sample(
                 rejected[kind][poses] += 1
                 continue
             if near is None:
-                near = cloud.points[cloud.tree.query_ball_point(cloud.points[i], pad_reach)]
-                coarse = cloud.collision_points[
-                    cloud.collision_tree.query_ball_point(cloud.points[i], body_reach)
-                ]
+                near = _within(pad_points, cloud.points[i], pad_reach)
+                coarse = _within(body_points, cloud.points[i], body_reach)
             coverage, reason = _pose_coverage(poses, near, coarse, config)
             for why in ("collision", "support"):
                 rejected[kind][why] += int(np.sum(reason == why))
