@@ -18,7 +18,7 @@ forms and a few small LAPACK calls: no pseudo-inverses by SVD, no scipy Rotation
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import numpy as np
 from scipy.linalg import lapack
@@ -361,8 +361,12 @@ def inertia_shaped_damping(
     J_WG = np.asarray(J_WG, dtype=float)
     inverse_inertia = J_WG @ _solve_spd(np.asarray(mass_matrix, dtype=float), J_WG.T)
     a, U = _eigh(0.5 * (inverse_inertia + inverse_inertia.T))
-    scale = np.sqrt(np.maximum(a, 1e-12 * max(a.max(), 1e-12)))  # at a singular J: large but finite
+    # At a singular J: large but finite (a is ascending, a[-1] the largest).
+    scale = np.sqrt(np.maximum(a, 1e-12 * max(float(a[-1]), 1e-12)))
     L = U * scale
     _, root = _matrix_sqrt(L.T @ gains.stiffness @ L)
     L_inv_T = U / scale
-    return replace(gains, damping=(2.0 * damping_ratio) * (L_inv_T @ root @ L_inv_T.T))
+    damping = (2.0 * damping_ratio) * (L_inv_T @ root @ L_inv_T.T)
+    # The constructor, not dataclasses.replace: this runs every control tick and replace costs more
+    # than the eigen-decompositions.
+    return CartesianImpedanceGains(gains.stiffness, damping, gains.nullspace_stiffness, gains.nullspace_damping)

@@ -275,7 +275,7 @@ def is_valid_state(q: np.ndarray) -> bool:
     """Whether measured joint angles are a real state: all zeros, as a hardware driver reports them
     before the robot's first status, lie outside joint 4's limits."""
     q = np.asarray(q, dtype=float)
-    return bool(np.all(q >= panda.Q_MIN) and np.all(q <= panda.Q_MAX) and np.any(q != 0.0))
+    return bool(((q >= panda.Q_MIN) & (q <= panda.Q_MAX)).all() and q.any())
 
 
 def step(
