@@ -226,7 +226,6 @@ class GraspCloud:
         self._normals = normals_W if normals_W is not None else np.full_like(cloud_W, np.nan)
         coarse = config.collision_voxel_size
         self.collision_points = voxel_downsample(cloud_W, None, coarse)[0] if coarse > 0 else cloud_W
-        self.collision_tree = cKDTree(self.collision_points)
 
     def __len__(self) -> int:
         return len(self.points)
