@@ -98,8 +98,11 @@ def test_without_a_setpoint_it_only_damps(controller_plant):
     assert np.abs(kicked.q[:, -1] - panda.Q_HOME).max() > 0.01
 
 
-def test_hardware_controller_model_lacks_the_simulation_rotor_inertia():
-    hardware = load_scenario(Path(__file__).resolve().parents[1] / "diagrams" / "hardware.yaml", "Hardware")
+@pytest.mark.parametrize(
+    "hardware_file, name", [("hardware.yaml", "Hardware"), ("hardware_libfranka.yaml", "Hardware")]
+)
+def test_hardware_controller_model_lacks_the_simulation_rotor_inertia(hardware_file, name):
+    hardware = load_scenario(Path(__file__).resolve().parents[1] / "diagrams" / hardware_file, name)
     models = {
         name: MakeArmControllerPlant(scenario) for name, scenario in (("sim", SCENARIO), ("hw", hardware))
     }

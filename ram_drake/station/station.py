@@ -35,7 +35,7 @@ from ram_drake.station.hand_sim_driver import HandSimDriverSystem
 from ram_drake.station.joint_friction import add_joint_friction
 from ram_drake.station.models import make_parser
 from ram_drake.station.panda_sim_driver import make_arm_controller_plant, make_panda_sim_driver
-from ram_drake.station.scenario import HandSimDriver, PandaLcmDriver, PandaSimDriver, Scenario, ScenarioError
+from ram_drake.station.scenario import HandSimDriver, PandaSimDriver, Scenario, ScenarioError
 
 ARM_INSTANCE = "panda"
 HAND_INSTANCE = "hand"
@@ -123,12 +123,13 @@ def MakeArmControllerPlant(scenario: Scenario) -> MultibodyPlant:
     """The arm carrying the hand as a payload, mounted where the scenario's directives put it.
 
     The model controllers and planners use (7 positions). In simulation it is the one inside the
-    driver, the simulated arm's own dynamics; for the real robot (arm: !PandaLcmDriver) it has no
-    rotor inertia, which only the simulated arm carries (make_arm_controller_plant).
+    driver, the simulated arm's own dynamics; for the real robot (arm: !PandaLcmDriver or
+    !PandaLibfrankaDriver) it has no rotor inertia, which only the simulated arm carries
+    (make_arm_controller_plant).
     """
     plant = MultibodyPlant(time_step=0.0)
     _add_models(plant, scenario)
-    return _controller_plant_for(plant, rotor_inertia=not isinstance(scenario.arm, PandaLcmDriver))
+    return _controller_plant_for(plant, rotor_inertia=isinstance(scenario.arm, PandaSimDriver))
 
 
 def _add_models(plant: MultibodyPlant, scenario: Scenario) -> None:
