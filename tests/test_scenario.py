@@ -28,7 +28,7 @@ def test_layers_override_in_order():
     scenario = load_scenario(DEFAULT_FILE, "Default", "{simulation_duration: 0.25}")
     assert scenario.simulation_duration == 0.25
     assert scenario.cameras["camera0"].width == 640  # from the file
-    assert scenario.plant_config.time_step == 0.0025  # from the dataclass defaults
+    assert scenario.plant_config.time_step == 0.005  # from the dataclass defaults
     smoke = load_scenario(DEFAULT_FILE, "Smoke")
     assert smoke.cameras["camera0"].width == 160
 

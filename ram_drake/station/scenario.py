@@ -154,9 +154,10 @@ class JointFriction:
 def _default_plant_config() -> MultibodyPlantConfig:
     # REFERENCE.md section 6: SAP with near-rigid threshold 0.1 holds grasps (2-5 ms, with the arm's
     # 0.1 kg m^2 rotor inertia); point contact is the fastest model that passed the drawer, door and mug
-    # tests. 2.5 ms: two plant steps per 5 ms control period.
+    # tests. 5 ms: one plant step per control period. With it (and 150 grasp seeds) the oracle's
+    # memory-split success matched 2.5 ms with 300 seeds, 58/65, at 1.25x the real-time factor.
     return MultibodyPlantConfig(
-        time_step=0.0025,
+        time_step=0.005,
         discrete_contact_approximation="sap",
         sap_near_rigid_threshold=0.1,
         contact_model="point",
