@@ -136,6 +136,11 @@ DISHWASHER_POSES = PoseRange(x=(0.68, 0.74), y=(-0.08, 0.08), yaw_deg=(-10.0, 10
 # A refrigerator door's handle swings ~0.3 m towards the robot by 45 deg: nearer, the arm folded onto
 # its own base and the pull stalled after 0.21-0.23 m (0/3 at x 0.62-0.7).
 FRIDGE_POSES = PoseRange(x=(0.76, 0.82), y=(-0.1, 0.1), yaw_deg=(-15.0, 15.0))
+# Side-hinged doors opened by 45 deg swing their handle 0.25-0.3 m towards the robot, as the fridge's
+# does: at 0.62-0.7 m the arm folded in and the pull stalled (the oracle opened 5 of 10 cabinets and
+# 8-9 of 10 microwaves of the memory split; stood back as here, 9 and 10). The backs stay on the table.
+OPEN_CABINET_POSES = PoseRange(x=(0.70, 0.78), y=(-0.1, 0.1), yaw_deg=(-15.0, 15.0))
+OPEN_MICROWAVE_POSES = PoseRange(x=(0.70, 0.76), y=(-0.1, 0.1), yaw_deg=(-15.0, 15.0))
 TRASHCAN_POSES = PoseRange(x=(0.45, 0.55), y=(-0.1, 0.1), yaw_deg=(-20.0, 20.0))
 TABLETOP_POSES = PoseRange(x=(0.45, 0.62), y=(-0.15, 0.15), yaw_deg=(-45.0, 45.0))
 CLOSE_FROM = (0.5, 0.9)
@@ -199,9 +204,23 @@ _TASK_LIST = [
         poses=DRAWER_CLOSE_POSES,
         time_limit=20.0,
     ),
-    _articulated("open", "cabinet", ("open the cabinet door", "swing the cupboard door open"), 45.0, "deg"),
+    _articulated(
+        "open",
+        "cabinet",
+        ("open the cabinet door", "swing the cupboard door open"),
+        45.0,
+        "deg",
+        poses=OPEN_CABINET_POSES,
+    ),
     _articulated("close", "cabinet", ("close the cabinet door", "shut the cupboard"), 0.05, "fraction"),
-    _articulated("open", "microwave", ("open the microwave door", "pull the microwave open"), 45.0, "deg"),
+    _articulated(
+        "open",
+        "microwave",
+        ("open the microwave door", "pull the microwave open"),
+        45.0,
+        "deg",
+        poses=OPEN_MICROWAVE_POSES,
+    ),
     _articulated("close", "microwave", ("close the microwave door", "shut the microwave"), 0.05, "fraction"),
     _articulated(
         "open",
