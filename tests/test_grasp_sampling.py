@@ -83,7 +83,7 @@ def test_a_block_wider_than_the_hand_has_no_grasp():
     block, normals = box_surface([0.10, 0.12, 0.10], spacing=0.003)
     with pytest.raises(
         GraspError,
-        match=r"no antipodal grasp survived from 300 seeds: \d+ seeds found no "
+        match=rf"no antipodal grasp survived from {GraspSamplerConfig().num_seeds} seeds: \d+ seeds found no "
         r"opposite surface within the 0\.080 m opening",
     ):
         sample_antipodal_grasps(block, np.random.default_rng(0), normals_W=normals)
