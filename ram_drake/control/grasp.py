@@ -69,7 +69,9 @@ class GraspError(ValueError):
 class GraspSamplerConfig:
     """Parameters of both samplers (lengths in metres)."""
 
-    num_seeds: int = 150  # seed points tried (as many oracle successes as 300: scenario.py's plant_config)
+    # Seed points tried. 150 planned as many oracle grasps (contact on the part), but RAM's contacts a
+    # few cm off a mug's handle then ended in missed grasps where 300 lifted the mug.
+    num_seeds: int = 300
     num_rotations: int = 8  # antipodal: approaches about the closing axis; enclosing: closing axes
     friction_coefficient: float = 0.7  # mu: the friction cone's half-angle is atan(mu)
     line_radius: float = 0.004  # how far from the seed's normal line the opposite contact may lie

@@ -154,8 +154,8 @@ class JointFriction:
 def _default_plant_config() -> MultibodyPlantConfig:
     # REFERENCE.md section 6: SAP with near-rigid threshold 0.1 holds grasps (2-5 ms, with the arm's
     # 0.1 kg m^2 rotor inertia); point contact is the fastest model that passed the drawer, door and mug
-    # tests. 5 ms: one plant step per control period. With it (and 150 grasp seeds) the oracle's
-    # memory-split success matched 2.5 ms with 300 seeds, 58/65, at 1.25x the real-time factor.
+    # tests. 5 ms: one plant step per control period; the oracle's memory-split success matched 2.5 ms
+    # (58/65 both, with 150 grasp seeds) and episodes ran ~1.2x faster.
     return MultibodyPlantConfig(
         time_step=0.005,
         discrete_contact_approximation="sap",
