@@ -369,4 +369,6 @@ def inertia_shaped_damping(
     damping = (2.0 * damping_ratio) * (L_inv_T @ root @ L_inv_T.T)
     # The constructor, not dataclasses.replace: this runs every control tick and replace costs more
     # than the eigen-decompositions.
-    return CartesianImpedanceGains(gains.stiffness, damping, gains.nullspace_stiffness, gains.nullspace_damping)
+    return CartesianImpedanceGains(
+        gains.stiffness, damping, gains.nullspace_stiffness, gains.nullspace_damping
+    )
