@@ -88,3 +88,21 @@ def test_planning_failure_ends_the_episode_with_its_reason(monkeypatch):
     assert not result["success"]
     assert result["sequencer"]["phase"] == "failed"
     assert "forced by the test" in result["sequencer"]["reason"]
+
+
+def test_the_episode_is_sampled_on_its_grid_and_stops_where_the_sampler_says():
+    from ram_drake.evaluation.episode import prepare_task_episode
+    from ram_drake.systems.episode import run_episode
+
+    run = prepare_task_episode("open the drawer", seed=0)
+    samples = []  # (sample time, the context's time)
+
+    def on_sample(t: float) -> bool:
+        samples.append((t, run.context.get_time()))
+        return t >= 0.2 - 1e-9
+
+    result = run_episode(run.simulator, time_limit=1.0, on_sample=on_sample, period=0.05)
+    times = np.array(samples)
+    assert np.allclose(times[:, 0], [0.05, 0.1, 0.15, 0.2], atol=1e-12)  # on the grid, not drifting
+    assert np.array_equal(times[:, 0], times[:, 1])  # sampled where the simulation stands
+    assert result.sim_time == pytest.approx(0.2, abs=1e-12) and not result.finished

@@ -260,7 +260,7 @@ def run_task_episode(
         run.meshcat.StartRecording()
     watch(0.0)
     result = run_episode(
-        run.simulator, run.task.time_limit if time_limit is None else time_limit, watch, step=0.05
+        run.simulator, run.task.time_limit if time_limit is None else time_limit, watch, period=0.05
     )
     summary = {
         "task": run.task.name,

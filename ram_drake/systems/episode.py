@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from pydrake.geometry import Meshcat
 from pydrake.systems.analysis import ApplySimulatorConfig, Simulator
-from pydrake.systems.framework import Diagram, DiagramBuilder, OutputPort
+from pydrake.systems.framework import Context, Diagram, DiagramBuilder, EventStatus, OutputPort
 from pydrake.systems.primitives import VectorLogSink
 
 from ram_drake import panda
@@ -137,30 +137,46 @@ def make_simulator(diagram: Diagram, scenario: Scenario) -> Simulator:
 def run_episode(
     simulator: Simulator,
     time_limit: float,
-    on_step: Callable[[float], bool] | None = None,
-    step: float = 0.1,
+    on_sample: Callable[[float], bool] | None = None,
+    period: float = 0.1,
 ) -> EpisodeResult:
-    """Simulate an episode diagram until time_limit, or until on_step(t) (called every `step` s)
-    returns True; without on_step, until the sequencer has finished (and `step` more)."""
+    """Simulate an episode diagram until time_limit, or until on_sample(t) (called every `period` s
+    of simulated time, from a Simulator monitor) returns True; without on_sample, until the
+    sequencer has finished (and `period` more)."""
     diagram = simulator.get_system()
     context = simulator.get_mutable_context()
     sequencer = diagram.GetSubsystemByName("sequencer")
     sequencer_context = sequencer.GetMyContextFromRoot(context)
-    simulator.Initialize()
-    start = time.perf_counter()
-    finished_at = None
-    t = context.get_time()
-    while t < time_limit:
-        t = min(t + step, time_limit)
-        simulator.AdvanceTo(t)
-        if on_step is not None:
-            if on_step(t):
-                break
-            continue
+    finished_at: list[float] = []
+
+    def sequencer_finished(t: float) -> bool:
         if sequencer.GetOutputPort("status").Eval(sequencer_context).finished:
-            if finished_at is not None:
-                break
-            finished_at = t
+            finished_at.append(t)
+        return len(finished_at) > 1
+
+    done = on_sample or sequencer_finished
+    simulator.Initialize()
+    next_sample = context.get_time() + period
+
+    def monitor(root_context: Context) -> EventStatus:
+        # A sample at the end of the first step on or after each multiple of `period` (on it: every
+        # step ends on the 5 ms grid of the plant and the controller).
+        nonlocal next_sample
+        t = root_context.get_time()
+        if t < next_sample - 1e-9:
+            return EventStatus.DidNothing()
+        while next_sample <= t + 1e-9:
+            next_sample += period
+        if done(t):
+            return EventStatus.ReachedTermination(diagram, "the episode ended")
+        return EventStatus.Succeeded()
+
+    start = time.perf_counter()
+    simulator.set_monitor(monitor)
+    try:
+        simulator.AdvanceTo(time_limit)
+    finally:
+        simulator.clear_monitor()
     wall = time.perf_counter() - start
     status = sequencer.GetOutputPort("status").Eval(sequencer_context)
     log = diagram.GetSubsystemByName("torque_log").FindLog(context)
