@@ -23,6 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.linalg import lapack
 
+from ram_drake.control.vectors import as_vector
 from ram_drake.panda import DTAU_MAX, TAU_MAX
 
 _EYE3 = np.eye(3)
@@ -35,12 +36,7 @@ class ImpedanceError(ValueError):
 
 def _vector(name: str, value: np.ndarray | float, n: int) -> np.ndarray:
     """value as an (n,) float array (a scalar is repeated); finiteness is checked on the law's result."""
-    vector = np.asarray(value, dtype=float)
-    if vector.shape != (n,):
-        vector = np.full(n, float(vector)) if vector.ndim == 0 else vector.reshape(-1)
-        if vector.shape != (n,):
-            raise ImpedanceError(f"{name} must have {n} entries, got shape {np.shape(value)}")
-    return vector
+    return as_vector(name, value, n, ImpedanceError, scalar=True, finite=False)
 
 
 def _finite(result: np.ndarray, **inputs: np.ndarray | None) -> np.ndarray:

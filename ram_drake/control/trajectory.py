@@ -24,6 +24,7 @@ import numpy as np
 from ruckig import InputParameter, Result, Ruckig, RuckigError, Trajectory
 from scipy.spatial.transform import Rotation
 
+from ram_drake.control.vectors import as_vector
 from ram_drake.panda import (
     ARM_JOINT_NAMES,
     CARTESIAN_A_MAX,
@@ -240,15 +241,6 @@ class JointTrajectory:
         return cls([segment for trajectory in trajectories for segment in trajectory.segments])
 
 
-def _as_vector(name: str, value: np.ndarray | Sequence[float], n: int) -> np.ndarray:
-    vector = np.asarray(value, dtype=float).reshape(-1)
-    if vector.shape != (n,):
-        raise TrajectoryError(f"{name} must have {n} entries, got shape {np.shape(value)}")
-    if not np.all(np.isfinite(vector)):
-        raise TrajectoryError(f"{name} must be finite, got {vector}")
-    return vector
-
-
 def _check_inside(
     what: str, q: np.ndarray, lower: np.ndarray, upper: np.ndarray, limits: JointLimits
 ) -> None:
@@ -290,11 +282,11 @@ def plan_joint_motion(
     exceeds dq_max for its first milliseconds.
     """
     n = limits.num_joints
-    q0 = _as_vector("start q", start.q, n)
-    dq0 = _as_vector("start dq", start.dq, n)
-    ddq0 = _as_vector("start ddq", start.ddq, n)
-    q1 = _as_vector("goal q", q_goal, n)
-    dq1 = np.zeros(n) if dq_goal is None else _as_vector("goal dq", dq_goal, n)
+    q0 = as_vector("start q", start.q, n, TrajectoryError)
+    dq0 = as_vector("start dq", start.dq, n, TrajectoryError)
+    ddq0 = as_vector("start ddq", start.ddq, n, TrajectoryError)
+    q1 = as_vector("goal q", q_goal, n, TrajectoryError)
+    dq1 = np.zeros(n) if dq_goal is None else as_vector("goal dq", dq_goal, n, TrajectoryError)
     lower = limits.q_min + limits.position_margin
     upper = limits.q_max - limits.position_margin
     _check_inside("start position", q0, limits.q_min, limits.q_max, limits)
