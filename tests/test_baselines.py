@@ -4,7 +4,6 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-from test_perception_support import PatchBackend
 
 from ram_drake.evaluation.baselines import ABLATIONS, ROBO_ABC_RETRIEVAL, RandomAffordance
 from ram_drake.evaluation.benchmark import (
@@ -21,6 +20,7 @@ from ram_drake.perception.lifting import LiftingConfig
 from ram_drake.perception.memory_features import IMD_GRID, MemoryFeatures, ensure_memory_features
 from ram_drake.perception.retrieval import RetrievalConfig, memory_subset, retrieve
 from ram_drake.perception.synthetic import build_synthetic_memory, draw_synthetic_object, synthetic_intrinsics
+from tests.doubles.perception import PatchBackend
 
 WIDTH, HEIGHT = 160, 120
 

@@ -42,7 +42,7 @@ def add_two_click_record(store, scene):
 
 @pytest.fixture(scope="module")
 def memory(tmp_path_factory):
-    from test_perception_support import default_backend
+    from tests.doubles.perception import default_backend
 
     store = MemoryStore.open(tmp_path_factory.mktemp("memory") / "store", create=True)
     drawer = add_two_click_record(store, render_scene("open the drawer", 5, "memory"))

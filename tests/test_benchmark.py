@@ -168,7 +168,7 @@ def memory_dir(tmp_path_factory):
 @pytest.fixture
 def patch_backend(monkeypatch):
     """Perception specs build the fast PatchBackend whatever backend they name (the episodes are fakes)."""
-    from test_perception_support import PatchBackend
+    from tests.doubles.perception import PatchBackend
 
     monkeypatch.setattr(PerceptionSpec, "make_backend", lambda spec: PatchBackend())
 

@@ -5,10 +5,10 @@ import json
 import numpy as np
 import pytest
 import torch
-from test_perception_support import PatchBackend, default_backend, textured_image
 
 from ram_drake.perception.errors import PerceptionError, WeightsNotFoundError
 from ram_drake.perception.features import make_backend, parse_backend_options
+from tests.doubles.perception import PatchBackend, default_backend, textured_image
 
 HEIGHT, WIDTH = 120, 160
 MASK = np.zeros((HEIGHT, WIDTH), dtype=bool)

@@ -10,13 +10,13 @@ import threading
 import numpy as np
 import pytest
 from PIL import Image
-from test_perception_support import default_backend
 
 from ram_drake import cli
 from ram_drake.memory.serve import is_loopback_host, make_server
 from ram_drake.memory.sources.custom import extract_custom_record
 from ram_drake.memory.store import MemoryStore
 from ram_drake.perception.synthetic import draw_synthetic_object
+from tests.doubles.perception import default_backend
 
 WIDTH, HEIGHT = 160, 120
 

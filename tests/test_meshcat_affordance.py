@@ -15,13 +15,13 @@ from pydrake.common.value import AbstractValue
 from pydrake.geometry import Meshcat, MeshcatParams
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ConstantValueSource
-from test_oneshot import PLANNED_BY_S, TARGET_SEED, TASK, drawer_demonstrations
-from test_perception_support import default_backend
 
 from ram_drake import cli
 from ram_drake.evaluation.episode import prepare_task_episode, run_task_episode
 from ram_drake.messages import Phase, SequencerStatus, WorldAffordance
 from ram_drake.systems.affordance_visualizer import GROUPS, AffordanceVisualizer
+from tests.doubles.demonstrations import PLANNED_BY_S, TARGET_SEED, TASK, drawer_demonstrations
+from tests.doubles.perception import default_backend
 
 PIECES = {  # path under /drake/affordance -> the three.js geometry drawn there
     ("contact",): "SphereGeometry",

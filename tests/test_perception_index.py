@@ -3,7 +3,6 @@ and retrieval with a shortlist picking what exhaustive IMD picks."""
 
 import numpy as np
 import pytest
-from test_perception_support import PatchBackend
 
 import ram_drake.perception.index as index_module
 from ram_drake.memory.store import MemoryStore
@@ -13,6 +12,7 @@ from ram_drake.perception.memory_features import IMD_GRID, MemoryFeatures, RowId
 from ram_drake.perception.retrieval import RetrievalConfig, retrieve
 from ram_drake.perception.scaled_memory import ScaledMemory
 from ram_drake.perception.synthetic import build_synthetic_memory
+from tests.doubles.perception import PatchBackend
 
 WIDTH, HEIGHT = 160, 120
 

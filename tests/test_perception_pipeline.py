@@ -5,7 +5,6 @@ import json
 import numpy as np
 import pytest
 from PIL import Image
-from test_perception_support import default_backend
 
 from ram_drake import cli
 from ram_drake.memory.store import MemoryStore
@@ -18,6 +17,7 @@ from ram_drake.perception.synthetic import (
     front_normal,
     synthetic_intrinsics,
 )
+from tests.doubles.perception import default_backend
 
 WIDTH, HEIGHT = 160, 120
 INTRINSICS = synthetic_intrinsics(WIDTH, HEIGHT)

@@ -4,7 +4,6 @@ import functools
 
 import numpy as np
 import pytest
-from test_perception_support import PatchBackend, default_backend
 
 from ram_drake.memory.store import MemoryStore
 from ram_drake.perception.errors import PerceptionError
@@ -29,6 +28,7 @@ from ram_drake.perception.retrieval import (
     silhouette_iou,
 )
 from ram_drake.perception.synthetic import build_synthetic_memory, draw_synthetic_object
+from tests.doubles.perception import PatchBackend, default_backend
 
 WIDTH, HEIGHT = 160, 120
 

@@ -2,7 +2,6 @@
 
 import numpy as np
 import pytest
-from test_perception_support import PatchBackend, default_backend, textured_image
 
 from ram_drake.perception.errors import PerceptionError
 from ram_drake.perception.transfer import (
@@ -17,6 +16,7 @@ from ram_drake.perception.transfer import (
     transfer_affordance,
     transfer_box,
 )
+from tests.doubles.perception import PatchBackend, default_backend, textured_image
 
 HEIGHT, WIDTH, BORDER = 120, 160, 32
 WAYPOINTS = np.array([[56.0, 48.0], [66.0, 53.0], [76.0, 58.0], [86.0, 63.0], [96.0, 68.0]])

@@ -8,7 +8,6 @@ import numpy as np
 import pytest
 import scipy.io
 from PIL import Image
-from test_perception_support import default_backend
 
 from ram_drake import cli
 from ram_drake.geometry import CameraIntrinsics, depth_to_point_cloud, invert_pose, transform_points
@@ -24,6 +23,7 @@ from ram_drake.perception.segmentation import (
     make_segmenter,
 )
 from ram_drake.perception.synthetic import build_synthetic_memory
+from tests.doubles.perception import default_backend
 
 WIDTH, HEIGHT = 320, 240
 INTRINSICS = CameraIntrinsics.from_fov(WIDTH, HEIGHT, np.deg2rad(55.0))

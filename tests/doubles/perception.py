@@ -1,4 +1,4 @@
-"""Shared test doubles and synthetic images for the perception tests (no tests here).
+"""Test doubles and synthetic images shared by the perception tests.
 
 PatchBackend is a fast, deterministic backend: 5x5 raw-pixel patches as dense features (exactly
 translation-equivariant at integer shifts), colour histograms as image embeddings, hashed character
