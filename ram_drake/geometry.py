@@ -114,6 +114,43 @@ def valid_depth_mask(depth: np.ndarray) -> np.ndarray:
     return np.isfinite(depth) & (depth > 0)
 
 
+def voxel_downsample(
+    cloud: np.ndarray,
+    normals: np.ndarray | None,
+    voxel_size: float,
+    corner: np.ndarray | str = "origin",
+) -> tuple[np.ndarray, np.ndarray | None]:
+    """One point per occupied voxel (the mean of its points), in the voxels' sorted order; normals
+    averaged and renormalised (voxels whose normals cancel are dropped). The project's one voxel
+    grid: grasp sampling and lifting both use it.
+
+    corner: a corner of the grid (3,); "origin" (the frame's origin, as the grasp sampler has it) or
+    "open3d" (half a voxel below the cloud's lowest coordinates, as open3d's voxel_down_sample has
+    it, and lifting since its normals were measured on real frames with it)."""
+    if isinstance(corner, str):
+        if corner not in ("origin", "open3d"):
+            raise ValueError(f"corner must be a point, 'origin' or 'open3d', got {corner!r}")
+        corner = np.zeros(3) if corner == "origin" else cloud.min(axis=0) - 0.5 * voxel_size
+    keys = np.floor((cloud - corner) / voxel_size).astype(np.int64)
+    keys -= keys.min(axis=0)
+    extent = keys.max(axis=0) + 1
+    if np.prod(extent.astype(float)) < 2.0**62:  # one integer per voxel, in the rows' sorted order
+        keys = (keys[:, 0] * extent[1] + keys[:, 1]) * extent[2] + keys[:, 2]
+    _, voxel_of, counts = np.unique(keys, axis=0, return_inverse=True, return_counts=True)
+    voxel_of = voxel_of.reshape(-1)
+
+    def voxel_sums(values: np.ndarray) -> np.ndarray:
+        return np.stack([np.bincount(voxel_of, values[:, j], len(counts)) for j in range(3)], axis=1)
+
+    points = voxel_sums(cloud) / counts[:, None]
+    if normals is None:
+        return points, None
+    normal_sums = voxel_sums(normals)
+    norms = np.linalg.norm(normal_sums, axis=1)
+    keep = norms > 1e-9  # opposite normals in one voxel cancel: no usable normal there
+    return points[keep], normal_sums[keep] / norms[keep, None]
+
+
 def estimate_normals(cloud: np.ndarray, viewpoint: np.ndarray, radius: float, max_nn: int = 30) -> np.ndarray:
     """(N, 3) unit normals of a cloud by open3d's local plane fit (hybrid search: neighbours within
     radius, at most max_nn), each oriented towards the viewpoint (the camera; the origin of a

@@ -9,6 +9,7 @@ from ram_drake.geometry import (
     depth_to_point_cloud,
     estimate_normals,
     load_depth_image,
+    voxel_downsample,
 )
 
 
@@ -88,3 +89,20 @@ def test_estimated_normals_point_towards_the_viewpoint():
         -np.tile(expected, (len(plane), 1)),
         atol=1e-6,
     )
+
+
+def test_the_voxel_grid_can_be_open3ds_and_averages_normals():
+    import open3d as o3d
+
+    rng = np.random.default_rng(0)
+    cloud = rng.uniform([-0.3, 0.1, 0.4], [0.1, 0.3, 0.6], (5000, 3))
+    points, _ = voxel_downsample(cloud, None, 0.01, corner="open3d")
+    theirs = np.asarray(
+        o3d.geometry.PointCloud(o3d.utility.Vector3dVector(cloud)).voxel_down_sample(0.01).points
+    )
+    assert len(points) == len(theirs) and np.allclose(np.sort(points, axis=0), np.sort(theirs, axis=0))
+    # Two points in one voxel with opposite normals cancel: the voxel is dropped; aligned ones average.
+    pair = np.array([[0.0, 0.0, 0.0], [0.001, 0.0, 0.0], [0.1, 0.0, 0.0], [0.101, 0.0, 0.0]])
+    normals = np.array([[0.0, 0.0, 1.0], [0.0, 0.0, -1.0], [0.0, 0.6, 0.8], [0.0, 0.8, 0.6]])
+    points, averaged = voxel_downsample(pair, normals, 0.01)
+    assert np.allclose(points, [[0.1005, 0.0, 0.0]]) and np.allclose(averaged, [[0.0, 1.0, 1.0] / np.sqrt(2)])

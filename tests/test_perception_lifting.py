@@ -1,11 +1,16 @@
 """3D lifting on synthetic depth (planes, a box) and on real RealSense frames."""
 
 import numpy as np
-import open3d as o3d
 import pytest
 from PIL import Image
 
-from ram_drake.geometry import CameraIntrinsics, depth_to_point_cloud, estimate_normals, project_points
+from ram_drake.geometry import (
+    CameraIntrinsics,
+    depth_to_point_cloud,
+    estimate_normals,
+    project_points,
+    voxel_downsample,
+)
 from ram_drake.perception.errors import DepthError, PerceptionError
 from ram_drake.perception.lifting import (
     LiftingConfig,
@@ -195,8 +200,7 @@ def test_real_table_normals_cluster_to_one_direction(real_rgbd_dir):
     cloud, _ = depth_to_point_cloud(intrinsics, depth, patch)
     plane = table_plane(cloud)
     # As lift_affordance does: a 1 cm voxel grid, then the authors' normal settings.
-    voxels = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(cloud)).voxel_down_sample(0.01)
-    cloud = np.asarray(voxels.points)
+    cloud = voxel_downsample(cloud, None, 0.01, corner="open3d")[0]
     normals = estimate_normals(cloud, np.zeros(3), radius=0.1)
     angles = np.degrees(np.arccos(np.clip(normals @ plane, -1, 1)))
     assert np.median(angles) < 5.0 and np.mean(angles < 15.0) > 0.9

@@ -37,6 +37,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
+from ram_drake.geometry import voxel_downsample
 from ram_drake.panda import HAND_OPENING_MAX
 
 # Panda hand geometry in the gripper frame G (metres).
@@ -130,30 +131,6 @@ class GraspCandidate:
         X_WG = self.X_WG.copy()
         X_WG[:3, 3] -= distance * self.X_WG[:3, 2]
         return X_WG
-
-
-def voxel_downsample(
-    cloud_W: np.ndarray, normals_W: np.ndarray | None, voxel_size: float
-) -> tuple[np.ndarray, np.ndarray | None]:
-    """One point per occupied voxel (the mean of its points); normals averaged and renormalised."""
-    keys = np.floor(cloud_W / voxel_size).astype(np.int64)
-    keys -= keys.min(axis=0)
-    extent = keys.max(axis=0) + 1
-    if np.prod(extent.astype(float)) < 2.0**62:  # one integer per voxel, in the rows' sorted order
-        keys = (keys[:, 0] * extent[1] + keys[:, 1]) * extent[2] + keys[:, 2]
-    _, voxel_of, counts = np.unique(keys, axis=0, return_inverse=True, return_counts=True)
-    voxel_of = voxel_of.reshape(-1)
-
-    def voxel_sums(values: np.ndarray) -> np.ndarray:
-        return np.stack([np.bincount(voxel_of, values[:, j], len(counts)) for j in range(3)], axis=1)
-
-    points = voxel_sums(cloud_W) / counts[:, None]
-    if normals_W is None:
-        return points, None
-    normal_sums = voxel_sums(normals_W)
-    norms = np.linalg.norm(normal_sums, axis=1)
-    keep = norms > 1e-9  # opposite normals in one voxel cancel: no usable normal there
-    return points[keep], normal_sums[keep] / norms[keep, None]
 
 
 def _validated_cloud(

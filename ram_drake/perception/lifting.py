@@ -24,7 +24,6 @@ from __future__ import annotations
 from dataclasses import dataclass, replace
 
 import numpy as np
-import open3d as o3d
 from sklearn.cluster import KMeans
 from threadpoolctl import threadpool_limits
 
@@ -34,6 +33,7 @@ from ram_drake.geometry import (
     estimate_normals,
     project_points,
     valid_depth_mask,
+    voxel_downsample,
 )
 from ram_drake.perception.errors import DepthError, PerceptionError
 from ram_drake.perception.transfer import Affordance2D
@@ -166,10 +166,7 @@ def crop_cloud(
     cloud = back_project(intrinsics, uv, window[vv, uu]) if len(uv) else np.zeros((0, 3))
     cloud = cloud[np.linalg.norm(cloud - p_C, axis=1) <= radius]
     if config.voxel_size_m > 0 and len(cloud):
-        voxels = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(cloud)).voxel_down_sample(
-            config.voxel_size_m
-        )
-        cloud = np.asarray(voxels.points)
+        cloud = voxel_downsample(cloud, None, config.voxel_size_m, corner="open3d")[0]
     distance = np.linalg.norm(cloud - p_C, axis=1)
     for _ in range(config.crop_tries):
         inside = distance <= radius
