@@ -147,7 +147,7 @@ def edit_first_row(root: Path, edit) -> None:
 @pytest.mark.parametrize(
     ("edit", "message"),
     [
-        (lambda row: row.pop("task"), "line 1: field 'task' is missing"),
+        (lambda row: row.pop("task"), r"line 1: missing field\(s\) \['task'\]"),
         (lambda row: row.update(source="youtube"), "line 1: field 'source' must be one of"),
         (lambda row: row.update(waypoints=[[1, 2], "x"]), "line 1: field 'waypoints'"),
         (lambda row: row.update(waypoints=[[1, 2]]), "line 1: .*waypoints must be"),

@@ -376,7 +376,7 @@ def test_a_pickup_spec_on_a_free_object_loads(tmp_path):
 
 def test_a_spec_with_unknown_fields_is_rejected(tmp_path):
     spec = toolbox_spec(tmp_path, colour="red")
-    with pytest.raises(TaskSpecError, match=r"unknown fields \['colour'\]"):
+    with pytest.raises(TaskSpecError, match=r"unknown field\(s\) \['colour'\]"):
         load_task_spec(spec)
 
 

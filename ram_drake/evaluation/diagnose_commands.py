@@ -61,6 +61,7 @@ def stage_config(stage: str, items: list[str]):
     """The stage's config (RetrievalConfig, TransferConfig or LiftingConfig) with KEY=VALUE fields set."""
     import dataclasses
 
+    from ram_drake.fields import check_fields
     from ram_drake.perception.features import parse_backend_options
     from ram_drake.perception.lifting import LiftingConfig
     from ram_drake.perception.retrieval import RetrievalConfig
@@ -68,10 +69,8 @@ def stage_config(stage: str, items: list[str]):
 
     config = {"retrieval": RetrievalConfig, "transfer": TransferConfig, "lifting": LiftingConfig}[stage]()
     options = parse_backend_options(items)
-    fields = {field.name for field in dataclasses.fields(config)}
-    unknown = sorted(set(options) - fields)
-    if unknown:
-        raise ValueError(f"--{stage}-option: unknown field(s) {unknown}; fields are {sorted(fields)}")
+    fields = [field.name for field in dataclasses.fields(config)]
+    check_fields(options, (), fields, f"--{stage}-option")
     return dataclasses.replace(config, **options)
 
 

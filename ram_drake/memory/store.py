@@ -55,6 +55,7 @@ from typing import Any
 
 import numpy as np
 
+from ram_drake.fields import check_fields
 from ram_drake.geometry import CameraIntrinsics, GeometryError
 from ram_drake.memory.record import SOURCES, AffordanceRecord, CameraInfo, RecordError
 
@@ -501,14 +502,7 @@ def _record_to_row(record: AffordanceRecord) -> dict[str, Any]:
 
 def _row_to_record(row: Any, where: str) -> AffordanceRecord:
     """Validate one parsed row of the table; errors name the place (file, line) and the field."""
-    if not isinstance(row, dict):
-        raise MemoryStoreError(f"{where}: a record must be a JSON object, got {type(row).__name__}")
-    for name in _REQUIRED_FIELDS:
-        if name not in row:
-            raise MemoryStoreError(f"{where}: field {name!r} is missing")
-    unknown = sorted(set(row) - set(_REQUIRED_FIELDS) - set(_OPTIONAL_FIELDS))
-    if unknown:
-        raise MemoryStoreError(f"{where}: unknown field(s) {unknown} (schema version {SCHEMA_VERSION})")
+    check_fields(row, _REQUIRED_FIELDS, _OPTIONAL_FIELDS, where, MemoryStoreError)
     for name in ("id", "task", "object_name", "source", "image_path", "mask_path"):
         if not isinstance(row[name], str):
             raise MemoryStoreError(f"{where}: field {name!r} must be a string, got {row[name]!r}")

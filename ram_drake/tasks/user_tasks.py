@@ -55,6 +55,7 @@ import numpy as np
 import yaml
 from pydrake.math import RigidTransform, RotationMatrix
 
+from ram_drake.fields import check_fields
 from ram_drake.tasks.objects.spec import ObjectDescription, ObjectSpec, ObjectSpecError, as_number
 from ram_drake.tasks.registry import (
     KINDS,
@@ -128,15 +129,7 @@ def load_task_spec(path: str | Path) -> Task:
 
 
 def task_from_dict(data: Any, base_dir: Path, where: str) -> Task:
-    if not isinstance(data, dict):
-        raise TaskSpecError(f"{where}: expected a mapping of task fields {sorted(TASK_FIELDS)}")
-    missing = [key for key in REQUIRED_FIELDS if key not in data]
-    unknown = sorted(set(data) - TASK_FIELDS)
-    if missing or unknown:
-        raise TaskSpecError(
-            f"{where}: missing fields {missing}, unknown fields {unknown}; "
-            f"a task spec has {sorted(TASK_FIELDS)}"
-        )
+    check_fields(data, REQUIRED_FIELDS, TASK_FIELDS, where, TaskSpecError)
     kind, unit = data["kind"], data["threshold_unit"]
     if kind not in KINDS:
         raise TaskSpecError(f"{where}: kind {kind!r} is not one of {list(KINDS)}")

@@ -17,6 +17,8 @@ import numpy as np
 from pydrake.common.eigen_geometry import AngleAxis
 from pydrake.math import RigidTransform, RollPitchYaw, RotationMatrix
 
+from ram_drake.fields import check_fields
+
 JOINT_TYPES = ("prismatic", "revolute")
 # Angles are in radians: one beyond a full turn was almost surely written in degrees.
 MAX_ANGLE_RAD = 2 * np.pi
@@ -99,16 +101,9 @@ class ObjectDescription:
     @staticmethod
     def from_dict(data: dict[str, Any], where: str = "object") -> ObjectDescription:
         """Build from the YAML `object:` mapping; raises ObjectSpecError naming a bad field."""
-        if not isinstance(data, dict):
-            raise ObjectSpecError(f"{where}: expected a mapping, got {type(data).__name__}")
         required = ("category", "file", "base_body", "handle")
-        missing = [key for key in required if key not in data]
-        if missing:
-            raise ObjectSpecError(f"{where}: missing field(s) {missing}; an object needs {list(required)}")
-        known = {f.name for f in dc.fields(ObjectDescription)}
-        unknown = sorted(set(data) - known)
-        if unknown:
-            raise ObjectSpecError(f"{where}: unknown field(s) {unknown}; known fields are {sorted(known)}")
+        known = [f.name for f in dc.fields(ObjectDescription)]
+        check_fields(data, required, known, where, ObjectSpecError)
         joint = data.get("joint")
         if joint is not None:
             joint = _joint(joint, f"{where}.joint")
@@ -233,15 +228,9 @@ class ObjectSpec:
 def _build(cls, data: Any, where: str):
     """A JointSpec or PartSpec from a mapping: str fields as strings, 3-vectors as 3 numbers, the
     rest as numbers; ObjectSpecError names a field of the wrong shape."""
-    if not isinstance(data, dict):
-        raise ObjectSpecError(f"{where}: expected a mapping, got {type(data).__name__}")
     fields = {f.name: f for f in dc.fields(cls)}
-    unknown = sorted(set(data) - set(fields))
-    if unknown:
-        raise ObjectSpecError(f"{where}: unknown field(s) {unknown}; known fields are {sorted(fields)}")
-    missing = [n for n, f in fields.items() if n not in data and f.default is dc.MISSING]
-    if missing:
-        raise ObjectSpecError(f"{where}: missing field(s) {missing}")
+    required = [n for n, f in fields.items() if f.default is dc.MISSING]
+    check_fields(data, required, fields, where, ObjectSpecError)
     values = {}
     for name, value in data.items():
         kind = str(fields[name].type)
