@@ -11,6 +11,7 @@ os.environ.setdefault("HF_HUB_OFFLINE", "1")
 os.environ.setdefault("TRANSFORMERS_OFFLINE", "1")
 
 import shutil  # noqa: E402
+import signal  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 import pytest  # noqa: E402
@@ -52,3 +53,28 @@ def browser():
     yield browser
     browser.close()
     playwright.stop()
+
+
+BROWSER_TEST_LIMIT_S = 600  # the browser tests take 5-60 s here; an episode is part of some
+
+
+@pytest.fixture(autouse=True)
+def browser_deadline(request):
+    """A test that uses the browser fails, rather than hangs the suite, when the browser stops
+    answering: page.evaluate has no timeout, and once (one run in many) chromium's renderer and
+    Playwright's driver spun for 16 minutes with no Playwright timeout firing. SIGALRM interrupts
+    the wait in the main thread."""
+    if "browser" not in request.fixturenames:
+        yield
+        return
+
+    def expire(signum, frame):
+        raise TimeoutError(f"{request.node.name}: no answer from the browser within {BROWSER_TEST_LIMIT_S} s")
+
+    previous = signal.signal(signal.SIGALRM, expire)
+    signal.alarm(BROWSER_TEST_LIMIT_S)
+    try:
+        yield
+    finally:
+        signal.alarm(0)
+        signal.signal(signal.SIGALRM, previous)

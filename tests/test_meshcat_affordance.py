@@ -5,9 +5,7 @@ by path in the viewer's own scene tree (window.viewer.scene_tree), hidden at the
 and shown, where the episode put them, at its end. The episodes stop once the grasp is planned.
 """
 
-import contextlib
 import json
-import signal
 from pathlib import Path
 
 import numpy as np
@@ -56,39 +54,17 @@ READ_SCENE = """([pieces, time]) => {
 }"""
 
 
-BROWSER_LIMIT_S = 120  # a page that loads and reads a recording takes 2-5 s here
-
-
-@contextlib.contextmanager
-def bounded(seconds: int, what: str):
-    """Fail, rather than hang the suite, when the browser stops answering: page.evaluate has no
-    timeout, and once (one run in many) the renderer and Playwright's driver spun for 16 minutes
-    and no Playwright timeout fired. SIGALRM interrupts the wait in this (the main) thread."""
-
-    def expire(signum, frame):
-        raise TimeoutError(f"{what}: the browser did not answer within {seconds} s")
-
-    previous = signal.signal(signal.SIGALRM, expire)
-    signal.alarm(seconds)
-    try:
-        yield
-    finally:
-        signal.alarm(0)
-        signal.signal(signal.SIGALRM, previous)
-
-
 def read_recording(browser, path, time: float) -> dict:
     """The affordance's objects in the recording at `path`, its animation at `time` (s)."""
-    with bounded(BROWSER_LIMIT_S, f"reading {path.name} at {time} s"):
-        page = browser.new_page()
-        page.set_default_timeout(30_000)
-        try:
-            page.goto(path.as_uri())
-            # The recording's commands are decoded asynchronously; the animation is the last of them.
-            page.wait_for_function("() => window.viewer && viewer.animator.actions.length > 0")
-            return page.evaluate(READ_SCENE, [[list(piece) for piece in PIECES], time])
-        finally:
-            page.close()
+    page = browser.new_page()
+    page.set_default_timeout(30_000)
+    try:
+        page.goto(path.as_uri())
+        # The recording's commands are decoded asynchronously; the animation is the last of them.
+        page.wait_for_function("() => window.viewer && viewer.animator.actions.length > 0")
+        return page.evaluate(READ_SCENE, [[list(piece) for piece in PIECES], time])
+    finally:
+        page.close()
 
 
 def check_recording(browser, result: dict) -> None:
