@@ -77,6 +77,31 @@ def test_folded_batch_norms_compute_the_same_network():
         EfficientNetLite0().fold_batch_norms()
 
 
+@pytest.mark.parametrize("channels_last", [False, True])
+@pytest.mark.parametrize("size", [(7, 9), (8, 10), (33, 48)])
+def test_same_padding_matches_tensorflow_padding_by_a_padded_copy(channels_last, size):
+    """SamePaddingConv2d pads only the odd row and column itself (pad_after) and leaves the
+    symmetric part to the convolution: the same output as TensorFlow's SAME padding, i.e. the input
+    padded by functional.pad (the extra pixel after) and convolved without padding."""
+    from torch.nn import functional
+
+    from ram_drake.perception.features.efficientnet_lite import SamePaddingConv2d
+
+    torch.manual_seed(0)
+    x = torch.randn(1, 6, *size)
+    if channels_last:
+        x = x.contiguous(memory_format=torch.channels_last)
+    for kernel, stride, groups in ((3, 2, 6), (5, 2, 6), (3, 1, 1), (1, 1, 1)):
+        conv = SamePaddingConv2d(6, 6, kernel, stride=stride, groups=groups, bias=False)
+        pads = []
+        for length in (size[1], size[0]):
+            total = max((-(-length // stride) - 1) * stride + kernel - length, 0)
+            pads += [total // 2, total - total // 2]
+        expected = functional.conv2d(functional.pad(x, pads), conv.weight, None, stride, 0, 1, groups)
+        with torch.inference_mode():
+            torch.testing.assert_close(conv(x), expected, rtol=1e-5, atol=1e-5)
+
+
 @pytest.mark.parametrize("mask_kind", ["box", "blob"])
 def test_products_on_the_maps_pixels_equal_products_with_sampled_hypercolumns(default, image, mask_kind):
     mask = MASK.copy()

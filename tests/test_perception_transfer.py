@@ -1,10 +1,14 @@
 """2D transfer: shifted images transfer waypoints by the shift; RANSAC lines in any orientation."""
 
+import itertools
+import math
+
 import numpy as np
 import pytest
 
 from ram_drake.perception.errors import PerceptionError
 from ram_drake.perception.transfer import (
+    EXHAUSTIVE_RATIO,
     SourceAffordance,
     TransferConfig,
     affordance_from_waypoints,
@@ -12,6 +16,7 @@ from ram_drake.perception.transfer import (
     cycle_distance,
     fit_line_ransac,
     fit_local_map,
+    line_samples,
     match_waypoints,
     transfer_affordance,
     transfer_box,
@@ -162,6 +167,27 @@ def test_vertical_and_horizontal_motion_give_the_right_direction_end_to_end():
         )
         np.testing.assert_allclose(affordance.direction_uv, direction, atol=0.05)
         np.testing.assert_allclose(affordance.contact_uv, waypoints[0] + [5, -3], atol=2.0)
+
+
+def test_a_line_fit_over_few_points_lists_its_samples_and_fits_what_drawing_them_fits():
+    """With no more distinct pairs than trials / EXHAUSTIVE_RATIO the RANSAC lists the pairs instead
+    of drawing them: the same line and inliers as a RANSAC that draws (every pair gets drawn)."""
+    rng = np.random.default_rng(3)
+    for n in (3, 4, 5, 6):
+        pairs = math.comb(n, 2)
+        for _ in range(20):
+            # Waypoints near a line (1.5 px noise), the last one an outlier when there are 4 or more.
+            direction = rng.normal(size=2)
+            points = 40 + np.arange(n)[:, None] * 12 * direction / np.linalg.norm(direction)
+            points += rng.normal(0, 1.5, (n, 2))
+            if n >= 4:
+                points[-1] += rng.choice([-1, 1], 2) * rng.uniform(20, 40, 2)
+            listed = fit_line_ransac(points, np.random.default_rng(0), trials=pairs * EXHAUSTIVE_RATIO)
+            drawn = fit_line_ransac(points, np.random.default_rng(0), trials=pairs * EXHAUSTIVE_RATIO - 1)
+            np.testing.assert_array_equal(listed[2], drawn[2])
+            np.testing.assert_allclose(np.abs(listed[1] @ drawn[1]), 1.0, atol=1e-12)
+    listed_pairs = list(line_samples(4, 2, 120, np.random.default_rng(0)))
+    assert listed_pairs == list(itertools.combinations(range(4), 2))
 
 
 def test_degenerate_inputs_raise_typed_errors():

@@ -25,7 +25,6 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 from sklearn.cluster import KMeans
-from threadpoolctl import threadpool_limits
 
 from ram_drake.geometry import (
     CameraIntrinsics,
@@ -36,6 +35,7 @@ from ram_drake.geometry import (
     voxel_downsample,
 )
 from ram_drake.perception.errors import DepthError, PerceptionError
+from ram_drake.perception.threads import single_threaded
 from ram_drake.perception.transfer import Affordance2D
 
 SUPPORT_MIN_POINTS = 30  # valid depth pixels off the object needed to fit the support plane
@@ -191,7 +191,7 @@ def cluster_normals(
     cluster first (k <= clusters)."""
     fit_on = normals[:: max(fit_stride, 1)]
     clusters = min(clusters, len(np.unique(np.round(fit_on, 6), axis=0)))
-    with threadpool_limits(1):
+    with single_threaded():
         kmeans = KMeans(n_clusters=clusters, n_init=10, random_state=seed).fit(fit_on)
         labels = kmeans.predict(normals)
     used = [k for k in range(clusters) if np.any(labels == k)]
@@ -246,20 +246,18 @@ def estimate_support_normal(
     points = back_project(
         intrinsics, np.stack([uu[pick], vv[pick]], 1).astype(float), depth[vv[pick], uu[pick]]
     )
-    best, best_count = None, -1
-    for _ in range(trials):
-        a, b, c = points[rng.choice(len(points), 3, replace=False)]
-        normal = np.cross(b - a, c - a)
-        norm = np.linalg.norm(normal)
-        if norm < 1e-9:
-            continue
-        normal /= norm
-        count = int(np.sum(np.abs((points - a) @ normal) < inlier_m))
-        if count > best_count:
-            best, best_count = (normal, a), count
-    if best is None:
+    # Every trial's plane at once: the first with the most inliers wins.
+    a, b, c = np.stack([points[rng.choice(len(points), 3, replace=False)] for _ in range(trials)], axis=1)
+    normals = np.cross(b - a, c - a)
+    norms = np.linalg.norm(normals, axis=1)
+    planar = norms >= 1e-9
+    if not planar.any():
         raise DepthError("the depth off the object is degenerate: no support plane")
-    normal, a = best
+    normals = normals[planar] / norms[planar, None]
+    offsets = np.einsum("ij,ij->i", a[planar], normals)
+    counts = (np.abs(points @ normals.T - offsets) < inlier_m).sum(axis=0)
+    best = int(np.argmax(counts))
+    normal, a = normals[best], a[planar][best]
     inliers = points[np.abs((points - a) @ normal) < inlier_m]
     centred = inliers - inliers.mean(axis=0)
     normal = np.linalg.svd(centred, full_matrices=False)[2][2]

@@ -18,6 +18,7 @@ from ram_drake.perception.features.base import DenseFeatures, FeatureBackend, ch
 from ram_drake.perception.lifting import Affordance3D, LiftingConfig, lift_affordance, lifting_for_contact
 from ram_drake.perception.memory_features import IMD_GRID, MemoryFeatures, MemoryRows, ensure_memory_features
 from ram_drake.perception.retrieval import RetrievalConfig, RetrievalResult, retrieve
+from ram_drake.perception.threads import single_threaded_blas
 from ram_drake.perception.transfer import (
     Affordance2D,
     SourceAffordance,
@@ -103,6 +104,10 @@ class RamPerception:
             raise PerceptionError(
                 f"depth is {np.shape(depth)} but the rgb image is {rgb.shape[:2]}; they must match"
             )
+        with single_threaded_blas():  # perception.threads: numpy's BLAS threads would slow torch's
+            return self._perceive(rgb, depth, intrinsics, instruction, mask, up_C, contact)
+
+    def _perceive(self, rgb, depth, intrinsics, instruction, mask, up_C, contact) -> PerceptionResult:
         stage_ms: dict[str, float] = {}
         start = time.perf_counter()
         encoded = self.backend.encode(rgb)

@@ -181,8 +181,8 @@ def instance_matching_distances(
     """IMD of each candidate: mean over its samples (P, C) of the L2 distance to the nearest target
     feature (M, C).
 
-    One product per sample and target finds each sample's nearest target (|t|^2 - 2 s.t, as |s|^2 is
-    the same for all targets); the distances to those are then computed exactly in fp32.
+    One product per sample and target finds each sample's nearest target (the largest s.t - |t|^2 / 2,
+    as |s|^2 is the same for all targets); the distances to those are then computed exactly in fp32.
     target_products: the target features' HypercolumnProducts (the same products on the feature
     maps' own pixels, several times faster for hypercolumns over a grid); None: one matrix multiply
     with target_features per candidate. bfloat16: the products in bf16 (4x faster on CPUs with bf16
@@ -191,7 +191,7 @@ def instance_matching_distances(
     """
     dtype = torch.bfloat16 if bfloat16 else torch.float32
     target = torch.from_numpy(np.asarray(target_features)).float()
-    target_squared = (target * target).sum(1)[:, None]
+    half_target_squared = 0.5 * (target * target).sum(1)[:, None]
     target_rounded = target.to(dtype) if target_products is None else None
     distances = []
     for samples in source_samples:
@@ -200,7 +200,7 @@ def instance_matching_distances(
             products = (target_rounded @ source.to(dtype).T).float()  # (M, P)
         else:
             products = target_products(source, dtype)
-        nearest = products.mul_(-2.0).add_(target_squared).argmin(dim=0)
+        nearest = products.sub_(half_target_squared).argmax(dim=0)
         distances.append(float((source - target[nearest]).norm(dim=1).mean()))
     return distances
 

@@ -18,6 +18,9 @@ Pixels are (u, v), u right, v down.
 
 from __future__ import annotations
 
+import itertools
+import math
+from collections.abc import Iterator
 from dataclasses import dataclass
 
 import numpy as np
@@ -56,6 +59,8 @@ class SourceAffordance:
 
 TRAJECTORY_MODES = ("match", "displacement")
 LOCAL_MAPS = ("identity", "similarity", "affine")
+# A RANSAC with this many trials per distinct sample set lists the sets instead (line_samples).
+EXHAUSTIVE_RATIO = 20
 
 
 @dataclass(frozen=True)
@@ -192,6 +197,22 @@ def line_hypothesis(
     return inliers, (int(inliers.sum()), -float(distance[inliers].sum()))
 
 
+def line_samples(n: int, size: int, trials: int, rng: np.random.Generator) -> Iterator[tuple[int, ...]]:
+    """The distinct point sets (sorted index tuples) `trials` RANSAC draws of `size` of n points
+    give, each once, in the order first drawn. When there are at most trials / EXHAUSTIVE_RATIO
+    sets (4 waypoints make 6 pairs) the draws would give every one of them (the chance of missing
+    one is below 1e-8), so each is listed without drawing."""
+    if math.comb(n, size) * EXHAUSTIVE_RATIO <= trials:
+        yield from itertools.combinations(range(n), size)
+        return
+    seen: set[tuple[int, ...]] = set()
+    for _ in range(trials):
+        chosen = tuple(sorted(rng.choice(n, size=size, replace=False).tolist()))
+        if chosen not in seen:
+            seen.add(chosen)
+            yield chosen
+
+
 def fit_line_ransac(
     points: np.ndarray,
     rng: np.random.Generator,
@@ -213,17 +234,11 @@ def fit_line_ransac(
         raise PerceptionError("all transferred waypoints coincide: no direction can be fitted")
     min_samples = min(max(min_samples, 2), n)
     best_inliers, best_key = None, None
-    # A hypothesis depends only on which points were drawn (a few waypoints give few distinct sets):
-    # each is scored once, however often it is drawn.
-    hypotheses: dict[tuple[int, ...], tuple[np.ndarray, tuple[int, float]] | None] = {}
-    for _ in range(trials):
-        drawn = rng.choice(n, size=min_samples, replace=False)
-        chosen = tuple(sorted(drawn.tolist()))
-        if chosen not in hypotheses:
-            hypotheses[chosen] = line_hypothesis(points, points[drawn], threshold)
-        if hypotheses[chosen] is None:
+    for sample in line_samples(n, min_samples, trials, rng):
+        hypothesis = line_hypothesis(points, points[list(sample)], threshold)
+        if hypothesis is None:
             continue
-        inliers, key = hypotheses[chosen]
+        inliers, key = hypothesis
         if best_key is None or key > best_key:
             best_inliers, best_key = inliers, key
     if best_inliers is None or best_inliers.sum() < 2:

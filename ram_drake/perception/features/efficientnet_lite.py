@@ -35,23 +35,38 @@ HEAD_CHANNELS = 1280
 
 
 class SamePaddingConv2d(nn.Conv2d):
-    """nn.Conv2d with TensorFlow "SAME" padding: output size ceil(input / stride), extra pad after
-    (symmetric padding is the convolution's own, without a padded copy of the input)."""
+    """nn.Conv2d with TensorFlow "SAME" padding: output size ceil(input / stride), the odd pixel of an
+    asymmetric pad after (the symmetric part is the convolution's own padding; only the extra row
+    and column are added to a copy of the input, see pad_after)."""
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         pads = []
-        for size, kernel, stride in zip(
-            x.shape[-1:-3:-1], self.kernel_size[::-1], self.stride[::-1], strict=True
-        ):
-            out = math.ceil(size / stride)
-            total = max((out - 1) * stride + kernel - size, 0)
-            pads += [total // 2, total - total // 2]
-        left, right, top, bottom = pads
-        if left != right or top != bottom:  # asymmetric: pad first (a copy of the input)
-            x, left, top = functional.pad(x, pads), 0, 0
+        for size, kernel, stride in zip(x.shape[-2:], self.kernel_size, self.stride, strict=True):
+            total = max((math.ceil(size / stride) - 1) * stride + kernel - size, 0)
+            pads.append((total // 2, total - total // 2))
+        (top, bottom), (left, right) = pads
+        if bottom != top or right != left:
+            x = pad_after(x, bottom - top, right - left)
         return functional.conv2d(
             x, self.weight, self.bias, self.stride, (top, left), self.dilation, self.groups
         )
+
+
+def pad_after(x: torch.Tensor, rows: int, columns: int) -> torch.Tensor:
+    """x (B, C, H, W) with `rows` zero rows below and `columns` zero columns to the right, in x's
+    memory format. functional.pad would fill the whole padded copy with zeros before copying x in
+    (a fifth of the encoder's time at 640x480 in channels-last); this writes each element once."""
+    batch, channels, height, width = x.shape
+    channels_last = x.is_contiguous(memory_format=torch.channels_last)
+    padded = torch.empty(
+        (batch, channels, height + rows, width + columns),
+        dtype=x.dtype,
+        memory_format=torch.channels_last if channels_last else torch.contiguous_format,
+    )
+    padded[:, :, :height, :width] = x
+    padded[:, :, height:, :] = 0
+    padded[:, :, :height, width:] = 0
+    return padded
 
 
 def fold_batch_norm(conv: nn.Conv2d, norm: nn.BatchNorm2d) -> tuple[nn.Conv2d, nn.Module]:
