@@ -83,6 +83,8 @@ def test_feature_caches_and_indexes_round_trip(tmp_path):
     assert set(read) == {"pixels", "uv"}
     assert read["pixels"].dtype == np.float16
     np.testing.assert_array_equal(read["pixels"], features["pixels"])
+    only = store.read_features("default-1a2b3c4d", record.record_id, ["uv", "absent"])
+    assert set(only) == {"uv"}  # only the names asked for are read; one not cached is left out
 
     assert store.read_index("default-1a2b3c4d", "global") is None
     matrix = np.random.default_rng(0).normal(size=(1, 5)).astype(np.float32)

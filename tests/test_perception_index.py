@@ -8,7 +8,14 @@ import ram_drake.perception.index as index_module
 from ram_drake.memory.store import MemoryStore
 from ram_drake.perception.errors import PerceptionError
 from ram_drake.perception.index import EmbeddingIndex, RowFile, top_k
-from ram_drake.perception.memory_features import IMD_GRID, MemoryFeatures, RowIds, ensure_memory_features
+from ram_drake.perception.memory_features import (
+    FEATURE_NAMES,
+    IMD_GRID,
+    IMD_NAMES,
+    MemoryFeatures,
+    RowIds,
+    ensure_memory_features,
+)
 from ram_drake.perception.retrieval import RetrievalConfig, retrieve
 from ram_drake.perception.scaled_memory import ScaledMemory
 from ram_drake.perception.synthetic import build_synthetic_memory
@@ -114,6 +121,21 @@ def test_memory_fraction_applies_to_each_task_rows(patch_memory):
     )
     assert set(result.task_candidates) == set(memory.record_ids(half[record.task]))
     assert set(result.semantic_scores) <= set(result.task_candidates) and len(result.semantic_scores) == 2
+
+
+def test_dense_arrays_are_read_as_asked_for_and_kept(patch_memory, monkeypatch):
+    """Geometric retrieval reads a record's two IMD arrays; transfer later the rest, without
+    reading the IMD arrays again."""
+    store, backend = patch_memory
+    memory = MemoryFeatures(store, backend)
+    asked = []
+    read_features = store.read_features
+    monkeypatch.setattr(store, "read_features", lambda *args: asked.append(args[2]) or read_features(*args))
+    record_id = store.records()[0].record_id
+    assert set(memory.dense(record_id, IMD_NAMES)) == set(IMD_NAMES)
+    assert set(memory.dense(record_id)) == set(FEATURE_NAMES)
+    assert set(memory.dense(record_id, IMD_NAMES)) == set(FEATURE_NAMES)  # kept: nothing read
+    assert asked == [list(IMD_NAMES), [name for name in FEATURE_NAMES if name not in IMD_NAMES]]
 
 
 def test_scaled_memory_rows_are_variants_of_the_base_records(tmp_path, patch_memory):

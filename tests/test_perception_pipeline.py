@@ -88,11 +88,18 @@ def test_a_depth_image_of_another_size_is_a_typed_error(perception):
         perception(target.image, half, INTRINSICS, "open the drawer", target.mask)
 
 
-def test_perf_reports_zero_model_loads_and_one_extraction_per_query(default):
+@pytest.mark.parametrize("view", ["object-centric", "full-frame"])
+def test_perf_reports_zero_model_loads_and_one_extraction_per_query(default, view):
     report = run_perception_perf(
-        records=4, queries=2, width=WIDTH, height=HEIGHT, backend=default, progress=lambda done, total: None
+        records=4,
+        queries=2,
+        width=WIDTH,
+        height=HEIGHT,
+        backend=default,
+        progress=lambda done, total: None,
+        view=view,
     )
-    assert report["records"] == 4 and report["backend"] == "default"
+    assert report["records"] == 4 and report["backend"] == "default" and report["view"] == view
     assert report["model_loads_per_query"] == 0.0
     assert report["feature_extractions_per_query"] == 1.0
     assert set(report["stage_ms"]) == set(STAGE_NAMES) and report["total_ms"] > 0
@@ -117,7 +124,10 @@ def test_perf_scales_a_memory_beyond_its_images_and_keeps_it_in_memory_dir(defau
     assert report["records"] == 60 and report["threads"] == 1
     assert report["model_loads_per_query"] == 0.0 and report["feature_extractions_per_query"] == 1.0
     assert report["setup_s"]["index_build"] >= 0 and report["setup_s"]["scaled_embeddings"] > 0
-    assert len(MemoryStore.open(tmp_path / "synthetic-6-160x120-seed0")) == 6  # 6 images, 60 rows
+    store = MemoryStore.open(tmp_path / "synthetic-6-160x120-seed0-crops")
+    assert len(store) == 6  # 6 images, 60 rows
+    # The records are cut as `ram-drake collect` cuts them: the object's crop, 384 px on its longer side.
+    assert all(max(store.load_image(record).shape[:2]) == 384 for record in store.records())
     assert len(list(tmp_path.glob("global-60-*.f32"))) == 1
     assert measure()["retrieved"] == report["retrieved"]  # the kept memory, the same answers
 

@@ -48,7 +48,7 @@ import os
 import re
 import time
 import uuid
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
@@ -309,11 +309,14 @@ class MemoryStore:
     # ----------------------------------------------------------------------------------------------
     # Feature caches and indexes (the store knows no backends: namespaces are chosen by the caller)
 
-    def read_features(self, namespace: str, record_id: str) -> dict[str, np.ndarray] | None:
-        """The named arrays cached for a record in `namespace`, or None if none are cached."""
+    def read_features(
+        self, namespace: str, record_id: str, names: Sequence[str] | None = None
+    ) -> dict[str, np.ndarray] | None:
+        """The named arrays cached for a record in `namespace` (only those of `names` that it holds,
+        when given: the others are not read), or None if none are cached."""
         self.get(record_id)
         path = self._feature_dir(namespace) / f"{record_id}.npz"
-        return _read_npz(path) if path.is_file() else None
+        return _read_npz(path, names) if path.is_file() else None
 
     def write_features(self, namespace: str, record_id: str, arrays: dict[str, np.ndarray]) -> None:
         """Cache named numeric arrays for a record in `namespace` (atomic; replaces an earlier cache)."""
@@ -674,7 +677,8 @@ def _write_npz_atomically(path: Path, arrays: dict[str, np.ndarray]) -> None:
     _write_bytes_atomically(path, buffer.getvalue())
 
 
-def _read_npz(path: Path) -> dict[str, np.ndarray]:
+def _read_npz(path: Path, names: Sequence[str] | None = None) -> dict[str, np.ndarray]:
+    """The arrays of an .npz (those of `names` it holds, when given)."""
     import zipfile
 
     try:
@@ -682,7 +686,7 @@ def _read_npz(path: Path) -> dict[str, np.ndarray]:
         if not isinstance(arrays, np.lib.npyio.NpzFile):
             raise ValueError("it holds a single .npy array, not named arrays")
         with arrays:
-            return {name: arrays[name] for name in arrays.files}
+            return {name: arrays[name] for name in arrays.files if names is None or name in names}
     except (zipfile.BadZipFile, ValueError, OSError, EOFError) as error:
         raise MemoryStoreError(
             f"{path} is not a readable .npz ({error}); delete it to rebuild the cache"

@@ -107,6 +107,14 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     perception.add_argument("--width", type=int, default=640)
     perception.add_argument("--height", type=int, default=480)
     perception.add_argument(
+        "--view",
+        choices=("object-centric", "full-frame"),
+        default="object-centric",
+        help="object-centric (default): perceive in the object's 384-pixel crop of the camera image, "
+        "as the robot does, against records cut as `ram-drake collect` cuts them; full-frame: the "
+        "whole width x height image against whole-image records",
+    )
+    perception.add_argument(
         "--json",
         action="store_true",
         help="print one JSON object (default: a readable summary)",
@@ -383,12 +391,13 @@ def run_perf_perception(args: argparse.Namespace) -> None:
         threads=args.threads,
         cache_workers=args.cache_workers,
         memory_dir=args.memory_dir,
+        view=args.view,
     )
     if args.json:
         print(json.dumps(report))
         return
     print(
-        f"{report['records']} records at {args.width}x{args.height}, backend "
+        f"{report['records']} records, {args.width}x{args.height} camera images ({args.view}), backend "
         f"{report['backend_settings_key']}, {report['queries']} queries (median ms):"
     )
     for stage, ms in report["stage_ms"].items():

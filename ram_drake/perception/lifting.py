@@ -54,6 +54,7 @@ class LiftingConfig:
     normal_max_nn: int = 30
     clusters: int = 5
     kmeans_fit_stride: int = 5  # fit KMeans on every n-th normal, then label all
+    kmeans_inits: int = 10  # KMeans restarts (k-means++ seeds); the best of them is kept
     probe_length_m: float = 0.05  # s in the projection of c3D + s n
     # Measured as TransferConfig's defaults are (tau3D within 30 deg of the true motion, 130 scenes):
     # 81% with these defaults, 61% without the support's normal, 80% without the descent limit; the
@@ -185,14 +186,14 @@ def crop_cloud(
 
 
 def cluster_normals(
-    normals: np.ndarray, clusters: int, fit_stride: int, seed: int
+    normals: np.ndarray, clusters: int, fit_stride: int, seed: int, inits: int = 10
 ) -> tuple[np.ndarray, np.ndarray]:
-    """KMeans on unit normals, single-threaded: (unit centres (k, 3), member counts (k,)), largest
-    cluster first (k <= clusters)."""
+    """KMeans (inits restarts) on unit normals, single-threaded: (unit centres (k, 3), member
+    counts (k,)), largest cluster first (k <= clusters)."""
     fit_on = normals[:: max(fit_stride, 1)]
     clusters = min(clusters, len(np.unique(np.round(fit_on, 6), axis=0)))
     with single_threaded():
-        kmeans = KMeans(n_clusters=clusters, n_init=10, random_state=seed).fit(fit_on)
+        kmeans = KMeans(n_clusters=clusters, n_init=inits, random_state=seed).fit(fit_on)
         labels = kmeans.predict(normals)
     used = [k for k in range(clusters) if np.any(labels == k)]
     centres = np.stack([normals[labels == k].mean(axis=0) for k in used])
@@ -317,7 +318,9 @@ def lift_affordance(
         near = np.linalg.norm(crop - contact_C, axis=1) <= config.surface_radius_m
         if np.count_nonzero(near) >= config.clusters:
             normals = normals[near]
-    centres, _ = cluster_normals(normals, config.clusters, config.kmeans_fit_stride, seed)
+    centres, _ = cluster_normals(
+        normals, config.clusters, config.kmeans_fit_stride, seed, config.kmeans_inits
+    )
     if up_C is None and (config.support_normal or min(config.max_descent_deg, config.max_ascent_deg) < 90.0):
         up_C = estimate_support_normal(
             depth, intrinsics, mask, rng, config.support_inlier_m, config.support_trials

@@ -49,6 +49,7 @@ FEATURE_NAMES = (
     "context_features",
 )
 INDEX_NAMES = ("global", "semantic")
+IMD_NAMES = ("imd_features", "silhouette")  # what geometric retrieval reads of a record
 CACHE_BATCH_RECORDS = 32  # records encoded between progress reports (and per worker task)
 KEY_BATCH_ROWS = 4096  # semantic vectors reduced to keys at a time
 DENSE_CACHE_RECORDS = 4096  # records whose dense arrays a MemoryFeatures keeps in memory (~1 MB each)
@@ -305,8 +306,9 @@ class MemoryRows(ABC):
         """The record with that id."""
 
     @abstractmethod
-    def dense(self, record_id: str) -> dict[str, np.ndarray]:
-        """The record's cached arrays (imd_features, silhouette, waypoint_features, ...)."""
+    def dense(self, record_id: str, names: Sequence[str] = FEATURE_NAMES) -> dict[str, np.ndarray]:
+        """The record's cached arrays of these names (imd_features, silhouette, waypoint_features,
+        ...; at least those: arrays read before may come along)."""
 
     def task_rows(self, task: str, fraction: float = 1.0) -> np.ndarray:
         """(n,) ascending positions of the task's rows that a memory fraction keeps
@@ -398,16 +400,19 @@ class MemoryFeatures(MemoryRows):
     def record(self, record_id: str) -> AffordanceRecord:
         return self.store.get(record_id)
 
-    def dense(self, record_id: str) -> dict[str, np.ndarray]:
-        if record_id in self._dense:
-            self._dense.move_to_end(record_id)
-            return self._dense[record_id]
-        arrays = self.store.read_features(self.namespace, record_id)
-        if arrays is None or not set(FEATURE_NAMES) <= set(arrays):
-            raise PerceptionError(
-                f"record {record_id} has no complete feature cache in {self.namespace}: "
-                "rerun ensure_memory_features(store, backend)"
-            )
+    def dense(self, record_id: str, names: Sequence[str] = FEATURE_NAMES) -> dict[str, np.ndarray]:
+        """Only the arrays not read before are read (geometric retrieval reads IMD's two arrays of
+        30 records, a third of their files; transfer the rest of 5)."""
+        arrays = self._dense.pop(record_id, {})
+        missing = [name for name in names if name not in arrays]
+        if missing:
+            read = self.store.read_features(self.namespace, record_id, missing)
+            if read is None or not set(missing) <= set(read):
+                raise PerceptionError(
+                    f"record {record_id} has no complete feature cache in {self.namespace}: "
+                    "rerun ensure_memory_features(store, backend)"
+                )
+            arrays = {**arrays, **read}
         self._dense[record_id] = arrays
         if len(self._dense) > DENSE_CACHE_RECORDS:
             self._dense.popitem(last=False)

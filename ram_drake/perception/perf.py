@@ -4,6 +4,11 @@ Up to base_records (default SCALED_ABOVE) records the memory is a store of synth
 (perception.synthetic), its features cached by the backend; above it, a ScaledMemory of that many
 rows made from a store of base_records images: global embeddings for every row (a RowFile on disk),
 dense maps of the base records read only for a query's shortlist.
+
+The view (VIEWS): "object-centric" times what the robot runs, RamPerceptionSystem's
+perceive_object_centric on the whole camera image (the object's crop, 384 pixels on its longer side,
+the crop included in the time) against records cut as `ram-drake collect` cuts them; "full-frame"
+perceives the whole width x height image against whole-image records.
 """
 
 from __future__ import annotations
@@ -34,6 +39,7 @@ STAGE_NAMES = (
     "lifting",
 )
 SCALED_ABOVE = 660  # records; a larger memory is scaled from a store of this many images
+VIEWS = ("object-centric", "full-frame")
 
 
 def peak_resident_mb() -> float:
@@ -60,6 +66,7 @@ def run_perception_perf(
     cache_workers: int = 1,
     memory_dir: str | Path | None = None,
     base_records: int = SCALED_ABOVE,
+    view: str = "object-centric",
 ) -> dict:
     """Build a synthetic memory of `records` records, cache its features, run `queries` queries on
     new synthetic views and report median stage times (ms), and per query the model loads and
@@ -70,7 +77,8 @@ def run_perception_perf(
     threads: torch's thread count, set once before anything runs (None: torch's default).
     cache_workers: processes caching the memory's features. memory_dir: where the memory is built
     and kept for the next run (None: a temporary directory, removed at the end). base_records: the
-    most records built as images; a larger memory is scaled from that many."""
+    most records built as images; a larger memory is scaled from that many. view: one of VIEWS
+    (module docstring)."""
     import torch
 
     from ram_drake.memory.store import MemoryStore
@@ -80,9 +88,12 @@ def run_perception_perf(
         ensure_memory_features,
         stderr_progress,
     )
-    from ram_drake.perception.pipeline import RamPerception
+    from ram_drake.perception.pipeline import RamPerception, perceive_object_centric
     from ram_drake.perception.scaled_memory import ScaledMemory
 
+    if view not in VIEWS:
+        raise ValueError(f"unknown view {view!r}: use one of {VIEWS}")
+    object_centric = view == "object-centric"
     if threads is not None:
         torch.set_num_threads(threads)
     progress = progress or stderr_progress
@@ -91,9 +102,12 @@ def run_perception_perf(
     with tempfile.TemporaryDirectory(prefix="ram-drake-perf-") as scratch:
         root = Path(memory_dir or scratch)
         start = time.perf_counter()
-        store = MemoryStore.open(root / f"synthetic-{images}-{width}x{height}-seed{seed}", create=True)
+        name = f"synthetic-{images}-{width}x{height}-seed{seed}" + ("-crops" if object_centric else "")
+        store = MemoryStore.open(root / name, create=True)
         if len(store) < images:  # a memory_dir keeps what an earlier run built
-            build_synthetic_memory(store, images, width, height, seed=seed, first=len(store))
+            build_synthetic_memory(
+                store, images, width, height, seed, first=len(store), object_centric=object_centric
+            )
         build_s = time.perf_counter() - start
 
         start = time.perf_counter()
@@ -121,10 +135,14 @@ def run_perception_perf(
             kind = kinds[index % len(kinds)]
             target = draw_synthetic_object(kind, 10_000_019 + seed * 7919 + index, width, height)
             loads_before, extractions_before = backend.load_counts()
+            instruction = f"please {KINDS[kind]}"
             start = time.perf_counter()
-            result = perception(
-                target.image, target.depth(), intrinsics, f"please {KINDS[kind]}", target.mask
-            )
+            if object_centric:
+                _, result = perceive_object_centric(
+                    perception, target.image, target.depth(), intrinsics, instruction, target.mask
+                )
+            else:
+                result = perception(target.image, target.depth(), intrinsics, instruction, target.mask)
             totals.append(1e3 * (time.perf_counter() - start))
             loads_after, extractions_after = backend.load_counts()
             loads.append(loads_after - loads_before)
@@ -140,6 +158,7 @@ def run_perception_perf(
     return {
         "records": records,
         "image_size": [width, height],
+        "view": view,
         "backend": backend.name,
         "backend_settings_key": backend.settings_key,
         "queries": queries,

@@ -34,7 +34,7 @@ from ram_drake.memory.object_names import object_name_from_task
 from ram_drake.memory.record import AffordanceRecord, RecordError
 from ram_drake.perception.errors import PerceptionError
 from ram_drake.perception.features.base import DenseFeatures, FeatureBackend, HypercolumnProducts
-from ram_drake.perception.memory_features import MemoryRows, RowIds, fraction_of_rows
+from ram_drake.perception.memory_features import IMD_NAMES, MemoryRows, RowIds, fraction_of_rows
 
 _POLITE_PREFIX = re.compile(r"^(please|can you|could you|would you|kindly|robot|now|go and|go)\b[\s,]*")
 # A purpose or follow-up clause ends the task phrase: "open the drawer to find utensils".
@@ -291,7 +291,7 @@ def retrieve(
         bfloat16 = cpu_has_fast_bfloat16() if config.imd_bfloat16 is None else config.imd_bfloat16
         flat = target_grid.features.reshape(-1, target_grid.features.shape[2])
         target_features = flat[target_grid.cell_mask.reshape(-1)]
-        cached = [memory.dense(record_id) for record_id in result.semantic_candidates]
+        cached = [memory.dense(record_id, IMD_NAMES) for record_id in result.semantic_candidates]
         imds = instance_matching_distances(
             [c["imd_features"] for c in cached], target_features, bfloat16, target_grid.masked_cell_products()
         )

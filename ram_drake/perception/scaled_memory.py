@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import dataclasses
 import hashlib
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 
 import numpy as np
@@ -23,7 +23,7 @@ import numpy as np
 from ram_drake.memory.record import AffordanceRecord
 from ram_drake.perception.errors import PerceptionError
 from ram_drake.perception.index import RowFile
-from ram_drake.perception.memory_features import MemoryFeatures, MemoryRows
+from ram_drake.perception.memory_features import FEATURE_NAMES, MemoryFeatures, MemoryRows
 
 GENERATE_BATCH_ROWS = 16_384
 
@@ -97,5 +97,5 @@ class ScaledMemory(MemoryRows):
         base_row = self._base_row(record_id)
         return dataclasses.replace(self.base.record(self._base_ids[base_row]), record_id=record_id)
 
-    def dense(self, record_id: str) -> dict[str, np.ndarray]:
-        return self.base.dense(self._base_ids[self._base_row(record_id)])
+    def dense(self, record_id: str, names: Sequence[str] = FEATURE_NAMES) -> dict[str, np.ndarray]:
+        return self.base.dense(self._base_ids[self._base_row(record_id)], names)

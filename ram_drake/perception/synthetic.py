@@ -10,12 +10,12 @@ each view a depth image.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from PIL import Image, ImageDraw
 
-from ram_drake.geometry import CameraIntrinsics, back_project, project_points
+from ram_drake.geometry import CameraIntrinsics, back_project, object_crop, project_points
 
 KINDS = {"drawer": "open the drawer", "cabinet": "open the cabinet", "microwave": "open the microwave"}
 FIELD_OF_VIEW_Y = np.deg2rad(60.0)  # the synthetic camera's vertical field of view
@@ -153,6 +153,18 @@ def draw_synthetic_object(
     return SyntheticObject(kind, KINDS[kind], pixels, np.asarray(mask_image) > 127, waypoints, float(yaw))
 
 
+def object_centric_view(item: SyntheticObject) -> SyntheticObject:
+    """The object cut to the object-centric view RAM perceives in (perception.pipeline's crop, the
+    one `ram-drake collect` cuts its records to): image, mask and waypoints in the crop's pixels."""
+    from ram_drake.perception.pipeline import OBJECT_CROP_MARGIN, OBJECT_CROP_SIZE
+
+    crop = object_crop(item.mask, OBJECT_CROP_MARGIN, OBJECT_CROP_SIZE)
+    waypoints = np.clip(crop.to_crop(item.waypoints), 0, [crop.width - 1, crop.height - 1])
+    return replace(
+        item, image=crop.apply(item.image), mask=crop.apply(item.mask, nearest=True), waypoints=waypoints
+    )
+
+
 def build_synthetic_memory(
     store,
     count: int,
@@ -161,13 +173,18 @@ def build_synthetic_memory(
     seed: int = 0,
     kinds: tuple[str, ...] = tuple(KINDS),
     first: int = 0,
+    object_centric: bool = False,
 ) -> list[str]:
     """Append synthetic records first..count-1 (kinds in turn) to a MemoryStore; returns their ids.
-    first > 0 completes a memory that holds records 0..first-1 of the same seed and size."""
+    first > 0 completes a memory that holds records 0..first-1 of the same seed and size.
+    object_centric: store each view cut to its object-centric crop (object_centric_view), as
+    `ram-drake collect` stores its records; False: the whole width x height view."""
     ids = []
     for index in range(first, count):
         kind = kinds[index % len(kinds)]
         item = draw_synthetic_object(kind, seed * 1_000_003 + index, width, height)
+        if object_centric:
+            item = object_centric_view(item)
         record = store.append(
             task=item.task,
             object_name=kind,
