@@ -78,7 +78,15 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+# torch's CPU allocator backs its buffers of 2 MB or more with transparent huge pages when this is set
+# (read at its first such allocation). An encoder pass allocates its activations afresh, and on a
+# virtual machine each 4 KiB page fault is expensive: on the project's 2-core machine the 640x480
+# encoder pass took ~55 ms with huge pages and ~95 ms without. A value the user set is kept ("0": off).
+TORCH_HUGE_PAGES = ("THP_MEM_ALLOC_ENABLE", "1")
+
+
 def main(argv: list[str] | None = None) -> int:
+    os.environ.setdefault(*TORCH_HUGE_PAGES)  # before any torch allocation; worker processes inherit it
     parser = build_parser()
     args = parser.parse_args(argv)
     if not hasattr(args, "handler"):

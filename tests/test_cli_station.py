@@ -1,6 +1,7 @@
 """The real `ram-drake` command in a subprocess: version, smoke scenarios, diagram drawing."""
 
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -25,6 +26,18 @@ def test_version():
     result = ram_drake("--version")
     assert result.returncode == 0
     assert result.stdout.strip() == f"ram-drake {__version__}"
+
+
+def test_the_command_turns_on_torch_huge_pages_unless_the_user_chose(monkeypatch):
+    from ram_drake import cli
+
+    monkeypatch.setattr(sys, "argv", ["ram-drake"])
+    monkeypatch.delenv("THP_MEM_ALLOC_ENABLE", raising=False)
+    cli.main([])  # no command: prints the help
+    assert os.environ["THP_MEM_ALLOC_ENABLE"] == "1"
+    monkeypatch.setenv("THP_MEM_ALLOC_ENABLE", "0")
+    cli.main([])
+    assert os.environ["THP_MEM_ALLOC_ENABLE"] == "0"
 
 
 def test_defaults_scenario_without_meshcat(tmp_path):
