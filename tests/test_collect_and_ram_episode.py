@@ -1,5 +1,7 @@
 """Automatic data collection into a memory, then RAM's perception in the loop on an unseen object."""
 
+import json
+
 import numpy as np
 import pytest
 
@@ -92,26 +94,28 @@ def test_ram_perception_drives_an_episode_on_an_evaluation_object(collected, per
     result = run_task_episode(
         "open the drawer", seed=1, affordance="ram", perception=perception, out_dir=tmp_path
     )
-    assert result["split"] == "evaluation"
-    used = result["affordance_world"]
+    assert result.split == "evaluation"
+    used = result.affordance_world
     assert used["retrieved_record"] == outcomes[0].record_id
     assert set(used["stage_ms"]) == {"encode", "retrieval", "transfer", "lifting"}
     assert np.isclose(np.linalg.norm(used["direction"]), 1.0)
     # Whatever the outcome, the episode ends with the task's verdict and the sequencer's account.
-    assert result["sequencer"]["phase"] in ("done", "failed")
-    assert isinstance(result["success"], bool)
+    assert result.simulation.phase in ("done", "failed")
+    assert isinstance(result.success, bool)
     # ... and every stage's diagnostics against the truth, naming the first wrong stage of a failure.
-    diagnostics = result["diagnostics"]
+    diagnostics = result.diagnostics
     retrieval = diagnostics["perception"]["retrieval"]
     assert retrieval["task_match"] and retrieval["object_match"]
     assert diagnostics["perception"]["transfer"]["dtm_crop_px"] >= 0.0
     assert 0.0 <= diagnostics["perception"]["lifting"]["direction_error_deg"] <= 180.0
-    assert (diagnostics["failed_stage"] is None) == result["success"]
+    assert (diagnostics["failed_stage"] is None) == result.success
     assert diagnostics["execution"]["grasp"]["found"] == (
-        "pregrasp" in [p for _, p in result["sequencer"]["phases"]]
+        "pregrasp" in [p for _, p in result.simulation.phases]
     )
     assert (tmp_path / "perception.png").stat().st_size > 10_000
-    assert result["outputs"]["perception panel"] == str(tmp_path / "perception.png")
+    assert result.outputs["perception panel"] == str(tmp_path / "perception.png")
+    written = json.loads((tmp_path / "result.json").read_text())
+    assert written == result.to_dict()  # the typed result, written as its JSON form
 
 
 def test_the_perception_harness_measures_an_episodes_first_view(collected, perception, tmp_path):

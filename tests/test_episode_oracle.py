@@ -18,18 +18,18 @@ pytestmark = pytest.mark.slow
 REPO = Path(__file__).resolve().parents[1]
 
 
-def assert_torques_within_limits(result: dict) -> None:
-    assert np.all(np.array(result["max_abs_torque_nm"]) <= panda.TAU_MAX + 1e-9)
-    assert max(result["max_torque_rate_nm_s"]) <= panda.DTAU_MAX * (1 + 1e-9)
+def assert_torques_within_limits(result) -> None:
+    assert np.all(np.array(result.simulation.max_abs_torque) <= panda.TAU_MAX + 1e-9)
+    assert max(result.simulation.max_torque_rate) <= panda.DTAU_MAX * (1 + 1e-9)
 
 
 @pytest.mark.parametrize("seed", [0, 1])
 def test_oracle_opens_the_drawer(seed):
     result = run_task_episode("open the drawer", seed=seed)
-    assert result["success"], result["sequencer"]
-    assert result["monitor"]["dof_value"] >= 0.15
-    assert result["sequencer"]["phase"] == "done"
-    assert [phase for _, phase in result["sequencer"]["phases"]][:7] == [
+    assert result.success, result.simulation
+    assert result.monitor["dof_value"] >= 0.15
+    assert result.simulation.phase == "done"
+    assert [phase for _, phase in result.simulation.phases][:7] == [
         "plan",
         "perceive",
         "pregrasp",
@@ -44,9 +44,9 @@ def test_oracle_opens_the_drawer(seed):
 @pytest.mark.parametrize("seed", [0, 1])
 def test_oracle_picks_up_the_mug(seed):
     result = run_task_episode("pickup the mug", seed=seed)
-    assert result["success"], result["sequencer"]
-    assert result["monitor"]["best_dof_value"] >= 0.10
-    assert not result["monitor"]["failed"]
+    assert result.success, result.simulation
+    assert result.monitor["best_dof_value"] >= 0.10
+    assert not result.monitor["failed"]
     assert_torques_within_limits(result)
 
 
@@ -85,9 +85,9 @@ def test_planning_failure_ends_the_episode_with_its_reason(monkeypatch):
     monkeypatch.setattr(grasp_planner, "sample_grasp_cloud", no_grasps)
     # It plans once the arm is in its perception posture (2.3 s in), so 3 s are enough to fail.
     result = run_task_episode("open the drawer", seed=0, time_limit=3.0)
-    assert not result["success"]
-    assert result["sequencer"]["phase"] == "failed"
-    assert "forced by the test" in result["sequencer"]["reason"]
+    assert not result.success
+    assert result.simulation.phase == "failed"
+    assert "forced by the test" in result.simulation.reason
 
 
 def test_the_episode_is_sampled_on_its_grid_and_stops_where_the_sampler_says():

@@ -49,7 +49,7 @@ def planned_grasp(store, tmp_path):
         perception=perception,
         observers=(watch,),
     )
-    assert plans, result["sequencer"]
+    assert plans, result.simulation
     return result, np.asarray(plans[0].X_WG_grasp)[:3, 3]
 
 
@@ -58,9 +58,9 @@ def test_two_demonstrations_on_one_chest_lead_to_grasps_on_their_own_drawers(dem
     grasps = {}
     for joint, store in demonstrations.items():
         result, p_WG = planned_grasp(store, tmp_path / joint)
-        assert result["affordance"] == "oneshot"
-        assert result["affordance_world"]["retrieved_record"] == store.records()[0].record_id
-        diagnostics = result["diagnostics"]
+        assert result.affordance == "oneshot"
+        assert result.affordance_world["retrieved_record"] == store.records()[0].record_id
+        diagnostics = result.diagnostics
         # The same diagnostics and panel as a RAM episode; the demonstration is the "retrieved" record.
         assert diagnostics["perception"]["retrieval"]["task_match"]
         assert diagnostics["perception"]["retrieval"]["object_match"]

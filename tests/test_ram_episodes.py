@@ -27,9 +27,9 @@ def perception(tmp_path_factory):
 @pytest.mark.parametrize(("task", "seed"), [("open the drawer", 1), ("pickup the mug", 0)])
 def test_ram_succeeds_with_its_contact_near_the_part_and_its_direction_right(perception, task, seed):
     result = run_task_episode(task, seed=seed, affordance="ram", perception=perception)
-    assert result["split"] == "evaluation"
-    lifting = result["diagnostics"]["perception"]["lifting"]
-    assert result["diagnostics"]["perception"]["retrieval"]["task_match"]
+    assert result.split == "evaluation"
+    lifting = result.diagnostics["perception"]["lifting"]
+    assert result.diagnostics["perception"]["retrieval"]["task_match"]
     if task == "open the drawer":
         assert lifting["contact_on_part"], lifting
     else:
@@ -38,5 +38,5 @@ def test_ram_succeeds_with_its_contact_near_the_part_and_its_direction_right(per
         # widening around c3D (GraspPlannerConfig.max_contact_distance) must find a grasp that lifts it.
         assert lifting["contact_to_part_m"] <= GraspPlannerConfig().max_contact_distance, lifting
     assert lifting["direction_error_deg"] <= 30.0, lifting
-    assert result["success"], (result["sequencer"], result["monitor"])
-    assert result["diagnostics"]["failed_stage"] is None
+    assert result.success, (result.simulation, result.monitor)
+    assert result.diagnostics["failed_stage"] is None

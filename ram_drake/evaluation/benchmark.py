@@ -33,7 +33,7 @@ from ram_drake.evaluation.baselines import (
     ROBO_ABC_TRANSFER,
 )
 from ram_drake.evaluation.diagnostics import summarise_rows, summary_row
-from ram_drake.evaluation.episode import find_task
+from ram_drake.evaluation.episode import TaskEpisodeResult, find_task
 from ram_drake.evaluation.executors import EpisodeJob, PerceptionSpec, prepare_perceptions, run_jobs
 from ram_drake.tasks.registry import TASKS
 
@@ -288,22 +288,22 @@ def read_episodes(out_dir: Path) -> list[dict[str, Any]]:
     return rows
 
 
-def episode_row(result: dict[str, Any]) -> dict[str, Any]:
+def episode_row(result: TaskEpisodeResult) -> dict[str, Any]:
     """What the benchmark keeps of one episode's result."""
     return {
-        "task": result["task"],
-        "seed": result["seed"],
-        "split": result["split"],
-        "affordance": result["affordance"],
-        "success": result["success"],
-        "dof_value": result["monitor"]["dof_value"],
-        "criterion": result["monitor"]["criterion"],
-        "phase": result["sequencer"]["phase"],
-        "reason": result["sequencer"]["reason"],
-        "sim_time_s": result["sim_time_s"],
-        "wall_time_s": result["wall_time_s"],
-        "diagnostics": summary_row(result["diagnostics"]),
-        "real_time_factor": result["real_time_factor"],
+        "task": result.task,
+        "seed": result.seed,
+        "split": result.split,
+        "affordance": result.affordance,
+        "success": result.success,
+        "dof_value": result.monitor["dof_value"],
+        "criterion": result.monitor["criterion"],
+        "phase": result.simulation.phase,
+        "reason": result.simulation.reason,
+        "sim_time_s": result.simulation.sim_time,
+        "wall_time_s": result.simulation.wall_time,
+        "diagnostics": summary_row(result.diagnostics),
+        "real_time_factor": result.real_time_factor,
     }
 
 

@@ -220,8 +220,8 @@ def record_episode(job: RecordingJob, perception=None) -> dict:
         observers=(recorder,),
         task_dir=job.task_dir,
     )
-    if not result["success"]:
-        return {"success": False, "reason": result["sequencer"]["reason"] or result["monitor"]["criterion"]}
+    if not result.success:
+        return {"success": False, "reason": result.simulation.reason or result.monitor["criterion"]}
     path = Path(job.path)
     path.parent.mkdir(parents=True, exist_ok=True)
     save_robot_episode(path, recorder.robot_episode())

@@ -1,13 +1,19 @@
 """`ram-drake simulate`: the default scenario, or one task-suite episode with an affordance source."""
 
+from __future__ import annotations
+
 import argparse
 import json
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from ram_drake import arguments
 from ram_drake.perception.commands import add_demo_arguments
 from ram_drake.station.commands import add_scenario_arguments
+
+if TYPE_CHECKING:  # the episode module imports Drake: only when an episode runs
+    from ram_drake.evaluation.episode import TaskEpisodeResult
 
 TASK_DIR_HELP = "user task directory (default: $RAM_DRAKE_TASKS or ~/.config/ram_drake/tasks)"
 
@@ -226,7 +232,7 @@ def run_simulate(args: argparse.Namespace) -> None:
         from ram_drake.evaluation.episode import find_task
 
         find_task(args.task, args.task_dir)  # an unknown task fails now, before perception loads
-        result = simulate_task_episode(args, scenario)
+        result = simulate_task_episode(args, scenario).to_dict()  # the command's output is JSON
         monitor = result["monitor"]
         summary = [
             f"{result['task']} (seed {result['seed']}, {result['split']} instance, {result['affordance']} "
@@ -245,7 +251,7 @@ def run_simulate(args: argparse.Namespace) -> None:
         print(f"{name}: {path}")
 
 
-def simulate_task_episode(args: argparse.Namespace, scenario) -> dict:
+def simulate_task_episode(args: argparse.Namespace, scenario) -> TaskEpisodeResult:
     """`simulate --task`: one episode with the oracle, RAM over --memory, or one-shot imitation of --demo."""
     import tempfile
 
@@ -253,7 +259,7 @@ def simulate_task_episode(args: argparse.Namespace, scenario) -> dict:
     from ram_drake.evaluation.episode import run_task_episode
     from ram_drake.perception.commands import demo_store, uses_demo
 
-    def run(affordance: str, perception) -> dict:
+    def run(affordance: str, perception) -> TaskEpisodeResult:
         return run_task_episode(
             args.task,
             seed=args.seed,

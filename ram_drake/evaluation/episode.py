@@ -1,7 +1,8 @@
 """Run one task-suite episode: the task's objects in the default scene, an affordance, the control stack.
 
     result = run_task_episode("open the drawer", seed=0, affordance="oracle")
-    result["success"]      # the task's own success predicate
+    result.success         # the task's own success predicate
+    result.to_dict()       # its JSON form (result.json, `ram-drake simulate --json`)
 
 Affordance sources: "oracle" (simulation-only ground truth: the handle's centre and the joint's
 motion; an upper bound), "ram" (RAM's perception on camera0's images with a memory), "oneshot"
@@ -17,7 +18,7 @@ from __future__ import annotations
 import json
 import math
 from collections.abc import Callable
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -42,7 +43,13 @@ from ram_drake.station.scenario import (
     load_scenario,
     save_scenario,
 )
-from ram_drake.systems.episode import EpisodeConfig, build_episode_diagram, make_simulator, run_episode
+from ram_drake.systems.episode import (
+    EpisodeConfig,
+    EpisodeResult,
+    build_episode_diagram,
+    make_simulator,
+    run_episode,
+)
 from ram_drake.systems.oracle import OracleAffordanceSystem, OracleTarget
 from ram_drake.tasks.episode import Episode
 from ram_drake.tasks.registry import Task
@@ -222,6 +229,67 @@ def _ram_source(episode: Episode, instruction: str, perception, scenario: Scenar
     return add
 
 
+@dataclass
+class TaskEpisodeResult:
+    """One task-suite episode's result. The JSON form (to_dict) is made only at the edge: result.json,
+    `ram-drake simulate --json`, the benchmark's rows."""
+
+    task: str  # the suite's task name
+    instruction: str  # as given (a user task or a phrasing of a suite task)
+    seed: int
+    split: str
+    affordance: str  # the affordance source: oracle, ram, oneshot, roboabc, random
+    success: bool  # the task's own success predicate, read from the object's joint
+    # The summaries below hold plain JSON values (numbers, strings, lists).
+    monitor: dict[str, Any]  # the success monitor's: dof_value, dof_unit, criterion, ...
+    episode: dict[str, Any]  # the instance: objects and their poses (TaskEpisode.to_dict)
+    diagnostics: dict[str, Any]  # each stage against the ground truth (evaluation.diagnostics)
+    simulation: EpisodeResult  # the sequencer's end, times and torques (systems.episode)
+    affordance_world: dict[str, Any] | None = None  # the affordance executed (world frame), if any
+    demonstration: dict[str, Any] | None = None  # one-shot imitation: the demonstration's source
+    outputs: dict[str, str] = field(default_factory=dict)  # files written: name -> path
+
+    @property
+    def real_time_factor(self) -> float:
+        return self.simulation.real_time_factor
+
+    def to_dict(self) -> dict[str, Any]:
+        """The result as plain JSON values (arrays as lists; optional parts only when present)."""
+        simulation = self.simulation
+        data = {
+            "task": self.task,
+            "instruction": self.instruction,
+            "seed": self.seed,
+            "split": self.split,
+            "affordance": self.affordance,
+            "success": self.success,
+            "monitor": self.monitor,
+            "episode": self.episode,
+            "sequencer": {
+                "phase": simulation.phase,
+                "reason": simulation.reason,
+                "phases": simulation.phases,
+            },
+            "sim_time_s": simulation.sim_time,
+            "wall_time_s": simulation.wall_time,
+            "real_time_factor": simulation.real_time_factor,
+            "max_abs_torque_nm": simulation.max_abs_torque,
+            "max_torque_rate_nm_s": simulation.max_torque_rate,
+            "outputs": self.outputs,
+        }
+        if self.affordance_world is not None:
+            data["affordance_world"] = self.affordance_world
+        if self.demonstration is not None:
+            data["demonstration"] = self.demonstration
+        data["diagnostics"] = self.diagnostics
+        return plain(data)
+
+
+def plain(value: Any) -> Any:
+    """value with numpy arrays and scalars as JSON's lists and numbers."""
+    return json.loads(json.dumps(value, default=_plain))
+
+
 def run_task_episode(
     task: str,
     seed: int = 0,
@@ -234,7 +302,7 @@ def run_task_episode(
     perception=None,
     observers: tuple[Observer, ...] = (),
     task_dir: str | Path | None = None,
-) -> dict[str, Any]:
+) -> TaskEpisodeResult:
     """Simulate one episode and return its result (also written to out_dir/result.json if given).
 
     observers are called as observer(t, run) every 0.05 s of simulated time, t = 0 included.
@@ -259,62 +327,54 @@ def run_task_episode(
     if run.meshcat is not None:
         run.meshcat.StartRecording()
     watch(0.0)
-    result = run_episode(
+    simulation = run_episode(
         run.simulator, run.task.time_limit if time_limit is None else time_limit, watch, period=0.05
     )
-    summary = {
-        "task": run.task.name,
-        "instruction": task,
-        "seed": seed,
-        "split": split,
-        "affordance": affordance,
-        "success": bool(monitor.success),
-        "monitor": monitor.summary(),
-        "episode": run.episode.to_dict(),
-        "sequencer": {"phase": result.phase, "reason": result.reason, "phases": result.phases},
-        "sim_time_s": result.sim_time,
-        "wall_time_s": result.wall_time,
-        "real_time_factor": result.real_time_factor,
-        "max_abs_torque_nm": result.max_abs_torque,
-        "max_torque_rate_nm_s": result.max_torque_rate,
-        "outputs": {},
-    }
     status = run.sequencer_status()
     affordance_used = status.affordance
+    affordance_world = None
     if affordance_used is not None:
-        summary["affordance_world"] = {
+        affordance_world = {
             "contact": affordance_used.p_WC,
             "direction": affordance_used.direction_W,
             **affordance_used.info,
         }
-    if affordance == "oneshot":
-        summary["demonstration"] = perception.demonstration_info()
-    summary["diagnostics"] = episode_diagnostics(
-        truth, status, bool(monitor.success), summary["monitor"]["dof_value"]
+    monitor_summary = monitor.summary()
+    result = TaskEpisodeResult(
+        task=run.task.name,
+        instruction=task,
+        seed=seed,
+        split=split,
+        affordance=affordance,
+        success=bool(monitor.success),
+        monitor=plain(monitor_summary),
+        episode=plain(run.episode.to_dict()),
+        simulation=simulation,
+        diagnostics=plain(
+            episode_diagnostics(truth, status, bool(monitor.success), monitor_summary["dof_value"])
+        ),
+        affordance_world=affordance_world,
+        demonstration=perception.demonstration_info() if affordance == "oneshot" else None,
     )
     if out_dir is not None:
         out_dir = Path(out_dir)
         out_dir.mkdir(parents=True, exist_ok=True)
-        perceived = summary["diagnostics"]["perception"]
+        perceived = result.diagnostics["perception"]
         if perceived and "error" not in perceived and affordance_used.info.get("retrieved_record"):
             panel = write_diagnostics_panel(
-                out_dir / "perception.png",
-                perception.store,
-                affordance_used.info,
-                truth,
-                summary["diagnostics"]["perception"],
+                out_dir / "perception.png", perception.store, affordance_used.info, truth, perceived
             )
-            summary["outputs"]["perception panel"] = str(panel)
+            result.outputs["perception panel"] = str(panel)
         save_scenario(run.scenario, out_dir / "scenario.yaml")
-        summary["outputs"]["scenario"] = str(out_dir / "scenario.yaml")
+        result.outputs["scenario"] = str(out_dir / "scenario.yaml")
         if run.meshcat is not None:
             run.meshcat.StopRecording()
             run.meshcat.PublishRecording()
             (out_dir / "recording.html").write_text(run.meshcat.StaticHtml())
-            summary["outputs"]["meshcat recording"] = str(out_dir / "recording.html")
-        summary["outputs"]["result"] = str(out_dir / "result.json")
-        (out_dir / "result.json").write_text(json.dumps(summary, indent=2, default=_plain))
-    return json.loads(json.dumps(summary, default=_plain))
+            result.outputs["meshcat recording"] = str(out_dir / "recording.html")
+        result.outputs["result"] = str(out_dir / "result.json")
+        (out_dir / "result.json").write_text(json.dumps(result.to_dict(), indent=2))
+    return result
 
 
 def _plain(value: Any) -> Any:
