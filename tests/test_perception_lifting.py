@@ -326,3 +326,15 @@ def test_a_push_moves_the_surface_it_touches_along_that_surface_normal():
     push = lift_affordance(affordance_at(contact_uv, tau2d), depth, INTRINSICS, config=push_config, up_C=up)
     assert push.direction_C @ -door > 0.99
     assert push.usable.any() and np.all(push.angles[~push.usable] == np.pi)
+
+
+def test_warm_up_loads_what_the_first_lift_needs():
+    """RamPerception warms lifting up when it is built: open3d, which importing lifting leaves
+    unloaded, is imported by warm_up."""
+    import subprocess
+    import sys
+
+    check = "import sys; import ram_drake.perception.lifting as lifting; print('open3d' in sys.modules)"
+    for code in (check, f"{check}; lifting.warm_up(); print('open3d' in sys.modules)"):
+        run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+        assert run.stdout.split() == (["False"] if code == check else ["False", "True"])

@@ -202,6 +202,14 @@ def cluster_normals(
     return centres[order] / np.linalg.norm(centres[order], axis=1, keepdims=True), counts[order]
 
 
+def warm_up() -> None:
+    """Load what a process's first lift would: open3d and scikit-learn's KMeans with its thread
+    pools (measured: the first lift_affordance 974 ms, the next ones 30-36 ms). RamPerception calls
+    this when it is built, as it loads its models, so that no query pays it."""
+    cloud = np.random.default_rng(0).normal(size=(64, 3)) * 0.05 + np.array([0.0, 0.0, 1.0])
+    cluster_normals(estimate_normals(cloud, np.zeros(3), 0.1), clusters=2, fit_stride=1, seed=0, inits=1)
+
+
 def choose_direction(
     intrinsics: CameraIntrinsics,
     contact_C: np.ndarray,

@@ -15,7 +15,13 @@ from ram_drake.geometry import CameraIntrinsics, ImageCrop, object_crop
 from ram_drake.memory.record import AffordanceRecord
 from ram_drake.perception.errors import PerceptionError
 from ram_drake.perception.features.base import DenseFeatures, FeatureBackend, check_image, check_mask
-from ram_drake.perception.lifting import Affordance3D, LiftingConfig, lift_affordance, lifting_for_contact
+from ram_drake.perception.lifting import (
+    Affordance3D,
+    LiftingConfig,
+    lift_affordance,
+    lifting_for_contact,
+)
+from ram_drake.perception.lifting import warm_up as warm_up_lifting
 from ram_drake.perception.memory_features import IMD_GRID, MemoryFeatures, MemoryRows, ensure_memory_features
 from ram_drake.perception.retrieval import RetrievalConfig, RetrievalResult, retrieve
 from ram_drake.perception.threads import single_threaded_blas
@@ -75,9 +81,10 @@ class RamPerception:
             ensure_memory_features(store, backend, progress=progress)
             memory = MemoryFeatures(store, backend)
         self.memory = memory
-        # Warm the text-embedding cache: queries only embed the instruction.
+        # Warm the text-embedding cache (queries only embed the instruction) and lifting's libraries.
         for text in [*memory.tasks, *memory.object_names]:
             backend.text_embedding(text)
+        warm_up_lifting()
 
     def __call__(
         self,
