@@ -149,7 +149,7 @@ def edit_first_row(root: Path, edit) -> None:
 @pytest.mark.parametrize(
     ("edit", "message"),
     [
-        (lambda row: row.pop("task"), r"line 1: missing field\(s\) \['task'\]"),
+        (lambda row: row.pop("task"), r"line 1 \(schema version 1\): missing field\(s\) \['task'\]"),
         (lambda row: row.update(source="youtube"), "line 1: field 'source' must be one of"),
         (lambda row: row.update(waypoints=[[1, 2], "x"]), "line 1: field 'waypoints'"),
         (lambda row: row.update(waypoints=[[1, 2]]), "line 1: .*waypoints must be"),
@@ -169,7 +169,7 @@ def edit_first_row(root: Path, edit) -> None:
             ),
             "line 1: field 'camera.X_WC'",
         ),
-        (lambda row: row.update(colour="red"), "line 1: unknown field"),
+        (lambda row: row.update(colour="red"), r"line 1 \(schema version 1\): unknown field"),
         (
             lambda row: row.update(
                 camera={"intrinsics": {"width": 640, "height": 480, "fx": 1, "fy": 1, "cx": 0, "cy": 0}}

@@ -505,7 +505,14 @@ def _record_to_row(record: AffordanceRecord) -> dict[str, Any]:
 
 def _row_to_record(row: Any, where: str) -> AffordanceRecord:
     """Validate one parsed row of the table; errors name the place (file, line) and the field."""
-    check_fields(row, _REQUIRED_FIELDS, _OPTIONAL_FIELDS, where, MemoryStoreError)
+    # The schema version in the message: an unknown field may be one of another version's rows.
+    check_fields(
+        row,
+        _REQUIRED_FIELDS,
+        _OPTIONAL_FIELDS,
+        f"{where} (schema version {SCHEMA_VERSION})",
+        MemoryStoreError,
+    )
     for name in ("id", "task", "object_name", "source", "image_path", "mask_path"):
         if not isinstance(row[name], str):
             raise MemoryStoreError(f"{where}: field {name!r} must be a string, got {row[name]!r}")
