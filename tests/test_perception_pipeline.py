@@ -40,6 +40,16 @@ def perception(store_path, default):
     return RamPerception(MemoryStore.open(store_path), default)
 
 
+def test_building_the_perception_warms_the_encoder_at_the_object_centric_size(store_path, default):
+    """The robot's one query per episode is a process's first: the encoder's first pass (oneDNN's
+    primitives, its buffers) is taken when the perception is built, on a blank crop-sized image."""
+    store = MemoryStore.open(store_path)
+    RamPerception(store, default)  # the memory's features are cached: only the warm-up encodes
+    _, extractions = default.load_counts()
+    RamPerception(store, default)
+    assert default.load_counts()[1] == extractions + 1
+
+
 def test_a_query_loads_no_model_and_encodes_only_the_target(perception):
     target = draw_synthetic_object("drawer", 1234, WIDTH, HEIGHT)
     loads, extractions = perception.backend.load_counts()

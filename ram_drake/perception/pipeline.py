@@ -81,9 +81,11 @@ class RamPerception:
             ensure_memory_features(store, backend, progress=progress)
             memory = MemoryFeatures(store, backend)
         self.memory = memory
-        # Warm the text-embedding cache (queries only embed the instruction) and lifting's libraries.
+        # Warm the text-embedding cache (queries only embed the instruction), the encoder at the
+        # object-centric view's size and lifting's libraries: a query should not pay first calls.
         for text in [*memory.tasks, *memory.object_names]:
             backend.text_embedding(text)
+        backend.warm_up((OBJECT_CROP_SIZE, OBJECT_CROP_SIZE))
         warm_up_lifting()
 
     def __call__(

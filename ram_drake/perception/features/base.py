@@ -330,6 +330,11 @@ class FeatureBackend(ABC):
         subclasses load their models before calling FeatureBackend.__init__)."""
         return self.__dict__.setdefault("_counters", LoadCounter())
 
+    def warm_up(self, image_shape: tuple[int, int]) -> None:
+        """Prepare for encoding images of about this (H, W) before the first query needs it (the
+        default: nothing; a backend whose first pass is much slower than the next overrides it)."""
+        return None
+
     def components(self) -> tuple[FeatureBackend, ...]:
         """The backends this one is built from (a semantic companion; DIFT inside SD-DINOv2)."""
         return ()

@@ -104,6 +104,12 @@ class DefaultBackend(FeatureBackend):
         self.class_names = imagenet_class_names()
         self.class_embeddings = torch.from_numpy(self.text.embed(self.class_names))  # (1000, 384)
 
+    def warm_up(self, image_shape: tuple[int, int]) -> None:
+        """One pass over a blank image: the first pass of a process builds oneDNN's convolution
+        primitives and faults its buffers in (measured in the robot's loop, whose one query per
+        episode is a process's first: the query's encode stage 140 -> 109 ms, medians of 7)."""
+        self.encode(np.zeros((*image_shape, 3), dtype=np.uint8))
+
     def _encode(self, image: np.ndarray) -> EncodedImage:
         height, width = image.shape[:2]
         x = torch.tensor(image).permute(2, 0, 1)[None].float()
