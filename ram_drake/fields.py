@@ -14,10 +14,10 @@ def check_fields(
     known: Iterable[str],
     where: str,
     error: type[Exception] = ValueError,
-) -> dict[str, Any]:
-    """data, if it is a mapping with every `required` field and no field outside `known` (which
-    includes the required ones); else `error`, naming `where`, what is missing or unknown, and the
-    fields there are."""
+) -> None:
+    """Raises `error`, naming `where`, what is missing or unknown and the fields there are, unless
+    data is a mapping with every `required` field and no field outside `known` (which includes the
+    required ones)."""
     required, known = list(required), sorted(set(known) | set(required))
     if not isinstance(data, dict):
         raise error(f"{where}: expected a mapping of the fields {known}, got {type(data).__name__}")
@@ -30,4 +30,3 @@ def check_fields(
         problems.append(f"unknown field(s) {unknown}")
     if problems:
         raise error(f"{where}: {', '.join(problems)}; the fields are {known} (required: {required})")
-    return data

@@ -101,7 +101,7 @@ def test_the_episode_is_sampled_on_its_grid_and_stops_where_the_sampler_says():
         samples.append((t, run.context.get_time()))
         return t >= 0.2 - 1e-9
 
-    result = run_episode(run.simulator, time_limit=1.0, on_sample=on_sample, period=0.05)
+    result = run_episode(run.simulator, time_limit=1.0, done=on_sample, period=0.05)
     times = np.array(samples)
     assert np.allclose(times[:, 0], [0.05, 0.1, 0.15, 0.2], atol=1e-12)  # on the grid, not drifting
     assert np.array_equal(times[:, 0], times[:, 1])  # sampled where the simulation stands

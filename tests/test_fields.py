@@ -9,9 +9,9 @@ class SpecError(ValueError):
     pass
 
 
-def test_a_mapping_with_its_required_fields_passes_and_is_returned():
-    data = {"name": "drawer", "kind": "open"}
-    assert check_fields(data, ["name"], ["kind"], "spec.yaml", SpecError) is data
+def test_a_mapping_with_its_required_fields_passes():
+    check_fields({"name": "drawer", "kind": "open"}, ["name"], ["kind"], "spec.yaml", SpecError)
+    check_fields({"name": "drawer"}, ["name"], ["kind"], "spec.yaml", SpecError)
 
 
 @pytest.mark.parametrize(

@@ -8,7 +8,7 @@ import pytest
 from drake import lcmt_panda_command, lcmt_panda_status, lcmt_schunk_wsg_command, lcmt_schunk_wsg_status
 from pydrake.lcm import DrakeLcm
 from pydrake.systems.analysis import Simulator
-from pydrake.systems.framework import DiagramBuilder, EventStatus, LeafSystem
+from pydrake.systems.framework import DiagramBuilder, EventStatus
 
 from ram_drake.station.hand_lcm_driver import make_hand_lcm_driver
 from ram_drake.station.hardware import pace_in_real_time
@@ -16,6 +16,7 @@ from ram_drake.station.panda_lcm_driver import make_panda_lcm_driver
 from ram_drake.station.safety import InvalidCommandError, StaleStateError
 from ram_drake.station.scenario import HandLcmDriver, PandaLcmDriver, ScenarioError, load_scenario
 from ram_drake.station.station import MakeStation
+from tests.doubles.systems import Stall
 
 SCENARIOS = Path(__file__).resolve().parents[1] / "diagrams" / "default.yaml"
 HARDWARE = "{arm: !PandaLcmDriver {}, hand: !HandLcmDriver {}, lcm_buses: {default: {lcm_url: 'memq://'}}}"
@@ -165,20 +166,6 @@ def test_arm_driver_never_publishes_a_nan_command():
         run_with_bus(driver, lcm, {"torque_commanded": torque}, duration=0.01)
     lcm.HandleSubscriptions(0)
     assert all(np.all(np.isfinite(c.joint_torque)) for c in commands)
-
-
-class Stall(LeafSystem):
-    """Blocks the diagram once, at t = `at`, for `seconds` of wall time (a planner, a busy computer)."""
-
-    def __init__(self, at: float, seconds: float):
-        super().__init__()
-        self.DeclarePeriodicPublishEvent(0.01, 0.0, self._Publish)
-        self._at, self._seconds, self._stalled = at, seconds, False
-
-    def _Publish(self, context) -> None:
-        if context.get_time() >= self._at and not self._stalled:
-            self._stalled = True
-            time.sleep(self._seconds)
 
 
 def wall_time_after_a_stall(paced: bool) -> tuple[float, list[float]]:

@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 from pydrake.common.value import AbstractValue
 from pydrake.systems.analysis import Simulator
-from pydrake.systems.framework import BasicVector, DiagramBuilder, LeafSystem
+from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import Adder, ConstantValueSource, ConstantVectorSource
 
 from ram_drake import panda
@@ -39,6 +39,7 @@ from ram_drake.station.station import MakeArmControllerPlant, MakeStation
 from ram_drake.systems.controller import ImpedanceController, ImpedanceSetpoint
 from ram_drake.systems.rehearsal import DWELL, JointMotionSetpoints
 from ram_drake.systems.sequencer import Sequencer
+from tests.doubles.systems import VectorAfter
 
 SCENARIOS = Path(__file__).resolve().parents[1] / "diagrams" / "hardware_libfranka.yaml"
 # The Rehearsal scenario allows a shared machine's pauses (0.5 s timeouts; a robot computer keeps the
@@ -201,20 +202,6 @@ def test_stale_state_stops_the_arm_within_the_watchdog_limit(standin):
     assert stop_requested  # the 1 kHz loop was told to brake and end the motion
 
 
-class TorqueAfter(LeafSystem):
-    """`offset` (Nm) from t = 0, NaN from t = `nan_at`: commands no driver may send."""
-
-    def __init__(self, offset: np.ndarray, nan_at: float):
-        super().__init__()
-        self.DeclareVectorOutputPort("y", panda.NUM_JOINTS, self._Calc, {self.time_ticket()})
-        self._offset, self._nan_at = offset, nan_at
-
-    def _Calc(self, context, output: BasicVector) -> None:
-        output.SetFromVector(
-            self._offset if context.get_time() < self._nan_at else np.full(panda.NUM_JOINTS, np.nan)
-        )
-
-
 def test_limit_violating_and_nan_commands_never_reach_the_wire(standin):
     """A 40 Nm step (joint 1) and 30 Nm on joint 7 (tau_max 12), then NaN: checked where franka-sim
     receives the datagrams."""
@@ -233,7 +220,7 @@ def test_limit_violating_and_nan_commands_never_reach_the_wire(standin):
     adder = builder.AddSystem(Adder(2, panda.NUM_JOINTS))
     builder.Connect(controller.GetOutputPort("panda.torque_commanded"), adder.get_input_port(0))
     builder.Connect(
-        builder.AddSystem(TorqueAfter(offset, nan_at=0.8)).get_output_port(), adder.get_input_port(1)
+        builder.AddSystem(VectorAfter(offset, nan_at=0.8)).get_output_port(), adder.get_input_port(1)
     )
     builder.Connect(adder.get_output_port(), station.GetInputPort("panda.torque_commanded"))
     for port, value in (("hand.position_commanded", [0.08]), ("hand.force_limit", [20.0])):

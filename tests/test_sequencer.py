@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from pydrake.common.value import AbstractValue
 from pydrake.systems.analysis import Simulator
-from pydrake.systems.framework import DiagramBuilder, LeafSystem
+from pydrake.systems.framework import DiagramBuilder
 
 from ram_drake import panda
 from ram_drake.control.sequencing import SequencerConfig
@@ -18,6 +18,7 @@ from ram_drake.perception.errors import PerceptionError
 from ram_drake.station.scenario import load_scenario
 from ram_drake.station.station import MakeArmControllerPlant
 from ram_drake.systems.sequencer import Sequencer
+from tests.doubles.systems import RaisingSource
 
 SCENARIO = load_scenario(Path(__file__).resolve().parents[1] / "diagrams" / "default.yaml", "Default")
 AFFORDANCE = WorldAffordance(np.array([0.6, 0.0, 0.2]), np.array([-1.0, 0.0, 0.0]))
@@ -75,22 +76,10 @@ def test_with_a_valid_state_and_no_posture_it_plans_at_once():
     assert status.phase == Phase.PREGRASP and status.history[:2] == ((0.0, "plan"), (0.0, "pregrasp"))
 
 
-class RaisingAffordance(LeafSystem):
-    """An affordance source whose output raises the given error when evaluated."""
-
-    def __init__(self, error: Exception):
-        super().__init__()
-        self._error = error
-        self.DeclareAbstractOutputPort("affordance", lambda: AbstractValue.Make(AFFORDANCE), self._Calc)
-
-    def _Calc(self, context, value):
-        raise self._error
-
-
 def diagram_with_affordance_error(error: Exception):
     builder = DiagramBuilder()
     sequencer = builder.AddNamedSystem("sequencer", Sequencer(MakeArmControllerPlant(SCENARIO), NO_POSTURE))
-    source = builder.AddSystem(RaisingAffordance(error))
+    source = builder.AddSystem(RaisingSource("affordance", AFFORDANCE, error))
     builder.Connect(source.get_output_port(), sequencer.GetInputPort("affordance"))
     for name in (
         "panda.state_estimated",

@@ -20,6 +20,7 @@ from ram_drake.control.sequencing import (
     step,
 )
 from ram_drake.messages import GraspPlan, Phase, WorldAffordance
+from tests.doubles.planning import Planner
 
 CONFIG = SequencerConfig(perception_posture=None)
 DT = CONFIG.update_period
@@ -49,19 +50,8 @@ def affordance(contact: str = "grasp", direction=(-1.0, 0.0, 0.0)) -> WorldAffor
     return WorldAffordance(X_GRASP[:3, 3], np.array(direction), contact=contact)
 
 
-class Planner:
-    """Counts its calls; returns the given affordance and plan, or raises the given error."""
-
-    def __init__(self, contact: str = "grasp", error: Exception | None = None):
-        self.calls = 0
-        self.contact = contact
-        self.error = error
-
-    def __call__(self):
-        self.calls += 1
-        if self.error is not None:
-            raise self.error
-        return affordance(self.contact), plan(self.contact)
+def planner_for(contact: str = "grasp", error: Exception | None = None) -> Planner:
+    return Planner((affordance(contact), plan(contact)), error)
 
 
 def measured(t, p=(0.6, 0.0, 0.3), width=OPEN, grasp_state=0.0, q=panda.Q_HOME, valid=True) -> Measurements:
@@ -79,7 +69,7 @@ def run_until(state, phase, config, planner, measure, t, limit=20.0):
 
 def at_contact(contact: str = "grasp", config: SequencerConfig = CONFIG):
     """(state, t, command) just after POST_CONTACT began at the grasp pose."""
-    planner = Planner(contact)
+    planner = planner_for(contact)
     state, t = initial_state(0.0, panda.Q_HOME), 0.0
     width, holding = (0.02, 1.0) if contact == "grasp" else (0.0, 0.0)
     while state.phase != Phase.POST_CONTACT:
@@ -93,7 +83,7 @@ def at_contact(contact: str = "grasp", config: SequencerConfig = CONFIG):
 
 def test_zeros_are_not_a_state_and_damping_is_all_it_commands():
     assert not is_valid_state(np.zeros(7)) and is_valid_state(panda.Q_HOME)
-    planner = Planner()
+    planner = planner_for()
     state = initial_state(0.0, None)
     state, cmd = step(state, measured(0.01, q=np.zeros(7), valid=False), CONFIG, planner)
     assert state.phase == Phase.PLAN and cmd.arm.mode == "damp" and planner.calls == 0
@@ -105,7 +95,7 @@ def test_zeros_are_not_a_state_and_damping_is_all_it_commands():
 
 def test_it_moves_to_the_perception_posture_before_it_asks_for_the_affordance():
     config = SequencerConfig()  # the default perception posture
-    planner = Planner()
+    planner = planner_for()
     state, cmd = step(initial_state(0.0, panda.Q_HOME), measured(0.0), config, planner)
     assert state.phase == Phase.PERCEIVE and planner.calls == 0
     motion = state.joint_motion
@@ -122,21 +112,23 @@ def test_it_moves_to_the_perception_posture_before_it_asks_for_the_affordance():
     q_start, _, _, _ = cmd.arm.sample(t)
     assert np.allclose(q_start, config.perception_posture)
     # Already at the posture: no motion, the planner is asked at once.
-    state, _ = step(initial_state(0.0, np.array(config.perception_posture)), measured(0.0), config, Planner())
+    state, _ = step(
+        initial_state(0.0, np.array(config.perception_posture)), measured(0.0), config, planner_for()
+    )
     assert state.phase == Phase.PREGRASP
 
 
 def test_a_planning_failure_ends_the_episode_with_its_reason_and_a_bug_propagates():
     failure = PlanningError("GraspPlanningError: no grasp near the contact", affordance())
-    state, cmd = step(initial_state(0.0, panda.Q_HOME), measured(0.0), CONFIG, Planner(error=failure))
+    state, cmd = step(initial_state(0.0, panda.Q_HOME), measured(0.0), CONFIG, planner_for(error=failure))
     assert state.phase == Phase.FAILED and "no grasp near" in state.reason
     assert state.affordance is not None and cmd.arm.mode == "joint"  # holds where it stands
     with pytest.raises(ZeroDivisionError):
-        step(initial_state(0.0, panda.Q_HOME), measured(0.0), CONFIG, Planner(error=ZeroDivisionError()))
+        step(initial_state(0.0, panda.Q_HOME), measured(0.0), CONFIG, planner_for(error=ZeroDivisionError()))
 
 
 def test_pregrasp_then_approach_then_close():
-    planner = Planner()
+    planner = planner_for()
     state, cmd = step(initial_state(0.0, panda.Q_HOME), measured(0.0), CONFIG, planner)
     assert state.phase == Phase.PREGRASP and cmd.arm.mode == "joint" and not cmd.hand_closed
     q_end, dq, _, _ = cmd.arm.sample(state.joint_motion.duration)
@@ -155,7 +147,7 @@ def test_pregrasp_then_approach_then_close():
 
 
 def test_close_detects_a_grasp_or_a_miss():
-    planner = Planner()
+    planner = planner_for()
     state, t, _ = run_until(initial_state(0.0, panda.Q_HOME), Phase.CLOSE, CONFIG, planner, measured, 0.0)
     t_close = t
     holding = replace(state)  # the same state, two futures
@@ -175,7 +167,9 @@ def test_a_push_closes_the_fingers_and_goes_on_without_holding_anything():
     state, t, cmd = at_contact("push")
     assert state.phase == Phase.POST_CONTACT and cmd.hand_closed
     # Fingers shut on nothing do not fail a push (they do a grasp: test_lost_grasp...).
-    state, cmd = step(state, measured(t + DT, X_GRASP[:3, 3] + [-0.001, 0, 0], width=0.0), CONFIG, Planner())
+    state, cmd = step(
+        state, measured(t + DT, X_GRASP[:3, 3] + [-0.001, 0, 0], width=0.0), CONFIG, planner_for()
+    )
     assert state.phase == Phase.POST_CONTACT
 
 
@@ -191,7 +185,7 @@ def test_post_contact_progress_along_the_direction_until_the_distance_is_done():
     while state.phase == Phase.POST_CONTACT:
         t = round(t + DT, 9)
         p = p + [-0.002, 0.001, 0.0]  # 2 mm along the direction per step, 1 mm across
-        state, cmd = step(state, measured(t, p, width=0.02, grasp_state=1.0), config, Planner())
+        state, cmd = step(state, measured(t, p, width=0.02, grasp_state=1.0), config, planner_for())
     assert state.phase == Phase.RELEASE and state.reason == ""
     # Only the motion along the direction counts as progress.
     assert 0.05 <= state.post_contact.travelled < 0.05 + 0.003
@@ -200,7 +194,7 @@ def test_post_contact_progress_along_the_direction_until_the_distance_is_done():
     config = replace(config, release_after=False)
     state, t, _ = at_contact("grasp", config)
     state, t, cmd = run_until(
-        state, Phase.DONE, config, Planner(), lambda t: measured(t, p0 + [-0.2 * t, 0, 0], 0.02, 1.0), t
+        state, Phase.DONE, config, planner_for(), lambda t: measured(t, p0 + [-0.2 * t, 0, 0], 0.02, 1.0), t
     )
     assert cmd.hand_closed and state.reason == ""
 
@@ -209,7 +203,9 @@ def test_a_stall_ends_the_post_contact_motion():
     state, t, _ = at_contact()
     t0 = t
     p = X_GRASP[:3, 3] + [-0.003, 0.0, 0.0]  # moves 3 mm once, then never again (less than stall_distance)
-    state, t, cmd = run_until(state, Phase.RELEASE, CONFIG, Planner(), lambda t: measured(t, p, 0.02, 1.0), t)
+    state, t, cmd = run_until(
+        state, Phase.RELEASE, CONFIG, planner_for(), lambda t: measured(t, p, 0.02, 1.0), t
+    )
     assert "stalled after 0.003 m" in state.reason
     assert abs((t - t0) - CONFIG.stall_time) <= DT + 1e-9
     assert not cmd.hand_closed and cmd.arm.mode == "cartesian"  # the hand opens where it stopped
@@ -218,7 +214,7 @@ def test_a_stall_ends_the_post_contact_motion():
 def test_a_lost_grasp_fails_the_episode():
     state, t, _ = at_contact()
     state, cmd = step(
-        state, measured(t + DT, X_GRASP[:3, 3], width=0.001, grasp_state=0.0), CONFIG, Planner()
+        state, measured(t + DT, X_GRASP[:3, 3], width=0.001, grasp_state=0.0), CONFIG, planner_for()
     )
     assert state.phase == Phase.FAILED and state.reason.startswith("lost the grasp after")
 
@@ -226,15 +222,21 @@ def test_a_lost_grasp_fails_the_episode():
 def test_release_then_retreat_along_the_approach_axis():
     state, t, _ = at_contact()
     p = X_GRASP[:3, 3]
-    state, t, cmd = run_until(state, Phase.RELEASE, CONFIG, Planner(), lambda t: measured(t, p, 0.02, 1.0), t)
+    state, t, cmd = run_until(
+        state, Phase.RELEASE, CONFIG, planner_for(), lambda t: measured(t, p, 0.02, 1.0), t
+    )
     t_release = t
     # The hand must open (or release_timeout pass) before the arm backs off.
-    state, t, cmd = run_until(state, Phase.RETREAT, CONFIG, Planner(), lambda t: measured(t, p, OPEN, 0.0), t)
+    state, t, cmd = run_until(
+        state, Phase.RETREAT, CONFIG, planner_for(), lambda t: measured(t, p, OPEN, 0.0), t
+    )
     assert abs(t - t_release - CONFIG.release_min_time) <= DT + 1e-9
     _, _, X_end, _ = cmd.arm.sample(t + state.line.duration)
     back = -X_GRASP[:3, 2] * CONFIG.retreat_distance
     assert np.allclose(X_end[:3, 3], p + back, atol=1e-9) and not cmd.hand_closed
-    state, t, cmd = run_until(state, Phase.DONE, CONFIG, Planner(), lambda t: measured(t, p, OPEN, 0.0), t)
+    state, t, cmd = run_until(
+        state, Phase.DONE, CONFIG, planner_for(), lambda t: measured(t, p, OPEN, 0.0), t
+    )
     assert np.allclose(cmd.arm.X_WG[:3, 3], p + back) and state.finished
     names = [name for _, name in state.history]
     assert names == ["plan", "pregrasp", "approach", "close", "post_contact", "release", "retreat", "done"]
@@ -260,7 +262,7 @@ def test_the_hand_follows_a_door_arc_turning_the_wrist_within_its_step():
         t = round(t + DT, 9)
         angle = 0.004 * k  # rad the door has opened, swinging the handle towards -x
         p = hinge + radius * np.array([-np.sin(angle), -np.cos(angle), 0.0])
-        state, cmd = step(state, measured(t, p, 0.02, 1.0), CONFIG, Planner())
+        state, cmd = step(state, measured(t, p, 0.02, 1.0), CONFIG, planner_for())
         yaws.append(state.post_contact.yaw)
     tangent = np.array([-np.cos(angle), np.sin(angle), 0.0])
     direction = state.post_contact.direction_W
@@ -282,7 +284,7 @@ def test_a_push_keeps_its_direction_and_speed_until_it_touches():
     for _ in range(10):  # in free space the hand drifts sideways: not a reason to turn
         t = round(t + DT, 9)
         p = p + [-0.001, 0.002, 0.0]
-        state, cmd = step(state, measured(t, p, 0.0, 0.0), config, Planner())
+        state, cmd = step(state, measured(t, p, 0.0, 0.0), config, planner_for())
     assert np.allclose(state.post_contact.direction_W, d)
     ahead = (cmd.arm.X_WG[:3, 3] - p) @ d
     assert ahead < config.lead and np.isclose((cmd.arm.X_WG[:3, 3] - p0) @ d, 10 * 0.001)
@@ -290,13 +292,13 @@ def test_a_push_keeps_its_direction_and_speed_until_it_touches():
     t = round(t + DT, 9)
     p = p + [-0.002, 0.0, 0.0]
     touch = replace(measured(t, p, 0.0, 0.0), external_torque=2.0)
-    state, cmd = step(state, touch, config, Planner())
+    state, cmd = step(state, touch, config, planner_for())
     assert np.isclose((cmd.arm.X_WG[:3, 3] - p) @ d, config.lead)
     turned = np.array([-np.cos(0.1), -np.sin(0.1), 0.0])
     for _ in range(6):
         t = round(t + DT, 9)
         p = p + 0.003 * turned
-        state, cmd = step(state, measured(t, p, 0.0, 0.0), config, Planner())
+        state, cmd = step(state, measured(t, p, 0.0, 0.0), config, planner_for())
     assert np.allclose(state.post_contact.direction_W, turned)
 
 
@@ -315,13 +317,13 @@ def test_turning_about_the_vertical_keeps_a_push_level():
     config = replace(CONFIG, turn_about_vertical=True, max_speed=np.inf)
     state, t, _ = at_contact("push", config)
     p = X_GRASP[:3, 3].copy()
-    state, _ = step(state, replace(measured(t + DT, p, 0.0), external_torque=5.0), config, Planner())
+    state, _ = step(state, replace(measured(t + DT, p, 0.0), external_torque=5.0), config, planner_for())
     t += DT
     climb = np.array([-np.cos(0.2), -np.sin(0.2), 0.3])  # turning 11 deg while climbing
     for _ in range(12):
         t = round(t + DT, 9)
         p = p + 0.002 * climb
-        state, cmd = step(state, measured(t, p, 0.0), config, Planner())
+        state, cmd = step(state, measured(t, p, 0.0), config, planner_for())
     d = state.post_contact.direction_W
     assert abs(d[2]) < 1e-12 and np.degrees(np.arctan2(-d[1], -d[0])) > 5.0
     assert np.isclose(cmd.arm.X_WG[2, 3], X_GRASP[2, 3])  # the setpoint stays at the push height

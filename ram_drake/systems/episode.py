@@ -137,24 +137,15 @@ def make_simulator(diagram: Diagram, scenario: Scenario) -> Simulator:
 def run_episode(
     simulator: Simulator,
     time_limit: float,
-    on_sample: Callable[[float], bool] | None = None,
+    done: Callable[[float], bool],
     period: float = 0.1,
 ) -> EpisodeResult:
-    """Simulate an episode diagram until time_limit, or until on_sample(t) (called every `period` s
-    of simulated time, from a Simulator monitor) returns True; without on_sample, until the
-    sequencer has finished (and `period` more)."""
+    """Simulate an episode diagram until time_limit, or until done(t) (called every `period` s of
+    simulated time, from a Simulator monitor) returns True."""
     diagram = simulator.get_system()
     context = simulator.get_mutable_context()
     sequencer = diagram.GetSubsystemByName("sequencer")
     sequencer_context = sequencer.GetMyContextFromRoot(context)
-    finished_at: list[float] = []
-
-    def sequencer_finished(t: float) -> bool:
-        if sequencer.GetOutputPort("status").Eval(sequencer_context).finished:
-            finished_at.append(t)
-        return len(finished_at) > 1
-
-    done = on_sample or sequencer_finished
     simulator.Initialize()
     next_sample = context.get_time() + period
 
