@@ -96,6 +96,10 @@ def test_imd_and_silhouette_known_answers():
     assert instance_matching_distance(target[:20], target) == pytest.approx(0.0, abs=1e-3)
     shifted = target[:20] + np.array([0.3] + [0.0] * 7, dtype=np.float32)
     assert instance_matching_distance(shifted, target) <= 0.3 + 1e-4
+    # The distance to the nearest target, from the products, is the directly computed one.
+    sources = [rng.normal(size=(30, 8)).astype(np.float16) for _ in range(3)]
+    direct = [np.linalg.norm(s[:, None] - target[None], axis=2).min(1).mean() for s in sources]
+    np.testing.assert_allclose(instance_matching_distances(sources, target), direct, rtol=1e-5)
     # bf16 products: identical features still at distance 0, others within bf16 rounding.
     assert instance_matching_distance(target[:20], target, bfloat16=True) == pytest.approx(0.0, abs=1e-6)
     exact, rounded = (instance_matching_distance(shifted, target, b) for b in (False, True))

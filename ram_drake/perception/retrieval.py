@@ -181,13 +181,14 @@ def instance_matching_distances(
     """IMD of each candidate: mean over its samples (P, C) of the L2 distance to the nearest target
     feature (M, C).
 
-    One product per sample and target finds each sample's nearest target (the largest s.t - |t|^2 / 2,
-    as |s|^2 is the same for all targets); the distances to those are then computed exactly in fp32.
-    target_products: the target features' HypercolumnProducts (the same products on the feature
-    maps' own pixels, several times faster for hypercolumns over a grid); None: one matrix multiply
-    with target_features per candidate. bfloat16: the products in bf16 (4x faster on CPUs with bf16
-    matrix units, slower elsewhere); its rounding (~1e-2 on the products) can only pick a near-tie
-    neighbour, so an IMD can only grow by about that.
+    One product per sample and target finds each sample's nearest target: the largest
+    m = s.t - |t|^2 / 2, as |s|^2 is the same for all targets, and its distance is
+    sqrt(|s|^2 - 2 m). target_products: the target features' HypercolumnProducts (the same products
+    on the feature maps' own pixels, several times faster for hypercolumns over a grid); None: one
+    matrix multiply with target_features per candidate. bfloat16: the products in bf16 (4x faster on
+    CPUs with bf16 matrix units, slower elsewhere); they then only pick the nearest target, whose
+    distance is computed exactly in fp32: the rounding (~1e-2 on the products) can only pick a
+    near-tie neighbour, so an IMD can only grow by about that.
     """
     dtype = torch.bfloat16 if bfloat16 else torch.float32
     target = torch.from_numpy(np.asarray(target_features)).float()
@@ -200,8 +201,13 @@ def instance_matching_distances(
             products = (target_rounded @ source.to(dtype).T).float()  # (M, P)
         else:
             products = target_products(source, dtype)
-        nearest = products.sub_(half_target_squared).argmax(dim=0)
-        distances.append(float((source - target[nearest]).norm(dim=1).mean()))
+        products.sub_(half_target_squared)
+        if bfloat16:
+            nearest = products.argmax(dim=0)
+            distances.append(float((source - target[nearest]).norm(dim=1).mean()))
+        else:  # amax: a twentieth of argmax's time over the (M, P) columns
+            squared = (source * source).sum(1) - 2.0 * products.amax(dim=0)
+            distances.append(float(squared.clamp_min_(0.0).sqrt_().mean()))
     return distances
 
 
