@@ -344,6 +344,6 @@ def test_the_cycle_consistent_record_is_chosen_over_a_better_ranked_inconsistent
     choice = choose_source([wrong, right], encoded, full, TransferConfig(candidate_records=2))
     assert choice.index == 1 and choice.cycle_px[1] == 0.0 and choice.cycle_px[0] > 8.0
     np.testing.assert_allclose(choice.contacts_uv[1], contact + [6, -4], atol=1.0)
-    assert cycle_distance(right, encoded, contact + [6, -4]) == 0.0
+    assert cycle_distance(right, encoded.sample((contact + [6, -4])[None])[0]) == 0.0
     # No consistent candidate: the best-ranked one stays.
     assert choose_source([wrong, wrong], encoded, full, TransferConfig(candidate_records=2)).index == 0

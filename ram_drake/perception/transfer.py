@@ -24,6 +24,7 @@ from collections.abc import Iterator
 from dataclasses import dataclass
 
 import numpy as np
+import torch
 
 from ram_drake.perception.errors import PerceptionError
 from ram_drake.perception.features.base import EncodedImage, mask_box
@@ -153,7 +154,8 @@ def refine_matches(
     radius_px: int,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Best candidate pixel (candidates: (H, W) bool) within radius_px of each coarse match (K, 2),
-    by full hypercolumn cosine."""
+    by full hypercolumn cosine: the product with each window's hypercolumns on the feature maps'
+    own pixels (EncodedImage.products; a hypercolumn of L unit levels has norm sqrt(L))."""
     steps = np.arange(-radius_px, radius_px + 1)
     offsets = np.stack(np.meshgrid(steps, steps), axis=-1).reshape(-1, 2)
     offsets = offsets[np.hypot(offsets[:, 0], offsets[:, 1]) <= radius_px]
@@ -165,11 +167,11 @@ def refine_matches(
         window = window[inside]
         windows.append(window[candidates[window[:, 1], window[:, 0]]].astype(float))
     queries = source_features / np.linalg.norm(source_features, axis=1, keepdims=True)
-    features = target.sample(np.concatenate(windows))
-    features /= np.linalg.norm(features, axis=1, keepdims=True)
+    products = target.products(np.concatenate(windows))(torch.from_numpy(queries.astype(np.float32)))
+    cosines = products.numpy() / np.sqrt(len(target.levels))  # (sum of window sizes, K)
     refined, similarity, start = [], [], 0
-    for query, window in zip(queries, windows, strict=True):
-        scores = features[start : start + len(window)] @ query
+    for k, window in enumerate(windows):
+        scores = cosines[start : start + len(window), k]
         start += len(window)
         refined.append(window[int(np.argmax(scores))])
         similarity.append(float(scores.max()))
@@ -394,12 +396,13 @@ def transfer_contacts(
     )
 
 
-def cycle_distance(source: SourceAffordance, target: EncodedImage, contact_uv: np.ndarray) -> float:
+def cycle_distance(source: SourceAffordance, contact_feature: np.ndarray) -> float:
     """Pixels from the source's contact to the source context pixel whose feature is the nearest
-    (cosine) to the target's feature at contact_uv: the reverse match's miss (0: cycle-consistent)."""
+    (cosine) to contact_feature, the target's hypercolumn (C,) at the transferred contact: the
+    reverse match's miss (0: cycle-consistent)."""
     if source.context_uv is None or source.context_features is None:
         raise PerceptionError("a cycle check needs the record's context features (memory_features)")
-    feature = target.sample(np.asarray(contact_uv, dtype=float)[None])[0]
+    feature = np.asarray(contact_feature, dtype=np.float32)
     context = np.asarray(source.context_features, dtype=np.float32)
     scores = context @ feature / (np.linalg.norm(context, axis=1) * np.linalg.norm(feature) + 1e-12)
     nearest = np.asarray(source.context_uv, dtype=float)[int(np.argmax(scores))]
@@ -429,7 +432,8 @@ def choose_source(
     contacts, similarity = transfer_contacts(sources, target, target_mask, config)
     if len(sources) == 1:
         return SourceChoice(0, contacts, similarity, np.zeros(1))
-    cycles = np.array([cycle_distance(s, target, uv) for s, uv in zip(sources, contacts, strict=True)])
+    features = target.sample(contacts)  # the target's hypercolumns at the contacts, in one pass
+    cycles = np.array([cycle_distance(s, f) for s, f in zip(sources, features, strict=True)])
     consistent = np.flatnonzero(cycles <= config.cycle_px)
     index = int(consistent[np.argmax(similarity[consistent])]) if len(consistent) else 0
     return SourceChoice(index, contacts, similarity, cycles)

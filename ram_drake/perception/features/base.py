@@ -149,18 +149,20 @@ class FeatureLevel:
 
 
 def sparse_rows(columns: torch.Tensor, weights: torch.Tensor, width: int) -> torch.Tensor:
-    """The (N, width) sparse CSR matrix whose row i holds weights[i] (N, K) at columns[i] (N, K)
-    (repeated columns add up)."""
-    rows = torch.arange(len(columns))[:, None].expand_as(columns)
-    matrix = torch.sparse_coo_tensor(
-        torch.stack([rows.reshape(-1), columns.reshape(-1)]),
-        weights.reshape(-1),
-        (len(columns), width),
-        check_invariants=False,
-    )
+    """The (N, width) sparse CSR matrix whose row i holds weights[i] (N, K) at columns[i] (N, K),
+    for products with dense matrices (a column repeated in a row adds up there). Built as it is
+    laid out, K entries a row: coalescing a COO matrix first sorted what is already in row order
+    (0.4-1.2 ms of a 1-2 ms product)."""
+    count, per_row = columns.shape
     with warnings.catch_warnings():  # torch calls its CSR layout beta; products with it are what we use
         warnings.filterwarnings("ignore", "Sparse CSR tensor support is in beta", UserWarning)
-        return matrix.coalesce().to_sparse_csr()
+        return torch.sparse_csr_tensor(
+            torch.arange(0, count * per_row + 1, per_row),
+            columns.reshape(-1),
+            weights.reshape(-1),
+            (count, width),
+            check_invariants=False,
+        )
 
 
 class HypercolumnProducts:
@@ -230,6 +232,10 @@ class EncodedImage:
         """(N, C) float32 hypercolumns at pixels uv (N, 2)."""
         parts = [functional.normalize(level.sample(uv), dim=1) for level in self.levels]
         return torch.cat(parts, dim=1).numpy()
+
+    def products(self, uv: np.ndarray) -> HypercolumnProducts:
+        """Products of query hypercolumns with this image's at pixels uv (N, 2), without sampling them."""
+        return HypercolumnProducts(tuple(self.levels), uv)
 
     def similarity(self, queries: np.ndarray, uv: np.ndarray) -> torch.Tensor:
         """Cosine similarity (K, N) of query hypercolumns (K, C) with this image's at pixels uv (N, 2).
