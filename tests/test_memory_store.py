@@ -95,6 +95,31 @@ def test_feature_caches_and_indexes_round_trip(tmp_path):
     assert store.feature_namespaces() == ["default-1a2b3c4d"]
 
 
+def test_a_pack_is_replaced_whole_or_not_at_all(tmp_path):
+    store = MemoryStore.open(tmp_path, create=True)
+    ids = [store.append(**small_record_inputs(seed)).record_id for seed in range(3)]
+    layout = {"x": ((2, 4), np.float16), "n": ((), np.int32)}
+    rows = [{"x": np.full((2, 4), i, np.float16), "n": i} for i in range(3)]
+    assert store.read_pack("ns", "p") is None
+    store.write_pack("ns", "p", ids, layout, rows)
+    read_ids, arrays = store.read_pack("ns", "p")
+    assert read_ids == ids and arrays["x"].shape == (3, 2, 4) and arrays["x"].dtype == np.float16
+    np.testing.assert_array_equal(arrays["n"], [0, 1, 2])
+    arrays["x"][0] = 7  # copy-on-write: the file does not change
+    assert store.read_pack("ns", "p")[1]["x"][0].max() == 0
+    # A writer that fails (too few rows) leaves the earlier pack and no file behind.
+    with pytest.raises(MemoryStoreError, match="2 rows for 3 record ids"):
+        store.write_pack("ns", "p", ids, layout, rows[:2])
+    np.testing.assert_array_equal(store.read_pack("ns", "p")[1]["n"], [0, 1, 2])
+    assert store.orphan_files() == []
+    # A writer killed after its arrays but before naming them leaves arrays repair removes.
+    generation_files = sorted(p.name for p in (tmp_path / "features" / "ns").glob("pack-p-*.npy"))
+    for name in generation_files:
+        (tmp_path / "features" / "ns" / name.replace("pack-p-", "pack-p-dead")).write_bytes(b"x")
+    assert len(store.orphan_files()) == 2
+    assert len(store.repair(temporary_age_s=0.0)) == 2 and store.read_pack("ns", "p")[0] == ids
+
+
 def test_feature_and_index_inputs_are_validated(tmp_path):
     store = MemoryStore.open(tmp_path, create=True)
     record = store.append(**small_record_inputs())

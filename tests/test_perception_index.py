@@ -124,18 +124,51 @@ def test_memory_fraction_applies_to_each_task_rows(patch_memory):
 
 
 def test_dense_arrays_are_read_as_asked_for_and_kept(patch_memory, monkeypatch):
-    """Geometric retrieval reads a record's two IMD arrays; transfer later the rest, without
-    reading the IMD arrays again."""
+    """Geometric retrieval's two IMD arrays come from the memory-mapped pack, equal to the record's
+    file; transfer reads the rest from the file later, and nothing is read twice."""
     store, backend = patch_memory
     memory = MemoryFeatures(store, backend)
     asked = []
     read_features = store.read_features
     monkeypatch.setattr(store, "read_features", lambda *args: asked.append(args[2]) or read_features(*args))
-    record_id = store.records()[0].record_id
-    assert set(memory.dense(record_id, IMD_NAMES)) == set(IMD_NAMES)
+    record_id = store.records()[5].record_id
+    packed = memory.dense(record_id, IMD_NAMES)
+    assert set(packed) == set(IMD_NAMES) and asked == []
     assert set(memory.dense(record_id)) == set(FEATURE_NAMES)
     assert set(memory.dense(record_id, IMD_NAMES)) == set(FEATURE_NAMES)  # kept: nothing read
-    assert asked == [list(IMD_NAMES), [name for name in FEATURE_NAMES if name not in IMD_NAMES]]
+    assert asked == [[name for name in FEATURE_NAMES if name not in IMD_NAMES]]
+    from_file = read_features(memory.namespace, record_id, IMD_NAMES)
+    for name in IMD_NAMES:
+        assert packed[name].dtype == from_file[name].dtype
+        np.testing.assert_array_equal(packed[name], from_file[name])
+
+
+def test_the_imd_pack_follows_the_records_and_is_rebuilt_when_damaged(tmp_path):
+    store = MemoryStore.open(tmp_path / "store", create=True)
+    build_synthetic_memory(store, 6, WIDTH, HEIGHT, seed=3)
+    backend = PatchBackend()
+    ensure_memory_features(store, backend, progress=None)
+    namespace = MemoryFeatures(store, backend).namespace
+    build_synthetic_memory(store, 8, WIDTH, HEIGHT, seed=3, first=6)  # two more records
+    assert len(store.read_pack(namespace, "imd")[0]) == 6
+    ensure_memory_features(store, backend, progress=None)
+    ids, arrays = store.read_pack(namespace, "imd")
+    assert ids == [r.record_id for r in store.records()]
+    memory = MemoryFeatures(store, backend)
+    for record_id in (ids[0], ids[-1]):
+        from_file = store.read_features(namespace, record_id, IMD_NAMES)
+        np.testing.assert_array_equal(
+            memory.dense(record_id, IMD_NAMES)["imd_features"], from_file["imd_features"]
+        )
+    assert (
+        len(list((tmp_path / "store" / "features" / namespace).glob("pack-imd-*.npy"))) == 3
+    )  # one generation
+    # A damaged array: the pack is unreadable, queries read the files, ensure writes it again.
+    features = next((tmp_path / "store" / "features" / namespace).glob("pack-imd-*.features.npy"))
+    features.write_bytes(b"\x93NUMPY garbage")
+    assert MemoryFeatures(store, backend)._pack is None
+    ensure_memory_features(store, backend, progress=None)
+    assert MemoryFeatures(store, backend)._pack is not None and store.orphan_files() == []
 
 
 def test_scaled_memory_rows_are_variants_of_the_base_records(tmp_path, patch_memory):

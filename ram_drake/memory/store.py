@@ -8,6 +8,8 @@ Layout of a store rooted at ROOT::
     ROOT/masks/<id>.png              its object mask (8-bit, 255 = object)
     ROOT/features/<namespace>/<id>.npz          per-record feature caches (named float arrays)
     ROOT/features/<namespace>/index-<name>.npz  an index: record ids + one (N, D) matrix
+    ROOT/features/<namespace>/pack-<name>.npz   a pack: record ids + its generation; its arrays
+    ROOT/features/<namespace>/pack-<name>-<generation>.<array>.npy  (N, ...) raw, memory-mapped
     ROOT/.lock                       the writers' lock file (fcntl.flock)
 
 A row of records.jsonl (see `_record_to_row`)::
@@ -37,7 +39,9 @@ those files and `repair()` removes them and the torn line (`ram-drake memory ins
 Readers ignore a last line that has no newline, so a reader running while a writer appends never
 sees a half-written record. Rewriting the
 whole table to a temporary file and os.replace()-ing it would be as safe but costs O(N) per append.
-Feature caches and indexes are single files written to a temporary name and os.replace()d.
+Feature caches and indexes are single files written to a temporary name and os.replace()d. A
+pack's arrays are written under a new generation's names before pack-<name>.npz names that
+generation, so a reader sees the old pack or the new one, never a mix.
 """
 
 from __future__ import annotations
@@ -48,7 +52,7 @@ import os
 import re
 import time
 import uuid
-from collections.abc import Iterator, Sequence
+from collections.abc import Iterable, Iterator, Sequence
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
@@ -356,6 +360,97 @@ class MemoryStore:
             )
         _write_npz_atomically(path, {"record_ids": np.array(record_ids, dtype=str), "matrix": matrix})
 
+    def write_pack(
+        self,
+        namespace: str,
+        name: str,
+        record_ids: list[str],
+        layout: dict[str, tuple[tuple[int, ...], Any]],
+        rows: Iterable[dict[str, np.ndarray]],
+    ) -> None:
+        """Store a pack: arrays (N, *shape) of dtype for layout's names, row i of each from the i-th
+        of rows (one per record id), filled on disk as they come (a pack may be larger than memory).
+        Replaces an earlier pack of that name atomically; its files are deleted after."""
+        record_ids = list(record_ids)
+        if not record_ids:
+            raise MemoryStoreError(f"pack {name!r}: give at least one record id")
+        for record_id in record_ids:
+            self.get(record_id)
+        for array in layout:
+            _checked_name(array, "array name")
+        directory = self._feature_dir(namespace, create=True)
+        stem = f"pack-{_checked_name(name, 'pack name')}"
+        generation = uuid.uuid4().hex[:12]
+        temporaries = {array: directory / f".{stem}-{generation}.{array}.npy.tmp" for array in layout}
+        try:
+            maps = {
+                array: np.lib.format.open_memmap(
+                    temporaries[array], "w+", np.dtype(dtype), (len(record_ids), *shape)
+                )
+                for array, (shape, dtype) in layout.items()
+            }
+            count = 0
+            for index, row in enumerate(rows):
+                if index >= len(record_ids):
+                    raise MemoryStoreError(f"pack {name!r}: more rows than the {len(record_ids)} record ids")
+                for array, values in row.items():
+                    maps[array][index] = values
+                count = index + 1
+            if count != len(record_ids):
+                raise MemoryStoreError(f"pack {name!r}: {count} rows for {len(record_ids)} record ids")
+            for values in maps.values():
+                values.flush()
+            maps.clear()  # unmaps them
+            for array, path in temporaries.items():
+                with open(path, "rb+") as file:
+                    os.fsync(file.fileno())
+                os.replace(path, directory / f"{stem}-{generation}.{array}.npy")
+        finally:
+            for path in temporaries.values():
+                path.unlink(missing_ok=True)
+        _write_npz_atomically(
+            directory / f"{stem}.npz",
+            {"record_ids": np.array(record_ids, dtype=str), "generation": np.array(generation)},
+        )
+        for path in _stale_pack_arrays(directory):
+            path.unlink(missing_ok=True)
+
+    def read_pack(self, namespace: str, name: str) -> tuple[list[str], dict[str, np.ndarray]] | None:
+        """A pack written by `write_pack`: (record ids, its arrays memory-mapped copy-on-write: rows
+        are read from disk as they are indexed, and writing to them changes nothing on disk), or
+        None if absent."""
+        directory = self._feature_dir(namespace)
+        stem = f"pack-{_checked_name(name, 'pack name')}"
+        path = directory / f"{stem}.npz"
+        if not path.is_file():
+            return None
+        description = _read_npz(path)
+        if set(description) != {"record_ids", "generation"}:
+            raise MemoryStoreError(
+                f"pack {path} must hold 'record_ids' and 'generation', has {sorted(description)}"
+            )
+        record_ids = [str(i) for i in description["record_ids"]]
+        generation = str(description["generation"])
+        arrays = {}
+        for file in sorted(directory.glob(f"{stem}-{generation}.*.npy")):
+            array = file.name[len(f"{stem}-{generation}.") : -len(".npy")]
+            try:
+                arrays[array] = np.load(file, mmap_mode="c", allow_pickle=False)
+            except (ValueError, OSError) as error:
+                raise MemoryStoreError(
+                    f"{file} is not a readable .npy ({error}); delete {path} to rebuild"
+                ) from None
+            if arrays[array].shape[:1] != (len(record_ids),):
+                raise MemoryStoreError(
+                    f"{file} has {arrays[array].shape[0]} rows for {len(record_ids)} record ids; "
+                    f"delete {path} to rebuild"
+                )
+        if not arrays:
+            raise MemoryStoreError(
+                f"pack {path} names generation {generation} but its arrays are missing; delete it to rebuild"
+            )
+        return record_ids, arrays
+
     def feature_namespaces(self) -> list[str]:
         """Namespaces that hold feature caches or indexes, sorted."""
         directory = self._root / FEATURES_DIR
@@ -402,8 +497,25 @@ def _orphan_files(root: Path, records: list[AffordanceRecord]) -> list[str]:
         if path.is_file() and f"{directory}/{path.name}" not in referenced
     ]
     temporaries = [*root.glob(".*.tmp"), *root.glob(f"{FEATURES_DIR}/*/.*.tmp")]
-    orphans += [path.relative_to(root).as_posix() for path in temporaries if path.is_file()]
+    stale = [path for directory in root.glob(f"{FEATURES_DIR}/*") for path in _stale_pack_arrays(directory)]
+    orphans += [path.relative_to(root).as_posix() for path in [*temporaries, *stale] if path.is_file()]
     return sorted(orphans)
+
+
+def _stale_pack_arrays(directory: Path) -> list[Path]:
+    """Pack arrays of a feature directory that no pack-<name>.npz names (an earlier generation, or
+    one whose writer died before naming it)."""
+    current = set()
+    for description in directory.glob("pack-*.npz"):
+        try:
+            current.add(f"{description.stem}-{_read_npz(description)['generation']}.")
+        except (MemoryStoreError, KeyError):
+            continue
+    return [
+        path
+        for path in directory.glob("pack-*.npy")
+        if not any(path.name.startswith(prefix) for prefix in current)
+    ]
 
 
 def _check_store_file(root: Path) -> None:

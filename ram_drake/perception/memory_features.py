@@ -12,8 +12,11 @@ never re-encodes the memory:
 - "context_uv", "context_features": (P, 2) float32 pixels and (P, C) float16 features of up to
   CONTEXT_SAMPLES mask pixels around the contact (a CONTEXT_STEP_PX grid within CONTEXT_RADIUS_PX):
   the correspondences a local map around the contact is fitted to (2D transfer).
-The "global" and "semantic" rows of every record are also kept as store indexes. The namespace
-carries FEATURES_VERSION, so a store cached before a feature was added is cached again.
+The "global" and "semantic" rows of every record are also kept as store indexes, and every record's
+"imd_features" (zero-padded to IMD_SAMPLES rows, with their count) and "silhouette" in one store pack
+(IMD_PACK), memory-mapped by a query: geometric retrieval reads 30 records' arrays as rows of one
+file instead of opening 30 .npz files. The namespace carries FEATURES_VERSION, so a store cached
+before a feature was added is cached again.
 """
 
 from __future__ import annotations
@@ -29,6 +32,7 @@ from functools import partial
 import numpy as np
 
 from ram_drake.memory.record import AffordanceRecord
+from ram_drake.memory.store import MemoryStoreError
 from ram_drake.perception.errors import PerceptionError
 from ram_drake.perception.features.base import FeatureBackend
 from ram_drake.perception.index import EmbeddingIndex, top_k
@@ -50,6 +54,7 @@ FEATURE_NAMES = (
 )
 INDEX_NAMES = ("global", "semantic")
 IMD_NAMES = ("imd_features", "silhouette")  # what geometric retrieval reads of a record
+IMD_PACK = "imd"  # the store pack of every record's IMD_NAMES arrays: "features", "count", "silhouette"
 CACHE_BATCH_RECORDS = 32  # records encoded between progress reports (and per worker task)
 KEY_BATCH_ROWS = 4096  # semantic vectors reduced to keys at a time
 DENSE_CACHE_RECORDS = 4096  # records whose dense arrays a MemoryFeatures keeps in memory (~1 MB each)
@@ -174,7 +179,68 @@ def ensure_memory_features(
         for name in INDEX_NAMES:
             matrix = np.stack([rows[i][name] for i in ids]) if ids else np.zeros((0, 1), np.float32)
             store.write_index(namespace, name, ids, matrix)
+    pack = read_imd_pack(store, namespace)
+    if ids and (pack is None or pack[0] != ids):
+        write_imd_pack(store, namespace, ids, pack)
     return len(missing)
+
+
+def incomplete_cache(record_id: str, namespace: str) -> PerceptionError:
+    return PerceptionError(
+        f"record {record_id} has no complete feature cache in {namespace}: "
+        "rerun ensure_memory_features(store, backend)"
+    )
+
+
+def read_imd_pack(store, namespace: str) -> tuple[list[str], dict[str, np.ndarray]] | None:
+    """The namespace's IMD pack (record ids, memory-mapped arrays), or None if absent or unreadable
+    (ensure_memory_features writes it again)."""
+    try:
+        pack = store.read_pack(namespace, IMD_PACK)
+    except MemoryStoreError:
+        return None
+    if pack is None or not {"features", "count", "silhouette"} <= set(pack[1]):
+        return None
+    return pack
+
+
+def write_imd_pack(
+    store, namespace: str, ids: list[str], earlier: tuple[list[str], dict[str, np.ndarray]] | None
+) -> None:
+    """Pack the IMD arrays of records ids (in that order): rows of an earlier pack are copied, the
+    others read from the records' feature files."""
+    earlier_ids, earlier_arrays = earlier or ([], {})
+    earlier_position = {record_id: k for k, record_id in enumerate(earlier_ids)}
+
+    def record_arrays(record_id: str) -> dict[str, np.ndarray]:
+        if record_id in earlier_position:
+            k = earlier_position[record_id]
+            count = int(earlier_arrays["count"][k])
+            return {
+                "imd_features": earlier_arrays["features"][k, :count],
+                "silhouette": earlier_arrays["silhouette"][k],
+            }
+        arrays = store.read_features(namespace, record_id, IMD_NAMES)
+        if arrays is None or not set(IMD_NAMES) <= set(arrays):
+            raise incomplete_cache(record_id, namespace)
+        return arrays
+
+    channels = record_arrays(ids[0])["imd_features"].shape[1]
+
+    def rows() -> Iterator[dict[str, np.ndarray]]:
+        for record_id in ids:
+            arrays = record_arrays(record_id)
+            samples = arrays["imd_features"]
+            padded = np.zeros((IMD_SAMPLES, channels), np.float16)
+            padded[: len(samples)] = samples
+            yield {"features": padded, "count": len(samples), "silhouette": arrays["silhouette"]}
+
+    layout = {
+        "features": ((IMD_SAMPLES, channels), np.float16),
+        "count": ((), np.int32),
+        "silhouette": ((IMD_GRID, IMD_GRID), np.uint8),
+    }
+    store.write_pack(namespace, IMD_PACK, ids, layout, rows())
 
 
 def cache_record_features(store, backend: FeatureBackend, record_ids: list[str]) -> dict[str, dict]:
@@ -387,6 +453,9 @@ class MemoryFeatures(MemoryRows):
         dimension = self.global_embeddings.shape[1]
         super().__init__(row_tasks, tasks, [r.object_name for r in self.records], dimension)
         self._dense: OrderedDict[str, dict[str, np.ndarray]] = OrderedDict()
+        pack = read_imd_pack(store, self.namespace)
+        self._pack = pack[1] if pack is not None and pack[0] == self._ids else None
+        self._position = {record_id: k for k, record_id in enumerate(self._ids)}
 
     def record_ids(self, positions: np.ndarray) -> list[str]:
         return [self._ids[i] for i in np.asarray(positions).tolist()]
@@ -401,17 +470,22 @@ class MemoryFeatures(MemoryRows):
         return self.store.get(record_id)
 
     def dense(self, record_id: str, names: Sequence[str] = FEATURE_NAMES) -> dict[str, np.ndarray]:
-        """Only the arrays not read before are read (geometric retrieval reads IMD's two arrays of
-        30 records, a third of their files; transfer the rest of 5)."""
+        """Only the arrays not read before are read: IMD's two from the pack (geometric retrieval
+        reads them for 30 records), the rest from the record's file (transfer reads them for 5)."""
         arrays = self._dense.pop(record_id, {})
+        if self._pack is not None and any(name in IMD_NAMES and name not in arrays for name in names):
+            k = self._position[record_id]
+            samples = self._pack["features"][k, : int(self._pack["count"][k])]
+            arrays = {
+                **arrays,
+                "imd_features": samples,
+                "silhouette": self._pack["silhouette"][k].astype(np.float32),
+            }
         missing = [name for name in names if name not in arrays]
         if missing:
             read = self.store.read_features(self.namespace, record_id, missing)
             if read is None or not set(missing) <= set(read):
-                raise PerceptionError(
-                    f"record {record_id} has no complete feature cache in {self.namespace}: "
-                    "rerun ensure_memory_features(store, backend)"
-                )
+                raise incomplete_cache(record_id, self.namespace)
             arrays = {**arrays, **read}
         self._dense[record_id] = arrays
         if len(self._dense) > DENSE_CACHE_RECORDS:
