@@ -171,6 +171,25 @@ def test_the_imd_pack_follows_the_records_and_is_rebuilt_when_damaged(tmp_path):
     assert MemoryFeatures(store, backend)._pack is not None and store.orphan_files() == []
 
 
+def test_a_memory_that_cannot_be_written_is_queried_from_its_files(patch_memory, monkeypatch, caplog):
+    store, backend = patch_memory
+    namespace = MemoryFeatures(store, backend).namespace
+    monkeypatch.setattr(store, "read_pack", lambda *args: None)  # as if it had no pack ...
+
+    def read_only(*args):
+        raise PermissionError(13, "Read-only file system")
+
+    monkeypatch.setattr(store, "write_pack", read_only)  # ... and could not write one
+    ensure_memory_features(store, backend, progress=None)
+    assert "IMD pack not written" in caplog.text
+    memory = MemoryFeatures(store, backend)
+    record_id = store.records()[0].record_id
+    np.testing.assert_array_equal(
+        memory.dense(record_id, IMD_NAMES)["imd_features"],
+        store.read_features(namespace, record_id, IMD_NAMES)["imd_features"],
+    )
+
+
 def test_scaled_memory_rows_are_variants_of_the_base_records(tmp_path, patch_memory):
     store, backend = patch_memory
     base = MemoryFeatures(store, backend)

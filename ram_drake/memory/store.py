@@ -370,7 +370,9 @@ class MemoryStore:
     ) -> None:
         """Store a pack: arrays (N, *shape) of dtype for layout's names, row i of each from the i-th
         of rows (one per record id), filled on disk as they come (a pack may be larger than memory).
-        Replaces an earlier pack of that name atomically; its files are deleted after."""
+        Replaces an earlier pack of that name atomically; its files are deleted after. Writers of
+        packs (and of records) take turns under the writers' lock: two processes caching the same
+        store leave the last one's pack."""
         record_ids = list(record_ids)
         if not record_ids:
             raise MemoryStoreError(f"pack {name!r}: give at least one record id")
@@ -378,42 +380,45 @@ class MemoryStore:
             self.get(record_id)
         for array in layout:
             _checked_name(array, "array name")
-        directory = self._feature_dir(namespace, create=True)
-        stem = f"pack-{_checked_name(name, 'pack name')}"
-        generation = uuid.uuid4().hex[:12]
-        temporaries = {array: directory / f".{stem}-{generation}.{array}.npy.tmp" for array in layout}
-        try:
-            maps = {
-                array: np.lib.format.open_memmap(
-                    temporaries[array], "w+", np.dtype(dtype), (len(record_ids), *shape)
-                )
-                for array, (shape, dtype) in layout.items()
-            }
-            count = 0
-            for index, row in enumerate(rows):
-                if index >= len(record_ids):
-                    raise MemoryStoreError(f"pack {name!r}: more rows than the {len(record_ids)} record ids")
-                for array, values in row.items():
-                    maps[array][index] = values
-                count = index + 1
-            if count != len(record_ids):
-                raise MemoryStoreError(f"pack {name!r}: {count} rows for {len(record_ids)} record ids")
-            for values in maps.values():
-                values.flush()
-            maps.clear()  # unmaps them
-            for array, path in temporaries.items():
-                with open(path, "rb+") as file:
-                    os.fsync(file.fileno())
-                os.replace(path, directory / f"{stem}-{generation}.{array}.npy")
-        finally:
-            for path in temporaries.values():
+        with self._writer_lock():
+            directory = self._feature_dir(namespace, create=True)
+            stem = f"pack-{_checked_name(name, 'pack name')}"
+            generation = uuid.uuid4().hex[:12]
+            temporaries = {array: directory / f".{stem}-{generation}.{array}.npy.tmp" for array in layout}
+            try:
+                maps = {
+                    array: np.lib.format.open_memmap(
+                        temporaries[array], "w+", np.dtype(dtype), (len(record_ids), *shape)
+                    )
+                    for array, (shape, dtype) in layout.items()
+                }
+                count = 0
+                for index, row in enumerate(rows):
+                    if index >= len(record_ids):
+                        raise MemoryStoreError(
+                            f"pack {name!r}: more rows than the {len(record_ids)} record ids"
+                        )
+                    for array, values in row.items():
+                        maps[array][index] = values
+                    count = index + 1
+                if count != len(record_ids):
+                    raise MemoryStoreError(f"pack {name!r}: {count} rows for {len(record_ids)} record ids")
+                for values in maps.values():
+                    values.flush()
+                maps.clear()  # unmaps them
+                for array, path in temporaries.items():
+                    with open(path, "rb+") as file:
+                        os.fsync(file.fileno())
+                    os.replace(path, directory / f"{stem}-{generation}.{array}.npy")
+            finally:
+                for path in temporaries.values():
+                    path.unlink(missing_ok=True)
+            _write_npz_atomically(
+                directory / f"{stem}.npz",
+                {"record_ids": np.array(record_ids, dtype=str), "generation": np.array(generation)},
+            )
+            for path in _stale_pack_arrays(directory):
                 path.unlink(missing_ok=True)
-        _write_npz_atomically(
-            directory / f"{stem}.npz",
-            {"record_ids": np.array(record_ids, dtype=str), "generation": np.array(generation)},
-        )
-        for path in _stale_pack_arrays(directory):
-            path.unlink(missing_ok=True)
 
     def read_pack(self, namespace: str, name: str) -> tuple[list[str], dict[str, np.ndarray]] | None:
         """A pack written by `write_pack`: (record ids, its arrays memory-mapped copy-on-write: rows

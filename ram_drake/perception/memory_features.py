@@ -22,6 +22,7 @@ before a feature was added is cached again.
 from __future__ import annotations
 
 import hashlib
+import logging
 import math
 import sys
 from abc import ABC, abstractmethod
@@ -36,6 +37,8 @@ from ram_drake.memory.store import MemoryStoreError
 from ram_drake.perception.errors import PerceptionError
 from ram_drake.perception.features.base import FeatureBackend
 from ram_drake.perception.index import EmbeddingIndex, top_k
+
+logger = logging.getLogger(__name__)
 
 IMD_GRID = 32
 IMD_SAMPLES = 256
@@ -181,7 +184,12 @@ def ensure_memory_features(
             store.write_index(namespace, name, ids, matrix)
     pack = read_imd_pack(store, namespace)
     if ids and (pack is None or pack[0] != ids):
-        write_imd_pack(store, namespace, ids, pack)
+        try:
+            write_imd_pack(store, namespace, ids, pack)
+        except OSError as error:  # e.g. a read-only copy of a memory: queries read the records' files
+            logger.warning(
+                "memory %s: IMD pack not written (%s); queries read each record's file", store.root, error
+            )
     return len(missing)
 
 
