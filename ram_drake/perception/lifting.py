@@ -8,8 +8,9 @@ All 3D quantities are in the camera frame C (+x right, +y down, +z forward, metr
    neighbours of a raw 1280x720 cloud span ~3 mm, which gave 20-30 deg of normal noise on the GraspNet
    table; on the voxel grid the median error is 2.6 deg.
 3. Estimate normals (open3d, hybrid search radius 0.1 m, 30 neighbours), oriented toward the camera.
-4. KMeans (K = 5) on the normals; the unit cluster centres and their negations are 10 candidate
-   directions. A push (config.surface_radius_m > 0) moves the surface it touches along that
+4. k-means (K = 5, 10 k-means++ restarts: perception/kmeans.py, scikit-learn's KMeans computed
+   without its per-call overhead) on the normals; the unit cluster centres and their negations are
+   10 candidate directions. A push (config.surface_radius_m > 0) moves the surface it touches along that
    surface's normal: its clusters are those of the points within that radius of c3D only.
 5. Optionally add the support's normal ("up": from the camera's known pose, or the plane of the
    support fitted to the depth around the object) to the candidates, and drop candidates pointing
@@ -24,7 +25,6 @@ from __future__ import annotations
 from dataclasses import dataclass, replace
 
 import numpy as np
-from sklearn.cluster import KMeans
 
 from ram_drake.geometry import (
     CameraIntrinsics,
@@ -35,7 +35,7 @@ from ram_drake.geometry import (
     voxel_downsample,
 )
 from ram_drake.perception.errors import DepthError, PerceptionError
-from ram_drake.perception.threads import single_threaded
+from ram_drake.perception.kmeans import kmeans
 from ram_drake.perception.transfer import Affordance2D
 
 SUPPORT_MIN_POINTS = 30  # valid depth pixels off the object needed to fit the support plane
@@ -188,13 +188,11 @@ def crop_cloud(
 def cluster_normals(
     normals: np.ndarray, clusters: int, fit_stride: int, seed: int, inits: int = 10
 ) -> tuple[np.ndarray, np.ndarray]:
-    """KMeans (inits restarts) on unit normals, single-threaded: (unit centres (k, 3), member
-    counts (k,)), largest cluster first (k <= clusters)."""
+    """k-means (inits restarts) fitted on every fit_stride-th unit normal, then labelling all: (unit
+    centres (k, 3), member counts (k,)), largest cluster first (k <= clusters)."""
     fit_on = normals[:: max(fit_stride, 1)]
     clusters = min(clusters, len(np.unique(np.round(fit_on, 6), axis=0)))
-    with single_threaded():
-        kmeans = KMeans(n_clusters=clusters, n_init=inits, random_state=seed).fit(fit_on)
-        labels = kmeans.predict(normals)
+    labels = kmeans(fit_on, clusters, inits, seed).predict(normals)
     used = [k for k in range(clusters) if np.any(labels == k)]
     centres = np.stack([normals[labels == k].mean(axis=0) for k in used])
     counts = np.array([np.sum(labels == k) for k in used])
@@ -203,9 +201,9 @@ def cluster_normals(
 
 
 def warm_up() -> None:
-    """Load what a process's first lift would: open3d and scikit-learn's KMeans with its thread
-    pools (measured: the first lift_affordance 974 ms, the next ones 30-36 ms). RamPerception calls
-    this when it is built, as it loads its models, so that no query pays it."""
+    """Load what a process's first lift would: open3d and its normal estimation (measured: the
+    first lift_affordance 974 ms with scikit-learn's KMeans, the next ones 30-36 ms). RamPerception
+    calls this when it is built, as it loads its models, so that no query pays it."""
     cloud = np.random.default_rng(0).normal(size=(64, 3)) * 0.05 + np.array([0.0, 0.0, 1.0])
     cluster_normals(estimate_normals(cloud, np.zeros(3), 0.1), clusters=2, fit_stride=1, seed=0, inits=1)
 

@@ -1,9 +1,9 @@
-"""Native thread pools held to one thread while perception's small numpy and scikit-learn work runs.
+"""numpy's BLAS held to one thread while perception's small numpy work runs.
 
-OpenBLAS (numpy) and OpenMP (scikit-learn, open3d) keep their worker threads spinning for a while
-after each call. On a machine with few cores those threads take the cores from torch's next pass:
-measured on 2 cores, the encoder ran twice as slow right after a numpy matrix product. The matrices
-perception hands numpy and scikit-learn hold a few thousand rows, so one thread costs them nothing.
+OpenBLAS keeps its worker threads spinning for a while after each call. On a machine with few cores
+those threads take the cores from torch's next pass: measured on 2 cores, the encoder ran twice as
+slow right after a numpy matrix product. The matrices perception hands numpy hold a few thousand
+rows, so one thread costs them nothing.
 threadpoolctl's threadpool_limits inspects every loaded library on each call (3 ms); the controller
 here does that once.
 """
@@ -23,9 +23,3 @@ def _controller() -> ThreadpoolController:
 def single_threaded_blas():
     """A context in which numpy's BLAS runs on one thread (restored after)."""
     return _controller().limit(limits=1, user_api="blas")
-
-
-def single_threaded():
-    """A context in which every native thread pool (BLAS and OpenMP, torch's included) runs on one
-    thread (restored after): for scikit-learn, whose OpenMP pools would otherwise run beside torch's."""
-    return _controller().limit(limits=1)
