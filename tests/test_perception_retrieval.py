@@ -122,6 +122,13 @@ def test_imd_with_products_on_the_maps_pixels_is_the_imd_with_hypercolumns(defau
         sources, target_features, target_products=target.masked_cell_products()
     )
     np.testing.assert_allclose(on_pixels, exhaustive, rtol=1e-5)
+    # Without the target features: their squared norms come from the products.
+    products_only = instance_matching_distances(sources, None, target_products=target.masked_cell_products())
+    np.testing.assert_allclose(products_only, exhaustive, rtol=1e-5)
+    with pytest.raises(PerceptionError, match="needs the target features"):
+        instance_matching_distances(
+            sources, None, bfloat16=True, target_products=target.masked_cell_products()
+        )
 
 
 def query(backend, store, index, instruction, config):

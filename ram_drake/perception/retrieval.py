@@ -174,7 +174,7 @@ def cpu_has_fast_bfloat16() -> bool:
 
 def instance_matching_distances(
     source_samples: Sequence[np.ndarray],
-    target_features: np.ndarray,
+    target_features: np.ndarray | None,
     bfloat16: bool = False,
     target_products: HypercolumnProducts | None = None,
 ) -> list[float]:
@@ -185,14 +185,22 @@ def instance_matching_distances(
     m = s.t - |t|^2 / 2, as |s|^2 is the same for all targets, and its distance is
     sqrt(|s|^2 - 2 m). target_products: the target features' HypercolumnProducts (the same products
     on the feature maps' own pixels, several times faster for hypercolumns over a grid); None: one
-    matrix multiply with target_features per candidate. bfloat16: the products in bf16 (4x faster on
-    CPUs with bf16 matrix units, slower elsewhere); they then only pick the nearest target, whose
-    distance is computed exactly in fp32: the rounding (~1e-2 on the products) can only pick a
-    near-tie neighbour, so an IMD can only grow by about that.
+    matrix multiply with target_features per candidate. target_features may be None with
+    target_products (their squared norms come from it) unless bfloat16: the products in bf16 (4x
+    faster on CPUs with bf16 matrix units, slower elsewhere) then only pick the nearest target, whose
+    distance is computed exactly in fp32 from target_features: the rounding (~1e-2 on the products)
+    can only pick a near-tie neighbour, so an IMD can only grow by about that.
     """
     dtype = torch.bfloat16 if bfloat16 else torch.float32
-    target = torch.from_numpy(np.asarray(target_features)).float()
-    half_target_squared = 0.5 * (target * target).sum(1)[:, None]
+    if target_features is None:
+        if target_products is None or bfloat16:
+            raise PerceptionError(
+                "IMD needs the target features (for bf16 products or without target_products)"
+            )
+        half_target_squared = 0.5 * target_products.squared_norms[:, None]
+    else:
+        target = torch.from_numpy(np.asarray(target_features)).float()
+        half_target_squared = 0.5 * (target * target).sum(1)[:, None]
     target_rounded = target.to(dtype) if target_products is None else None
     distances = []
     for samples in source_samples:
@@ -295,8 +303,9 @@ def retrieve(
 
     if config.use_geometric_retrieval:
         bfloat16 = cpu_has_fast_bfloat16() if config.imd_bfloat16 is None else config.imd_bfloat16
-        flat = target_grid.features.reshape(-1, target_grid.features.shape[2])
-        target_features = flat[target_grid.cell_mask.reshape(-1)]
+        target_features = None  # products on the maps' pixels need only their norms, but for bf16
+        if bfloat16:
+            target_features = target_grid.features[target_grid.cell_mask]
         cached = [memory.dense(record_id, IMD_NAMES) for record_id in result.semantic_candidates]
         imds = instance_matching_distances(
             [c["imd_features"] for c in cached], target_features, bfloat16, target_grid.masked_cell_products()

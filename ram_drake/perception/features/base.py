@@ -12,6 +12,7 @@ import hashlib
 import json
 import warnings
 from abc import ABC, abstractmethod
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -74,27 +75,46 @@ def mask_box(mask: np.ndarray, margin: float = 0.0) -> tuple[float, float, float
     )
 
 
-@dataclass(frozen=True)
 class DenseFeatures:
     """Features at the cell centres of a grid over a pixel box.
 
-    features: (Hg, Wg, C) float32; cell (row i, column j) has its centre at pixel
-    u = u_min + (j + 0.5) (u_max - u_min) / Wg, v = v_min + (i + 0.5) (v_max - v_min) / Hg.
+    features: (Hg, Wg, C) float32, sampled from the encoder's levels when first read (geometric
+    retrieval needs only products with them: masked_cell_products); cell (row i, column j) has its
+    centre at pixel u = u_min + (j + 0.5) (u_max - u_min) / Wg, v = v_min + (i + 0.5) (v_max - v_min) / Hg.
     cell_mask: (Hg, Wg) bool, whether each cell centre lies on the object mask.
     """
 
-    features: np.ndarray
-    box: tuple[float, float, float, float]
-    cell_mask: np.ndarray
-    levels: tuple[FeatureLevel, ...]  # the encoder maps the features were sampled from
+    def __init__(
+        self,
+        box: tuple[float, float, float, float],
+        cell_mask: np.ndarray,
+        levels: tuple[FeatureLevel, ...],
+    ):
+        self.box = box
+        self.cell_mask = cell_mask
+        self.levels = levels  # the encoder maps the features are sampled from
+        self._features: np.ndarray | None = None
+
+    @property
+    def features(self) -> np.ndarray:
+        if self._features is None:
+            centers = self.cell_centers_uv()
+            self._features = hypercolumns(self.levels, centers.reshape(-1, 2)).reshape(*centers.shape[:2], -1)
+        return self._features
 
     def cell_centers_uv(self) -> np.ndarray:
         """(Hg, Wg, 2) pixel (u, v) of every cell centre."""
-        return grid_points(self.box, self.features.shape[:2])
+        return grid_points(self.box, self.cell_mask.shape)
 
     def masked_cell_products(self) -> HypercolumnProducts:
         """Products of query hypercolumns with the features of the cells on the mask, row-major."""
         return HypercolumnProducts(self.levels, self.cell_centers_uv()[self.cell_mask])
+
+
+def hypercolumns(levels: Sequence[FeatureLevel], uv: np.ndarray) -> np.ndarray:
+    """(N, C) float32 hypercolumns at pixels uv (N, 2): each level's bilinear sample, L2-normalised,
+    concatenated."""
+    return torch.cat([functional.normalize(level.sample(uv), dim=1) for level in levels], dim=1).numpy()
 
 
 def grid_points(box: tuple[float, float, float, float], grid_shape: tuple[int, int]) -> np.ndarray:
@@ -180,6 +200,7 @@ class HypercolumnProducts:
     def __init__(self, levels: tuple[FeatureLevel, ...], uv: np.ndarray):
         self.channels = [level.values.shape[0] for level in levels]
         self.pixel_features = []
+        self.squared_norms = torch.zeros(len(uv))  # (N,) of the hypercolumns: 1 per level but a zero one
         spread_columns, spread_weights = [], []
         offset = 0
         for level in levels:
@@ -187,7 +208,9 @@ class HypercolumnProducts:
             pixels, corner = torch.unique(index, return_inverse=True)
             features = level.values.reshape(level.values.shape[0], -1)[:, pixels].T.contiguous()  # (n, C_l)
             sampled = sparse_rows(corner, weight, len(pixels)) @ features  # (N, C_l): level.sample(uv)
-            norm = sampled.norm(dim=1).clamp_min(1e-12)  # functional.normalize's eps
+            length = sampled.norm(dim=1)
+            norm = length.clamp_min(1e-12)  # functional.normalize's eps
+            self.squared_norms += (length / norm) ** 2
             self.pixel_features.append(features)
             spread_columns.append(corner + offset)
             spread_weights.append(weight / norm[:, None])
@@ -230,8 +253,7 @@ class EncodedImage:
 
     def sample(self, uv: np.ndarray) -> np.ndarray:
         """(N, C) float32 hypercolumns at pixels uv (N, 2)."""
-        parts = [functional.normalize(level.sample(uv), dim=1) for level in self.levels]
-        return torch.cat(parts, dim=1).numpy()
+        return hypercolumns(self.levels, uv)
 
     def products(self, uv: np.ndarray) -> HypercolumnProducts:
         """Products of query hypercolumns with this image's at pixels uv (N, 2), without sampling them."""
@@ -267,9 +289,7 @@ class EncodedImage:
         mask = check_mask(mask, self.image_shape)
         grid_shape = (grid, grid) if isinstance(grid, int) else tuple(grid)
         box = mask_box(mask, margin)
-        centers = grid_points(box, grid_shape)
-        flat = centers.reshape(-1, 2)
-        features = self.sample(flat).reshape(*grid_shape, -1)
+        flat = grid_points(box, grid_shape).reshape(-1, 2)
         u = np.clip(np.round(flat[:, 0]).astype(int), 0, mask.shape[1] - 1)
         v = np.clip(np.round(flat[:, 1]).astype(int), 0, mask.shape[0] - 1)
         cell_mask = mask[v, u].reshape(grid_shape)
@@ -277,7 +297,7 @@ class EncodedImage:
             vm, um = np.nonzero(mask)
             d = np.hypot(flat[:, 0] - um.mean(), flat[:, 1] - vm.mean())
             cell_mask.reshape(-1)[int(np.argmin(d))] = True
-        return DenseFeatures(features, box, cell_mask, tuple(self.levels))
+        return DenseFeatures(box, cell_mask, tuple(self.levels))
 
 
 PICKLE_PROTOCOLS = tuple(bytes([0x80, protocol]) for protocol in range(2, 6))
