@@ -82,11 +82,13 @@ class RamPerception:
             memory = MemoryFeatures(store, backend)
         self.memory = memory
         # Warm the text-embedding cache (queries only embed the instruction), the encoder at the
-        # object-centric view's size and lifting's libraries: a query should not pay first calls.
+        # object-centric view's size, lifting's libraries and the thread-pool controller (its first
+        # use finds every loaded library: 50 ms): a query should not pay first calls.
         for text in [*memory.tasks, *memory.object_names]:
             backend.text_embedding(text)
-        backend.warm_up((OBJECT_CROP_SIZE, OBJECT_CROP_SIZE))
-        warm_up_lifting()
+        with single_threaded_blas():
+            backend.warm_up((OBJECT_CROP_SIZE, OBJECT_CROP_SIZE))
+            warm_up_lifting()
 
     def __call__(
         self,
