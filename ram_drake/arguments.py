@@ -58,10 +58,30 @@ seed = bounded_int(0, SEED_MAX)
 
 
 def output_directory(text: str) -> Path:
-    """A directory to write into (created later if absent); an existing file of that name is refused."""
+    """A directory to write into (created later if absent); an existing file of that name, or of
+    a directory above it, is refused."""
     path = Path(text)
     if path.exists() and not path.is_dir():
         raise argparse.ArgumentTypeError(
             f"{text} is an existing file, not a directory: name a directory (created if absent)"
         )
+    _check_parents(path, text)
     return path
+
+
+def output_file(text: str) -> Path:
+    """A file to write (its directory created later if absent); an existing directory of that name,
+    or a file where a directory above it would be, is refused."""
+    path = Path(text)
+    if path.is_dir():
+        raise argparse.ArgumentTypeError(f"{text} is a directory: name the file to write")
+    _check_parents(path, text)
+    return path
+
+
+def _check_parents(path: Path, text: str) -> None:
+    for parent in path.parents:
+        if parent.exists() and not parent.is_dir():
+            raise argparse.ArgumentTypeError(
+                f"{text}: {parent} is an existing file, so nothing can be written under it"
+            )

@@ -68,6 +68,21 @@ def test_default_backend_weights_of_another_model_are_named(tmp_path):
         make_backend("default", weights_path=str(tmp_path / "other.pth"))
 
 
+def test_a_state_dict_mismatch_is_one_short_line(tmp_path):
+    torch.save({f"layer{i}.weight": torch.zeros(2) for i in range(200)}, tmp_path / "other.pth")
+    with pytest.raises(WeightsFileError) as error:
+        make_backend("default", weights_path=str(tmp_path / "other.pth"))
+    assert "\n" not in str(error.value) and len(str(error.value)) < 450
+
+
+@pytest.mark.parametrize("name", ["arrays.npz", "model.safetensors"])
+def test_a_zip_archive_that_is_no_pytorch_checkpoint_is_named(tmp_path, name):
+    np.savez(tmp_path / "arrays.npz", a=np.zeros(3))
+    (tmp_path / "model.safetensors").write_bytes((tmp_path / "arrays.npz").read_bytes())
+    with pytest.raises(WeightsFileError, match=rf"{name} is a zip archive but not a PyTorch checkpoint"):
+        make_backend("default", weights_path=str(tmp_path / name))
+
+
 def test_clip_weights_path_to_a_text_file_names_the_file(tmp_path):
     if importlib.util.find_spec("open_clip") is None:  # find_spec: importing it takes seconds
         pytest.skip("open_clip is not installed")
@@ -194,6 +209,29 @@ def test_out_naming_an_existing_file_is_refused_before_the_run(tmp_path, capsys,
     argv = transfer_inputs if command == "transfer" else command
     line = refused_by_argparse([*argv, "--out", str(tmp_path / "taken")], capsys)
     assert f"argument --out: {tmp_path / 'taken'} is an existing file, not a directory" in line
+    line = refused_by_argparse([*argv, "--out", str(tmp_path / "taken" / "sub")], capsys)
+    assert f"{tmp_path / 'taken'} is an existing file, so nothing can be written under it" in line
+
+
+def test_diagnose_out_naming_an_existing_file_is_refused_before_the_run(tmp_path, capsys):
+    (tmp_path / "taken").write_text("a file\n")
+    argv = ["diagnose", "perception", "--memory", str(tmp_path / "nowhere"), "--out", str(tmp_path / "taken")]
+    assert "is an existing file, not a directory" in refused_by_argparse(argv, capsys)
+
+
+@pytest.mark.parametrize(
+    ("name", "message"),
+    [
+        ("taken/x.svg", "taken is an existing file, so nothing can be written under it"),
+        ("graph.png", "graph.png must end in .svg or .dot"),
+        (".", "is a directory: name the file to write"),
+    ],
+)
+def test_diagram_out_that_cannot_be_written_is_refused_before_the_station_is_built(
+    tmp_path, capsys, name, message
+):
+    (tmp_path / "taken").write_text("a file\n")
+    assert message in refused_by_argparse(["diagram", "--out", str(tmp_path / name)], capsys)
 
 
 # Depth images.

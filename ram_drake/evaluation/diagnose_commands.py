@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from ram_drake import arguments
+
 STAGE_CONFIGS = ("retrieval", "transfer", "lifting")
 
 
@@ -37,7 +39,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
             help=f"a field of perception.{stage}'s {stage.capitalize()}Config, repeatable",
         )
     perception.add_argument("--scene-cache", type=Path, help="keep rendered scenes here and reuse them")
-    perception.add_argument("--out", type=Path, default=Path("out/diagnose"), help="output directory")
+    perception.add_argument(
+        "--out", type=arguments.output_directory, default=Path("out/diagnose"), help="output directory"
+    )
     perception.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     perception.set_defaults(handler=run_diagnose_perception)
 

@@ -3,6 +3,8 @@
 import argparse
 from pathlib import Path
 
+from ram_drake import arguments
+
 DEFAULT_SCENARIO_FILE = Path(__file__).resolve().parents[2] / "diagrams" / "default.yaml"
 
 
@@ -22,9 +24,16 @@ def add_scenario_arguments(parser: argparse.ArgumentParser) -> None:
 def register(subparsers: argparse._SubParsersAction) -> None:
     diagram = subparsers.add_parser("diagram", help="draw a scenario's station diagram (SVG or DOT)")
     add_scenario_arguments(diagram)
-    diagram.add_argument("--out", type=Path, required=True, help="output file: NAME.svg or NAME.dot")
+    diagram.add_argument("--out", type=diagram_file, required=True, help="output file: NAME.svg or NAME.dot")
     diagram.add_argument("--depth", type=int, default=1, help="levels of subdiagrams to expand")
     diagram.set_defaults(handler=run_diagram)
+
+
+def diagram_file(text: str) -> Path:
+    path = arguments.output_file(text)
+    if path.suffix not in (".svg", ".dot"):
+        raise argparse.ArgumentTypeError(f"{text} must end in .svg or .dot")
+    return path
 
 
 def run_diagram(args: argparse.Namespace) -> None:

@@ -316,12 +316,33 @@ def check_checkpoint_file(path: str | Path, what: str) -> Path:
         head = file.read(9)
     header_bytes = int.from_bytes(head[:8], "little")
     is_safetensors = head[8:9] == b"{" and 8 + header_bytes <= path.stat().st_size
-    if head[:4] == b"PK\x03\x04" or head[:2] in PICKLE_PROTOCOLS or is_safetensors:
+    if head[:4] == b"PK\x03\x04":  # PyTorch's zip format holds ARCHIVE/data.pkl; an .npz, say, does not
+        import zipfile
+
+        try:
+            with zipfile.ZipFile(path) as archive:
+                names = archive.namelist()
+        except zipfile.BadZipFile as error:
+            raise WeightsFileError(f"{what} {path} is a damaged zip archive ({error})") from None
+        if not any(name.endswith("/data.pkl") for name in names):
+            raise WeightsFileError(
+                f"{what} {path} is a zip archive but not a PyTorch checkpoint (no data.pkl in it, "
+                f"holds {names[:3]}{'...' if len(names) > 3 else ''})"
+            )
+        return path
+    if head[:2] in PICKLE_PROTOCOLS or is_safetensors:
         return path
     raise WeightsFileError(
         f"{what} {path} is not a model checkpoint (its first bytes are {head[:8]!r}): expected a PyTorch "
         ".pt/.pth/.bin or a .safetensors file"
     )
+
+
+def brief_error(error: BaseException, limit: int = 300) -> str:
+    """An exception as one line of at most `limit` characters, its type first (a state dict's
+    mismatch lists every key over many lines)."""
+    text = f"{type(error).__name__}: {' '.join(str(error).split())}"
+    return text if len(text) <= limit else text[: limit - 3] + "..."
 
 
 def local_weights_id(path: str) -> dict[str, str]:

@@ -23,6 +23,7 @@ from ram_drake.perception.features.base import (
     EncodedImage,
     FeatureBackend,
     FeatureLevel,
+    brief_error,
     check_checkpoint_file,
     check_mask,
     local_weights_id,
@@ -78,8 +79,7 @@ class ClipBackend(FeatureBackend):
         except (RuntimeError, ValueError, KeyError, IndexError, EOFError, pickle.UnpicklingError) as error:
             # A damaged file (the unpickler's KeyError/IndexError/EOFError) or another model's parameters.
             raise WeightsFileError(
-                f"{weights_path} is not an open_clip {model_name} checkpoint "
-                f"({type(error).__name__}: {error})"
+                f"{weights_path} is not an open_clip {model_name} checkpoint ({brief_error(error)})"
             ) from None
         self.counters.model_loads += 1
         self.tokenizer = open_clip.get_tokenizer(model_name)

@@ -18,7 +18,7 @@ from torch.nn import functional
 from torch.nn.utils.fusion import fuse_conv_bn_eval
 
 from ram_drake.perception.errors import WeightsFileError
-from ram_drake.perception.features.base import check_checkpoint_file
+from ram_drake.perception.features.base import brief_error, check_checkpoint_file
 
 # (expand ratio, kernel, stride of the first repeat, output channels, repeats) per stage.
 LITE0_STAGES: tuple[tuple[int, int, int, int, int], ...] = (
@@ -175,6 +175,6 @@ def load_efficientnet_lite0(weights_path: str) -> EfficientNetLite0:
     except (RuntimeError, ValueError, KeyError, IndexError, EOFError, pickle.UnpicklingError) as error:
         # A damaged file (the unpickler's KeyError/IndexError/EOFError) or another model's parameters.
         raise WeightsFileError(
-            f"{weights_path} is not an EfficientNet-Lite0 checkpoint ({type(error).__name__}: {error})"
+            f"{weights_path} is not an EfficientNet-Lite0 checkpoint ({brief_error(error)})"
         ) from None
     return model.eval().fold_batch_norms()
