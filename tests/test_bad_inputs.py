@@ -93,6 +93,23 @@ def test_clip_weights_path_to_a_text_file_names_the_file(tmp_path):
         make_backend("clip", weights_path=str(tmp_path / "notes.txt"))
 
 
+@pytest.mark.parametrize(
+    ("instruction", "message"),
+    [("", "the instruction is empty"), ("open up", "cannot find the object in instruction 'open up'")],
+)
+def test_an_instruction_without_an_object_is_refused_before_a_model_loads(
+    tmp_path, capsys, transfer_inputs, monkeypatch, instruction, message
+):
+    import ram_drake.perception.features as features
+
+    monkeypatch.setattr(features, "make_backend", lambda *a, **k: pytest.fail("a model was loaded"))
+    argv = [*transfer_inputs[:4], instruction, *transfer_inputs[5:], "--out", str(tmp_path / "out")]
+    err = failed(argv, capsys)
+    assert "--instruction: " + message in err
+    if instruction:
+        assert "the memory's objects are ['drawer']" in err
+
+
 def test_transfer_with_a_weights_path_that_is_no_checkpoint_exits_2(tmp_path, capsys, transfer_inputs):
     (tmp_path / "notes.txt").write_text("not a checkpoint\n")
     argv = [*transfer_inputs, "--backend-option", f"weights_path={tmp_path / 'notes.txt'}"]

@@ -162,6 +162,22 @@ def uses_demo(args: argparse.Namespace) -> bool:
     return any(value is not None for value in (args.demo, args.demo_start, args.demo_end, args.demo_mask))
 
 
+def check_instruction(args: argparse.Namespace) -> None:
+    """Refuse an instruction retrieval could not parse (empty, no object), before any model loads."""
+    from ram_drake.perception.errors import PerceptionError
+    from ram_drake.perception.retrieval import parse_instruction
+
+    known_objects: list[str] = []
+    if args.memory is not None and not uses_demo(args):
+        from ram_drake.memory.store import MemoryStore
+
+        known_objects = [record.object_name for record in MemoryStore.open(args.memory).records()]
+    try:
+        parse_instruction(args.instruction, known_objects)
+    except PerceptionError as error:
+        raise TransferArgumentError(f"--instruction: {error}") from None
+
+
 def parse_intrinsics(text: str, width: int, height: int):
     from ram_drake.geometry import CameraIntrinsics
 
@@ -251,6 +267,7 @@ def run_transfer(args: argparse.Namespace) -> None:
         raise TransferArgumentError(
             "give --memory DIR to retrieve from, or --demo to transfer from one demonstration"
         )
+    check_instruction(args)
     rgb = read_rgb(args.rgb)
     height, width = rgb.shape[:2]
     depth = intrinsics = None

@@ -65,8 +65,12 @@ def parse_instruction(instruction: str, known_objects: Sequence[str] = ()) -> Pa
             return ParsedInstruction(task, name)
     try:
         return ParsedInstruction(task, object_name_from_task(task))
-    except RecordError as error:
-        raise PerceptionError(f"cannot find the object in instruction {instruction!r}: {error}") from None
+    except RecordError:
+        known = f"; the memory's objects are {sorted(set(known_objects))}" if known_objects else ""
+        raise PerceptionError(
+            f"cannot find the object in instruction {instruction!r}: name it after the verb, "
+            f"e.g. 'open the drawer'{known}"
+        ) from None
 
 
 @dataclass(frozen=True)
