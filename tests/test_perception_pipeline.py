@@ -106,7 +106,6 @@ def test_perf_reports_zero_model_loads_and_one_extraction_per_query(default, vie
         width=WIDTH,
         height=HEIGHT,
         backend=default,
-        progress=lambda done, total: None,
         view=view,
     )
     assert report["records"] == 4 and report["backend"] == "default" and report["view"] == view
@@ -124,7 +123,6 @@ def test_perf_scales_a_memory_beyond_its_images_and_keeps_it_in_memory_dir(defau
             width=WIDTH,
             height=HEIGHT,
             backend=default,
-            progress=lambda done, total: None,
             threads=1,
             memory_dir=tmp_path,
             base_records=6,

@@ -85,14 +85,17 @@ def run_diagnose_perception(args: argparse.Namespace) -> None:
     from ram_drake.evaluation.perception_harness import format_perception_table, run_perception_check
     from ram_drake.memory.store import MemoryStore
     from ram_drake.perception.features import make_backend
-    from ram_drake.perception.memory_features import stderr_progress
     from ram_drake.perception.pipeline import RamPerception
+    from ram_drake.progress import stderr_counter
     from ram_drake.tasks.registry import TASKS
 
     seeds = parse_seeds(args.seeds)
     configs = {stage: stage_config(stage, getattr(args, f"{stage}_option")) for stage in STAGE_CONFIGS}
     perception = RamPerception(
-        MemoryStore.open(args.memory), make_backend(args.backend), progress=stderr_progress, **configs
+        MemoryStore.open(args.memory),
+        make_backend(args.backend),
+        progress=stderr_counter("caching memory features"),
+        **configs,
     )
     log = sys.stderr if args.json else sys.stdout
     report = run_perception_check(

@@ -308,10 +308,10 @@ def transfer_perception(args: argparse.Namespace, scratch: str):
     """RAM's perception over --memory, or one-shot imitation's over --demo (scratch: see demo_store)."""
     from ram_drake.memory.store import MemoryStore
     from ram_drake.perception.features import make_backend, parse_backend_options
-    from ram_drake.perception.memory_features import stderr_progress
     from ram_drake.perception.oneshot import OneShotPerception
     from ram_drake.perception.pipeline import RamPerception
     from ram_drake.perception.retrieval import RetrievalConfig
+    from ram_drake.progress import stderr_counter
 
     retrieval_config = RetrievalConfig(
         use_task_retrieval=not args.no_task_retrieval,
@@ -325,13 +325,15 @@ def transfer_perception(args: argparse.Namespace, scratch: str):
             raise TransferArgumentError("the retrieval flags do not apply to --demo: it skips retrieval")
         store, record_id = demo_store(args, args.instruction, scratch)
         backend = make_backend(args.backend, **parse_backend_options(args.backend_option))
-        return OneShotPerception(store, record_id, backend, seed=args.seed, progress=stderr_progress)
+        return OneShotPerception(
+            store, record_id, backend, seed=args.seed, progress=stderr_counter("caching memory features")
+        )
     return RamPerception(
         MemoryStore.open(args.memory),
         make_backend(args.backend, **parse_backend_options(args.backend_option)),
         retrieval=retrieval_config,
         seed=args.seed,
-        progress=stderr_progress,
+        progress=stderr_counter("caching memory features"),
     )
 
 
@@ -392,6 +394,7 @@ def run_perf_perception(args: argparse.Namespace) -> None:
     import json
 
     from ram_drake.perception.perf import run_perception_perf
+    from ram_drake.progress import stderr_progress
 
     if min(args.records, args.queries, args.cache_workers, args.threads or 1) < 1:
         raise ValueError("--records, --queries, --threads and --cache-workers must be at least 1")
@@ -409,6 +412,7 @@ def run_perf_perception(args: argparse.Namespace) -> None:
         cache_workers=args.cache_workers,
         memory_dir=args.memory_dir,
         view=args.view,
+        progress=stderr_progress,
     )
     if args.json:
         print(json.dumps(report))

@@ -24,7 +24,6 @@ from __future__ import annotations
 import hashlib
 import logging
 import math
-import sys
 from abc import ABC, abstractmethod
 from collections import OrderedDict
 from collections.abc import Callable, Iterator, Sequence
@@ -122,19 +121,10 @@ def compute_record_features(
     }
 
 
-def stderr_progress(done: int, total: int) -> None:
-    print(
-        f"\rcaching memory features: {done}/{total}",
-        end="\n" if done == total else "",
-        file=sys.stderr,
-        flush=True,
-    )
-
-
 def ensure_memory_features(
     store,
     backend: FeatureBackend,
-    progress: Callable[[int, int], None] | None = stderr_progress,
+    progress: Callable[[int, int], None] | None = None,
     workers: int = 1,
     backend_factory: Callable[[], FeatureBackend] | None = None,
     batch_size: int = CACHE_BATCH_RECORDS,

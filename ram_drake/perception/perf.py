@@ -15,9 +15,9 @@ from __future__ import annotations
 
 import functools
 import resource
-import sys
 import tempfile
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -47,11 +47,6 @@ def peak_resident_mb() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
 
 
-def embedding_progress(done: int, total: int) -> None:
-    end = "\n" if done == total else ""
-    print(f"\rgenerating global embeddings: {done}/{total}", end=end, file=sys.stderr, flush=True)
-
-
 def run_perception_perf(
     records: int = 660,
     backend_name: str = "default",
@@ -60,7 +55,7 @@ def run_perception_perf(
     height: int = 480,
     backend=None,
     seed: int = 0,
-    progress=None,
+    progress: Callable[[str, int, int], None] | None = None,
     backend_options: dict | None = None,
     threads: int | None = None,
     cache_workers: int = 1,
@@ -73,6 +68,8 @@ def run_perception_perf(
     feature extractions (a warm system does 0 and 1), the peak resident memory and the setup times
     (the shortlist indexes' build included).
 
+    progress(what, done, total): the long steps (caching the features, generating a scaled memory's
+    embeddings, the queries) as they go; None: silent.
     backend: an already loaded backend (else make_backend(backend_name, **backend_options)).
     threads: torch's thread count, set once before anything runs (None: torch's default).
     cache_workers: processes caching the memory's features. memory_dir: where the memory is built
@@ -86,7 +83,6 @@ def run_perception_perf(
     from ram_drake.perception.memory_features import (
         MemoryFeatures,
         ensure_memory_features,
-        stderr_progress,
     )
     from ram_drake.perception.pipeline import RamPerception, perceive_object_centric
     from ram_drake.perception.scaled_memory import ScaledMemory
@@ -96,8 +92,10 @@ def run_perception_perf(
     object_centric = view == "object-centric"
     if threads is not None:
         torch.set_num_threads(threads)
-    progress = progress or stderr_progress
-    scaled_progress = None if progress is not stderr_progress else embedding_progress
+
+    def counter(label: str):
+        return None if progress is None else functools.partial(progress, label)
+
     images = min(records, base_records)
     with tempfile.TemporaryDirectory(prefix="ram-drake-perf-") as scratch:
         root = Path(memory_dir or scratch)
@@ -115,12 +113,14 @@ def run_perception_perf(
         load_s = time.perf_counter() - start
         start = time.perf_counter()
         factory = functools.partial(make_backend, backend_name, **(backend_options or {}))
-        ensure_memory_features(store, backend, progress, cache_workers, factory)
+        ensure_memory_features(store, backend, counter("caching memory features"), cache_workers, factory)
         memory = MemoryFeatures(store, backend)
         cache_s = time.perf_counter() - start
         start = time.perf_counter()
         if records > images:
-            memory = ScaledMemory(memory, records, root, seed=seed, progress=scaled_progress)
+            memory = ScaledMemory(
+                memory, records, root, seed=seed, progress=counter("generating global embeddings")
+            )
         scale_s = time.perf_counter() - start
         perception = RamPerception(store, backend, seed=seed, memory=memory)
         start = time.perf_counter()
@@ -152,7 +152,8 @@ def run_perception_perf(
             stages.update(result.retrieval.stage_ms)
             stage_rows.append(stages)
             retrieved.append(result.retrieval.ranked_ids[0])
-            print(f"query {index + 1}/{queries}: {totals[-1]:.0f} ms", file=sys.stderr, flush=True)
+            if progress is not None:
+                progress("queries", index + 1, queries)
     stage_ms = {name: float(np.median([row[name] for row in stage_rows])) for name in STAGE_NAMES}
     retrieval_stages = ("task_retrieval", "shortlist", "semantic_filter", "geometric_retrieval")
     return {
