@@ -1,4 +1,5 @@
-"""The messages that cross layers: affordances, grasp (or push) plans, the sequencer's status.
+"""The messages that cross layers: affordances, grasp (or push) plans, the sequencer's status and
+the controller's setpoint.
 
 Small frozen dataclasses over numpy arrays, with no Drake imports, so perception, control, the
 oracle, the sequencer and the evaluation share them without importing a planner or a LeafSystem.
@@ -15,8 +16,9 @@ import numpy as np
 
 from ram_drake import panda
 
-if TYPE_CHECKING:  # the grasp sampler's candidate type; a plan only carries it along
+if TYPE_CHECKING:  # the grasp sampler's candidate type (a plan only carries it along) and the gains
     from ram_drake.control.grasp import GraspCandidate
+    from ram_drake.control.impedance import CartesianImpedanceGains, JointImpedanceGains
 
 # How the hand makes contact: "grasp" closes the fingers on the part and pulls or lifts it; "push"
 # closes them first and presses the fingertips on the part's surface (closing a door or a drawer).
@@ -115,3 +117,30 @@ class SequencerStatus:
     @property
     def finished(self) -> bool:
         return self.phase in (Phase.DONE, Phase.FAILED)
+
+
+@dataclass(frozen=True)
+class ImpedanceSetpoint:
+    """What the controller tracks: a joint target, or a TCP pose with a nullspace posture.
+
+    mode "joint": q_desired, dq_desired (rad, rad/s) with joint_gains.
+    mode "cartesian": X_WG_desired (4x4 TCP pose in W), V_WG_desired ([w; v], world), with
+    cartesian_gains; q_desired is then the nullspace posture.
+    mode "damp": no target, joint damping only (while no valid state is known).
+    """
+
+    mode: str
+    q_desired: np.ndarray
+    dq_desired: np.ndarray = field(default_factory=lambda: np.zeros(panda.NUM_JOINTS))
+    X_WG_desired: np.ndarray | None = None
+    V_WG_desired: np.ndarray | None = None
+    joint_gains: JointImpedanceGains | None = None
+    cartesian_gains: CartesianImpedanceGains | None = None
+
+    @classmethod
+    def hold(cls, q: np.ndarray, gains: JointImpedanceGains | None = None) -> ImpedanceSetpoint:
+        return cls("joint", np.asarray(q, dtype=float), joint_gains=gains)
+
+    @classmethod
+    def damp(cls) -> ImpedanceSetpoint:
+        return cls("damp", np.zeros(panda.NUM_JOINTS))

@@ -10,9 +10,9 @@ from ram_drake import panda
 from ram_drake.control.ik import tcp_pose
 from ram_drake.control.impedance import CartesianImpedanceGains, inertia_shaped_damping
 from ram_drake.control.impedance_config import ImpedanceControllerConfig
+from ram_drake.messages import ImpedanceSetpoint
 from ram_drake.station.scenario import load_scenario
 from ram_drake.station.station import MakeArmControllerPlant
-from ram_drake.systems.controller import ImpedanceSetpoint
 from ram_drake.systems.step_response import Response, simulate_response
 
 SCENARIO = load_scenario(

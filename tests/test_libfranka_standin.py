@@ -23,7 +23,7 @@ from ram_drake import panda
 from ram_drake.control.ik import solve_tcp_ik, tcp_pose
 from ram_drake.control.sequencing import Phase, SequencerConfig
 from ram_drake.control.trajectory import JointLimits, JointState, plan_joint_motion
-from ram_drake.messages import WorldAffordance, empty_grasp_plan
+from ram_drake.messages import ImpedanceSetpoint, WorldAffordance, empty_grasp_plan
 from ram_drake.station.hardware import close_hardware_drivers, pace_in_real_time
 from ram_drake.station.libfranka_arm_loop import recover_robot
 from ram_drake.station.safety import (
@@ -36,7 +36,7 @@ from ram_drake.station.safety import (
 from ram_drake.station.scenario import load_scenario
 from ram_drake.station.standin import StandinRobot
 from ram_drake.station.station import MakeArmControllerPlant, MakeStation
-from ram_drake.systems.controller import ImpedanceController, ImpedanceSetpoint
+from ram_drake.systems.controller import ImpedanceController
 from ram_drake.systems.rehearsal import DWELL, JointMotionSetpoints
 from ram_drake.systems.sequencer import Sequencer
 from tests.doubles.systems import VectorAfter

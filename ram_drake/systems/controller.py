@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-
 import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.multibody.plant import MultibodyPlant
@@ -20,35 +18,8 @@ from ram_drake.control.impedance import (
     limit_torque,
 )
 from ram_drake.control.impedance_config import ImpedanceControllerConfig
+from ram_drake.messages import ImpedanceSetpoint
 from ram_drake.systems.plant_context import declare_plant_context_cache
-
-
-@dataclass(frozen=True)
-class ImpedanceSetpoint:
-    """What the controller tracks: a joint target, or a TCP pose with a nullspace posture.
-
-    mode "joint": q_desired, dq_desired (rad, rad/s) with joint_gains.
-    mode "cartesian": X_WG_desired (4x4 TCP pose in W), V_WG_desired ([w; v], world), with
-    cartesian_gains; q_desired is then the nullspace posture.
-    mode "damp": no target, joint damping only (while no valid state is known).
-    """
-
-    mode: str
-    q_desired: np.ndarray
-    dq_desired: np.ndarray = field(default_factory=lambda: np.zeros(panda.NUM_JOINTS))
-    X_WG_desired: np.ndarray | None = None
-    V_WG_desired: np.ndarray | None = None
-    joint_gains: JointImpedanceGains | None = None
-    cartesian_gains: CartesianImpedanceGains | None = None
-
-    @classmethod
-    def hold(cls, q: np.ndarray, gains: JointImpedanceGains | None = None) -> ImpedanceSetpoint:
-        return cls("joint", np.asarray(q, dtype=float), joint_gains=gains)
-
-    @classmethod
-    def damp(cls) -> ImpedanceSetpoint:
-        return cls("damp", np.zeros(panda.NUM_JOINTS))
-
 
 _DAMP = ImpedanceSetpoint.damp()
 _ZERO_VELOCITY = np.zeros(panda.NUM_JOINTS)

@@ -13,10 +13,11 @@ from pydrake.systems.primitives import ConstantVectorSource
 
 from ram_drake import panda
 from ram_drake.control.trajectory import JointLimits, JointState, plan_joint_motion
+from ram_drake.messages import ImpedanceSetpoint
 from ram_drake.station.hardware import close_hardware_drivers, pace_in_real_time
 from ram_drake.station.scenario import Scenario
 from ram_drake.station.station import MakeArmControllerPlant, MakeStation
-from ram_drake.systems.controller import ImpedanceController, ImpedanceSetpoint
+from ram_drake.systems.controller import ImpedanceController
 
 DWELL = 1.0  # s at each goal before the next motion
 LIMITS = dict(velocity_scale=0.5, acceleration_scale=0.3, jerk_scale=0.3)

@@ -37,9 +37,8 @@ from ram_drake.control.sequencing import (
 )
 from ram_drake.control.trajectory import JointLimitError, TrajectoryError
 from ram_drake.geometry import GeometryError
-from ram_drake.messages import GraspPlan, WorldAffordance, empty_grasp_plan
+from ram_drake.messages import GraspPlan, ImpedanceSetpoint, WorldAffordance, empty_grasp_plan
 from ram_drake.perception.errors import PerceptionError
-from ram_drake.systems.controller import ImpedanceSetpoint
 from ram_drake.systems.plant_context import declare_plant_context_cache
 
 # The typed errors that mean "no affordance" or "no plan" for this episode (not a bug).

@@ -20,9 +20,10 @@ from pydrake.systems.primitives import ConstantValueSource, ConstantVectorSource
 from ram_drake import panda
 from ram_drake.control.ik import tcp_pose
 from ram_drake.control.impedance_config import ImpedanceControllerConfig
+from ram_drake.messages import ImpedanceSetpoint
 from ram_drake.station.scenario import Scenario
 from ram_drake.station.station import MakeArmControllerPlant, MakeStation
-from ram_drake.systems.controller import ImpedanceController, ImpedanceSetpoint
+from ram_drake.systems.controller import ImpedanceController
 
 
 @dataclass(frozen=True)
