@@ -443,6 +443,27 @@ def test_simulate_takes_a_user_task_from_task_dir(capsys, tmp_path, monkeypatch)
     assert result["task"] == "open the toolbox" and result["sim_time_s"] == pytest.approx(0.05, abs=0.01)
 
 
+def test_a_user_task_whose_model_was_deleted_fails_before_collect_creates_the_store(capsys, tmp_path):
+    task_dir = added_toolbox(tmp_path, capsys)
+    for model in (tmp_path / "assets").iterdir():
+        model.unlink()
+    memory = tmp_path / "memory"
+    argv = [
+        "collect",
+        str(memory),
+        "--task",
+        "open the toolbox",
+        "--task-dir",
+        str(task_dir),
+        "--split",
+        "evaluation",
+    ]
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert "does not exist (moved or deleted since the task was added?" in err
+    assert not memory.exists()
+
+
 def test_collect_on_an_evaluation_only_user_task_fails_before_creating_the_store(capsys, tmp_path):
     task_dir = added_toolbox(tmp_path, capsys)
     memory = tmp_path / "memory"

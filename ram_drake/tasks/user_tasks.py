@@ -48,6 +48,7 @@ import logging
 import math
 import os
 import re
+import urllib.parse
 from pathlib import Path
 from typing import Any
 
@@ -215,6 +216,14 @@ def _pair(value: Any, where: str) -> tuple[float, float]:
 
 
 def _resolve_file(file: str, base_dir: Path) -> str:
+    if file.startswith("file://"):  # as `tasks add` stores it: the model may have moved since
+        path = Path(urllib.parse.unquote(urllib.parse.urlparse(file).path))
+        if not path.is_file():
+            raise ObjectSpecError(
+                f"object.file {file!r}: {path} does not exist (moved or deleted since the task was added? "
+                "`ram-drake tasks add` the spec again)"
+            )
+        return file
     if re.match(r"^[a-z]+://", file):
         return file
     path = (base_dir / file).resolve()
