@@ -317,6 +317,18 @@ def test_under_specified_user_specs_are_rejected_at_load_naming_the_field(change
         ({"object.joint": dict(HINGE, upper=90)}, "upper: 90 looks like degrees"),
         ({"object.handle": dict(LID_BAR, translation=[-1.27, 0, 0.04])}, "0.97 m from O .* outside the obj"),
         ({"object.handle": dict(LID_BAR, body="base")}, r"'base' does not move .* moves \['lid'\]"),
+        (
+            {"object.handle": dict(LID_BAR, translation=[-0.27, 0, 1.04])},
+            "is 0.99 m from body 'lid''s geometry",
+        ),
+        (
+            {"object.handle": dict(LID_BAR, translation=[-0.27, 0, -0.46])},
+            "is 0.46 m from body 'lid''s geometry",
+        ),
+        (
+            {"object.handle": dict(LID_BAR, translation=[-0.57, 0, 0.04]), "object.footprint_radius": 0.5},
+            "is 0.27 m from body 'lid''s geometry",
+        ),
         ({"object.handle": dict(LID_BAR, p_OB=[0.3, 0, 0.1])}, r"model puts body 'lid' at \[0.3, 0.0, 0.2\]"),
         ({"object.handle": dict(LID_BAR, rpy=[0, 0, 90])}, r"rpy\[2\]: 90 looks like degrees"),
         (

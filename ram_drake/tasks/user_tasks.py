@@ -89,6 +89,7 @@ REQUIRED_FIELDS = ("name", "kind", "success_threshold", "threshold_unit", "pose_
 TABLE_TOP_X = (-0.25, 1.35)  # m, the work table's top in world (models/table/table.sdf)
 TABLE_TOP_Y = (-0.5, 0.5)  # m
 HANDLE_OUTSIDE_FOOTPRINT = 0.05  # m a handle may stand out of the footprint circle about O
+HANDLE_OFF_GEOMETRY = 0.03  # m the handle point may lie from its body's collision geometry
 SAME_AXIS_COSINE = 0.999  # spec and model axes within 2.6 degrees
 SAME_POINT_DISTANCE = 0.01  # m between the spec's and the model's joint origin or body position
 
@@ -251,12 +252,14 @@ def _check_on_table(pose: PoseRange, radius: float, where: str) -> None:
 def check_against_model(task: Task) -> list[str]:
     """Parse the task's model and check the spec against it (the module docstring lists what);
     TaskSpecError says what disagrees. Returns warnings: what the spec allows but may not work."""
-    from pydrake.multibody.plant import MultibodyPlant
+    from pydrake.multibody.plant import AddMultibodyPlantSceneGraph
+    from pydrake.systems.framework import DiagramBuilder
 
     from ram_drake.station.models import make_parser
 
     description = task.source.describe(0, None)
-    plant = MultibodyPlant(time_step=0.0)
+    builder = DiagramBuilder()
+    plant, scene_graph = AddMultibodyPlantSceneGraph(builder, time_step=0.0)
     try:
         instances = make_parser(plant).AddModels(url=description.file)
     except RuntimeError as error:
@@ -294,6 +297,7 @@ def check_against_model(task: Task) -> list[str]:
         )
     plant.Finalize()
     _check_joint_and_handle(task, description, plant, instance)
+    _check_handle_on_its_body(task, description, builder.Build(), plant, scene_graph, instance)
     return _visibility_warnings(task, description)
 
 
@@ -356,6 +360,34 @@ def _check_joint_and_handle(task: Task, description: ObjectDescription, plant, i
             f"task {name!r}: the handle sits {distance:.2f} m from O (at {_rounded(p_OP)}), "
             f"outside the object's footprint_radius {radius:g} m: check handle.translation (in body "
             f"{handle.body!r}'s frame) and footprint_radius"
+        )
+
+
+def _check_handle_on_its_body(
+    task: Task, description: ObjectDescription, diagram, plant, scene_graph, instance
+) -> None:
+    """The handle point on (or within HANDLE_OFF_GEOMETRY of) its body's collision geometry, with
+    the joint at 0: the hand closes there. A body whose shapes SceneGraph cannot measure a point's
+    distance to (meshes) is not checked."""
+    handle = description.handle
+    body = plant.GetBodyByName(handle.body, instance)
+    context = diagram.CreateDefaultContext()
+    plant_context = plant.GetMyContextFromRoot(context)
+    frame_O = plant.GetBodyByName(description.base_body, instance).body_frame()
+    X_WO = frame_O.CalcPoseInWorld(plant_context)
+    p_OP = (body.body_frame().CalcPose(plant_context, frame_O) @ handle.X_BP()).translation()
+    query = scene_graph.get_query_output_port().Eval(scene_graph.GetMyContextFromRoot(context))
+    inspector = query.inspector()
+    distances = [
+        result.distance
+        for result in query.ComputeSignedDistanceToPoint(X_WO @ p_OP)
+        if plant.GetBodyFromFrameId(inspector.GetFrameId(result.id_G)) == body
+    ]
+    if distances and min(distances) > HANDLE_OFF_GEOMETRY:
+        raise TaskSpecError(
+            f"task {task.name!r}: the handle point (at {_rounded(p_OP)} in O) is {min(distances):.2f} m "
+            f"from body {handle.body!r}'s geometry, where the hand closes on it: check "
+            f"handle.translation (in body {handle.body!r}'s frame)"
         )
 
 
