@@ -432,6 +432,18 @@ def added_toolbox(tmp_path, capsys) -> Path:
     return tmp_path / "tasks"
 
 
+def test_a_built_in_task_name_is_found_without_reading_the_user_task_directory(tmp_path, monkeypatch):
+    import ram_drake.tasks.user_tasks as user_tasks
+
+    monkeypatch.setattr(user_tasks, "load_task_spec", lambda path: pytest.fail(f"read {path}"))
+    task_dir = tmp_path / "tasks"
+    task_dir.mkdir()
+    (task_dir / "mine.yaml").write_text("name: open the toolbox\n")
+    assert user_tasks.find_task("open the drawer", task_dir).name == "open the drawer"
+    with pytest.raises(TaskSpecError, match="does not exist"):  # a wrong --task-dir is still an error
+        user_tasks.find_task("open the drawer", tmp_path / "absent")
+
+
 def test_no_task_matches_says_where_user_tasks_come_from(capsys, tmp_path, monkeypatch):
     monkeypatch.setenv("RAM_DRAKE_TASKS", str(tmp_path / "no-user-tasks"))
     for argv in (["simulate", "--task", "open the toolbox"], ["tasks", "show", "open the toolbox"]):

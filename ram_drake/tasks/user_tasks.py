@@ -480,7 +480,10 @@ def available_tasks(task_dir: str | Path | None = None) -> dict[str, Task]:
 
 def find_task(name_or_instruction: str, task_dir: str | Path | None = None) -> Task:
     """A task (built-in, or the user's own in task_dir, default $RAM_DRAKE_TASKS) by its name, or the
-    task a free instruction asks for; TaskError says why none matched and where user tasks come from."""
+    task a free instruction asks for; TaskError says why none matched and where user tasks come from.
+    A built-in task's name is answered without reading the user's task directory (built-in names win)."""
+    if name_or_instruction in TASKS and (task_dir is None or Path(task_dir).is_dir()):
+        return TASKS[name_or_instruction]
     tasks = available_tasks(task_dir)
     if name_or_instruction in tasks:
         return get_task(name_or_instruction, tasks)
