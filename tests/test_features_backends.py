@@ -143,7 +143,10 @@ def test_conse_score_ranks_the_predicted_class_name_first(default):
 def test_unknown_backend_names_and_options_are_typed_errors():
     with pytest.raises(PerceptionError, match="unknown feature backend"):
         make_backend("resnet")
-    with pytest.raises(PerceptionError, match="has no option colour.*max_side"):
+    with pytest.raises(
+        PerceptionError,
+        match=r"backend 'default' options: unknown field\(s\) \['colour'\]; the fields are .*max_side",
+    ):
         make_backend("default", colour="red")
     with pytest.raises(PerceptionError, match="KEY=VALUE"):
         parse_backend_options(["model_dir"])
@@ -163,7 +166,10 @@ def test_sd_dinov2_options_are_checked_against_dift_too_before_any_model_loads(m
 
     monkeypatch.setattr(default_module, "DefaultBackend", no_companion)
     # Its **dift_options reach DiftBackend: an unknown key is named up front, with DIFT's options listed.
-    with pytest.raises(PerceptionError, match="has no option colour.*dinov2_model_dir.*ensemble_size"):
+    with pytest.raises(
+        PerceptionError,
+        match=r"unknown field\(s\) \['colour'\]; the fields are .*dinov2_model_dir.*ensemble_size",
+    ):
         make_backend("sd_dinov2", colour="red")
 
 

@@ -345,7 +345,7 @@ def test_malformed_robot_episode_files_are_rejected(tmp_path):
         make_episode(object_mask=np.ones((5, 5), bool))
     arrays = {"rgb": np.zeros((2, 4, 4, 3), np.uint8), "K": np.eye(3)}
     np.savez(tmp_path / "partial.npz", **arrays)
-    with pytest.raises(SourceDataError, match=r"partial.npz lacks \['X_WC', 'p_WE'"):
+    with pytest.raises(SourceDataError, match=r"partial.npz: missing field\(s\) \['X_WC', 'p_WE'"):
         load_robot_episode(tmp_path / "partial.npz")
     (tmp_path / "garbage.npz").write_bytes(b"no zip here")
     with pytest.raises(SourceDataError, match="not a readable episode"):

@@ -146,7 +146,9 @@ def test_prompts_that_name_nothing_are_typed_errors(scene):
         segmenter.segment(RgbdFrame(frame.rgb), SegmentationPrompt())
     with pytest.raises(SegmentationError, match="depth image is"):
         RgbdFrame(frame.rgb, frame.depth[:10])
-    with pytest.raises(SegmentationError, match="takes options among"):
+    with pytest.raises(
+        SegmentationError, match=r"segmenter 'depth' options: unknown field\(s\) \['min_height'\]"
+    ):
         make_segmenter("depth", min_height=0.01)
     with pytest.raises(SegmentationError, match="choose one of depth, open_vocabulary"):
         make_segmenter("sam")

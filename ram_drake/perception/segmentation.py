@@ -24,6 +24,7 @@ from typing import Any, Protocol
 import numpy as np
 from scipy import ndimage
 
+from ram_drake.fields import check_fields
 from ram_drake.geometry import CameraIntrinsics, valid_depth_mask
 from ram_drake.perception.errors import PerceptionError, WeightsNotFoundError
 
@@ -448,18 +449,21 @@ def make_segmenter(name: str = "depth", **options: Any) -> ObjectSegmenter:
     """A real-image segmenter by name: depth (DepthSegmenterConfig fields as options) or open_vocabulary
     (model_dir=DIR, score_threshold=...)."""
     if name == "depth":
-        try:
-            return DepthSegmenter(DepthSegmenterConfig(**options))
-        except TypeError:
-            fields = ", ".join(DepthSegmenterConfig.__dataclass_fields__)
-            raise SegmentationError(
-                f"segmenter 'depth' takes options among {fields}; got {sorted(options)}"
-            ) from None
+        check_fields(
+            options,
+            (),
+            DepthSegmenterConfig.__dataclass_fields__,
+            "segmenter 'depth' options",
+            SegmentationError,
+        )
+        return DepthSegmenter(DepthSegmenterConfig(**options))
     if name == "open_vocabulary":
-        unknown = sorted(set(options) - {"model_dir", "score_threshold"})
-        if unknown:
-            raise SegmentationError(
-                f"segmenter 'open_vocabulary' takes model_dir, score_threshold; got {unknown}"
-            )
+        check_fields(
+            options,
+            (),
+            ("model_dir", "score_threshold"),
+            "segmenter 'open_vocabulary' options",
+            SegmentationError,
+        )
         return OpenVocabularySegmenter(**options)
     raise SegmentationError(f"unknown segmenter {name!r}; choose one of {', '.join(SEGMENTER_NAMES)}")

@@ -12,6 +12,7 @@ from typing import Any
 
 import numpy as np
 
+from ram_drake.fields import check_fields
 from ram_drake.geometry import CameraIntrinsics, GeometryError
 from ram_drake.memory.record import AffordanceRecord, CameraInfo, RecordError, read_only_copy
 from ram_drake.memory.store import MemoryStore, MemoryStoreError
@@ -158,13 +159,7 @@ def load_npz_fields(
     except (ValueError, OSError, EOFError, zipfile.BadZipFile, zlib.error) as error:
         # A truncated or corrupt archive (BadZipFile, zlib.error), a bad array header (ValueError).
         raise SourceDataError(f"{path} is not a readable {noun} .npz ({error})") from None
-    missing = [name for name in required if name not in data]
-    if missing:
-        article = "an" if noun[0] in "aeiou" else "a"
-        raise SourceDataError(f"{path} lacks {missing}; {article} {noun} needs {list(required)}")
-    unknown = sorted(set(data) - set(required) - set(optional))
-    if unknown:
-        raise SourceDataError(f"{path} has unknown arrays {unknown}; known: {list(required + optional)}")
+    check_fields(data, required, optional, f"{noun} {path}", SourceDataError)
     return {name: str(value) if name in texts else value for name, value in data.items()}
 
 

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from typing import Any
 
+from ram_drake.fields import check_fields
+
 BACKEND_CLASSES = {
     "default": ("ram_drake.perception.features.default", "DefaultBackend"),
     "clip": ("ram_drake.perception.features.clip", "ClipBackend"),
@@ -42,12 +44,7 @@ def make_backend(name: str = "default", **options: Any):
         from ram_drake.perception.features.dift import DiftBackend
 
         accepted += [key for key in constructor_options(DiftBackend) if key not in accepted + ["model_dir"]]
-    unknown = [key for key in options if key not in accepted]
-    if unknown:
-        allowed = [key for key in accepted if key not in OBJECT_OPTIONS]
-        raise PerceptionError(
-            f"backend {name!r} has no option {', '.join(unknown)}; its options: {', '.join(allowed)}"
-        )
+    check_fields(options, (), accepted, f"backend {name!r} options", PerceptionError)
     return backend_class(**options)
 
 
