@@ -179,9 +179,17 @@ def repair_store(args: argparse.Namespace) -> None:
 
 
 def add_custom(args: argparse.Namespace) -> None:
-    from ram_drake.memory.sources.custom import extract_custom_record, load_mask_image, load_rgb_image
+    from ram_drake.memory.sources.custom import (
+        MAX_WAYPOINTS,
+        extract_custom_record,
+        load_mask_image,
+        load_rgb_image,
+    )
+    from ram_drake.memory.sources.extraction import SourceDataError
     from ram_drake.memory.store import MemoryStore
 
+    if not 2 <= args.waypoints <= MAX_WAYPOINTS:  # before the images are read
+        raise SourceDataError(f"--waypoints must be 2 to {MAX_WAYPOINTS}, got {args.waypoints}")
     image = load_rgb_image(args.image)
     mask = None if args.mask is None else load_mask_image(args.mask)
     extracted = extract_custom_record(
