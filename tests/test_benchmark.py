@@ -19,28 +19,9 @@ from ram_drake.evaluation.benchmark import (
     summarise,
     summarise_methods,
 )
-from ram_drake.evaluation.episode import TaskEpisodeResult
 from ram_drake.evaluation.executors import PerceptionSpec
 from ram_drake.evaluation.tables import results_markdown
-from ram_drake.systems.episode import EpisodeResult
-
-
-def fake_result(task, seed, split, affordance, success, dtm=None, stage=None):
-    """A run_task_episode result with what the benchmark keeps of it."""
-    perception = None if dtm is None else {"transfer": {"dtm_crop_px": dtm}}
-    simulation = EpisodeResult(True, "done", "", 1.0, 1.0, [], [0.0] * 7, [0.0] * 7)
-    return TaskEpisodeResult(
-        task=task,
-        instruction=task,
-        seed=seed,
-        split=split,
-        affordance=affordance,
-        success=success,
-        monitor={"dof_value": 0.0, "criterion": ">= 0.1 m"},
-        episode={},
-        diagnostics={"perception": perception, "failed_stage": None if success else (stage or "motion")},
-        simulation=simulation,
-    )
+from tests.doubles.results import fake_result
 
 
 @pytest.mark.slow

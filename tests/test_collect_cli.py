@@ -1,32 +1,10 @@
 """`ram-drake collect` reports per task what the expert added, and warns of tasks left without a record."""
 
-import numpy as np
-
 from ram_drake.cli import main
 from ram_drake.evaluation import collect
 from ram_drake.evaluation.collect import CollectionOutcome
 from ram_drake.memory.store import MemoryStore
-
-
-def fake_collection(store, tasks, episodes, **kwargs):
-    """Two drawer episodes (one added as a record) and two failed cabinet episodes."""
-    image = np.zeros((32, 32, 3), dtype=np.uint8)
-    mask = np.zeros((32, 32), dtype=bool)
-    mask[8:24, 8:24] = True
-    record = store.append(
-        task="open the drawer",
-        object_name="drawer",
-        source="robot",
-        waypoints=np.array([[10.0, 10.0], [12.0, 20.0]]),
-        image=image,
-        mask=mask,
-    )
-    return [
-        CollectionOutcome("open the drawer", 0, record.record_id),
-        CollectionOutcome("open the drawer", 1, reason="the expert failed (stalled)"),
-        CollectionOutcome("close the cabinet", 0, reason="the expert failed (lost the grasp)"),
-        CollectionOutcome("close the cabinet", 1, reason="the expert failed (lost the grasp)"),
-    ]
+from tests.doubles.results import fake_collection
 
 
 def test_collect_prints_a_per_task_table_and_warns_of_tasks_without_records(monkeypatch, capsys, tmp_path):

@@ -27,7 +27,7 @@ def assert_torques_within_limits(result) -> None:
 def test_oracle_opens_the_drawer(seed):
     result = run_task_episode("open the drawer", seed=seed)
     assert result.success, result.simulation
-    assert result.monitor["dof_value"] >= 0.15
+    assert result.monitor.dof_value >= 0.15
     assert result.simulation.phase == "done"
     assert [phase for _, phase in result.simulation.phases][:7] == [
         "plan",
@@ -45,8 +45,8 @@ def test_oracle_opens_the_drawer(seed):
 def test_oracle_picks_up_the_mug(seed):
     result = run_task_episode("pickup the mug", seed=seed)
     assert result.success, result.simulation
-    assert result.monitor["best_dof_value"] >= 0.10
-    assert not result.monitor["failed"]
+    assert result.monitor.best_dof_value >= 0.10
+    assert not result.monitor.failed
     assert_torques_within_limits(result)
 
 

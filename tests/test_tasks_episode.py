@@ -125,7 +125,7 @@ def test_articulated_success_predicate_on_constructed_states(name, cache_dir):
         set_dof(plant, context, episode, value)
         assert monitor.update(0.0, plant, context) is expected
         assert monitor.dof_value == pytest.approx(value)
-        assert monitor.summary()["success"] is expected
+        assert monitor.summary().success is expected
 
 
 def test_any_drawer_of_a_chest_opens_it_but_only_the_open_one_closes_it(cache_dir):
@@ -146,7 +146,7 @@ def test_any_drawer_of_a_chest_opens_it_but_only_the_open_one_closes_it(cache_di
     plant.SetPositions(context, q)
     monitor = episode.make_success_monitor()
     assert monitor.update(0.0, plant, context)
-    assert monitor.summary()["joint"] == other
+    assert monitor.summary().joint == other
     # A drawer pulled out is not "the drawer closed": Close tasks judge the drawer that starts open.
     close = get_task("close the drawer").make_episode(seed, cache_dir=cache_dir)
     assert close.acceptable_targets() == [close.acceptable_targets()[0]]

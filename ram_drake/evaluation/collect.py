@@ -221,7 +221,7 @@ def record_episode(job: RecordingJob, perception=None) -> dict:
         task_dir=job.task_dir,
     )
     if not result.success:
-        return {"success": False, "reason": result.simulation.reason or result.monitor["criterion"]}
+        return {"success": False, "reason": result.simulation.reason or result.monitor.criterion}
     path = Path(job.path)
     path.parent.mkdir(parents=True, exist_ok=True)
     save_robot_episode(path, recorder.robot_episode())

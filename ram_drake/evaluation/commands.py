@@ -223,7 +223,7 @@ def run_simulate(args: argparse.Namespace) -> None:
             raise CommandError("--task-dir is for --task (the directory a user task is read from)")
         result = simulate_station(
             scenario, out_dir=args.out, duration=args.duration, record_meshcat=not args.no_meshcat
-        )
+        ).to_dict()
         summary = [
             f"simulated {result['duration_s']:.2f} s in {result['wall_s']:.2f} s wall time",
             f"TCP drift: {1000 * result['tcp_drift_m']:.3f} mm",

@@ -53,6 +53,7 @@ from ram_drake.systems.episode import (
 from ram_drake.systems.oracle import OracleAffordanceSystem, OracleTarget
 from ram_drake.tasks.episode import Episode
 from ram_drake.tasks.registry import Task
+from ram_drake.tasks.success import MonitorSummary
 from ram_drake.tasks.user_tasks import find_task
 
 DEFAULT_SCENARIO_FILE = Path(__file__).resolve().parents[2] / "diagrams" / "default.yaml"
@@ -240,10 +241,9 @@ class TaskEpisodeResult:
     split: str
     affordance: str  # the affordance source: oracle, ram, oneshot, roboabc, random
     success: bool  # the task's own success predicate, read from the object's joint
-    # The summaries below hold plain JSON values (numbers, strings, lists).
-    monitor: dict[str, Any]  # the success monitor's: dof_value, dof_unit, criterion, ...
-    episode: dict[str, Any]  # the instance: objects and their poses (TaskEpisode.to_dict)
-    diagnostics: dict[str, Any]  # each stage against the ground truth (evaluation.diagnostics)
+    monitor: MonitorSummary  # the success monitor's: dof_value, dof_unit, criterion, ...
+    episode: Episode  # the instance: objects and their poses
+    diagnostics: dict[str, Any]  # each stage against the ground truth, plain JSON (evaluation.diagnostics)
     simulation: EpisodeResult  # the sequencer's end, times and torques (systems.episode)
     affordance_world: dict[str, Any] | None = None  # the affordance executed (world frame), if any
     demonstration: dict[str, Any] | None = None  # one-shot imitation: the demonstration's source
@@ -263,8 +263,8 @@ class TaskEpisodeResult:
             "split": self.split,
             "affordance": self.affordance,
             "success": self.success,
-            "monitor": self.monitor,
-            "episode": self.episode,
+            "monitor": self.monitor.to_dict(),
+            "episode": self.episode.to_dict(),
             "sequencer": {
                 "phase": simulation.phase,
                 "reason": simulation.reason,
@@ -347,11 +347,11 @@ def run_task_episode(
         split=split,
         affordance=affordance,
         success=bool(monitor.success),
-        monitor=plain(monitor_summary),
-        episode=plain(run.episode.to_dict()),
+        monitor=monitor_summary,
+        episode=run.episode,
         simulation=simulation,
         diagnostics=plain(
-            episode_diagnostics(truth, status, bool(monitor.success), monitor_summary["dof_value"])
+            episode_diagnostics(truth, status, bool(monitor.success), monitor_summary.dof_value)
         ),
         affordance_world=affordance_world,
         demonstration=perception.demonstration_info() if affordance == "oneshot" else None,

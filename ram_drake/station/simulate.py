@@ -3,6 +3,7 @@
 import json
 import math
 import time
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
@@ -16,17 +17,36 @@ from ram_drake.station.scenario import Scenario, save_scenario
 from ram_drake.station.station import MakeStation
 
 
+@dataclass(frozen=True)
+class StationRunResult:
+    """What simulate_station measured (to_dict: its JSON form, result.json)."""
+
+    duration_s: float  # simulated
+    wall_s: float
+    q_final: list[float]  # rad
+    hand_width_m: float
+    tcp_drift_m: float  # how far the TCP moved while holding its pose
+    outputs: dict[str, str]  # files written: name -> path
+
+    @property
+    def realtime_factor(self) -> float | None:
+        return self.duration_s / self.wall_s if self.wall_s > 0 else None
+
+    def to_dict(self) -> dict:
+        return {**asdict(self), "realtime_factor": self.realtime_factor}
+
+
 def simulate_station(
     scenario: Scenario,
     out_dir: str | Path,
     duration: float | None = None,
     record_meshcat: bool = True,
-) -> dict:
+) -> StationRunResult:
     """Simulate the station holding its initial pose (zero torque command on top of the driver's
     gravity compensation, hand open) and write result.json, scenario.yaml, a camera snapshot per
     camera and, with record_meshcat, a self-contained Meshcat recording (recording.html).
 
-    Returns the result dictionary (also written to out_dir/result.json).
+    Returns the result (its to_dict() also written to out_dir/result.json).
     """
     duration = scenario.simulation_duration if duration is None else duration
     if not (math.isfinite(duration) and duration > 0):
@@ -73,16 +93,15 @@ def simulate_station(
         Path(outputs["meshcat recording"]).write_text(meshcat.StaticHtml())
 
     p_WTcp_end = tcp.CalcPoseInWorld(plant_context).translation()
-    result = {
-        "duration_s": duration,
-        "wall_s": wall,
-        "realtime_factor": duration / wall if wall > 0 else None,
-        "q_final": station.GetOutputPort("panda.position_measured").Eval(station_context).tolist(),
-        "hand_width_m": float(station.GetOutputPort("hand.state_measured").Eval(station_context)[0]),
-        "tcp_drift_m": float(np.linalg.norm(p_WTcp_end - p_WTcp_start)),
-        "outputs": outputs,
-    }
-    Path(outputs["result"]).write_text(json.dumps(result, indent=2))
+    result = StationRunResult(
+        duration_s=duration,
+        wall_s=wall,
+        q_final=station.GetOutputPort("panda.position_measured").Eval(station_context).tolist(),
+        hand_width_m=float(station.GetOutputPort("hand.state_measured").Eval(station_context)[0]),
+        tcp_drift_m=float(np.linalg.norm(p_WTcp_end - p_WTcp_start)),
+        outputs=outputs,
+    )
+    Path(outputs["result"]).write_text(json.dumps(result.to_dict(), indent=2))
     return result
 
 

@@ -44,6 +44,25 @@ class SuccessPredicate:
         return text + (f" held {self.hold_time:g} s" if self.hold_time > 0 else "")
 
 
+@dc.dataclass(frozen=True)
+class MonitorSummary:
+    """What a SuccessMonitor concluded (to_dict: its JSON form)."""
+
+    success: bool
+    failed: bool  # a robot limit was broken
+    failure_reason: str | None
+    dof_value: float | None  # the DoF of interest at the last update (m or deg, dof_unit)
+    best_dof_value: float | None
+    dof_unit: str
+    joint: str | None  # the joint read, or None for a pickup's height
+    success_time_s: float | None
+    last_update_s: float | None
+    criterion: str  # the success predicate, in words
+
+    def to_dict(self) -> dict[str, Any]:
+        return dc.asdict(self)
+
+
 class SuccessMonitor:
     """Watches one episode: call update() at every step (or every few) of the simulation.
 
@@ -152,16 +171,16 @@ class SuccessMonitor:
             self.failed = True
             self.failure_reason = reason
 
-    def summary(self) -> dict[str, Any]:
-        return {
-            "success": self.success,
-            "failed": self.failed,
-            "failure_reason": self.failure_reason,
-            "dof_value": self.dof_value,
-            "best_dof_value": self.best_dof_value,
-            "dof_unit": self.unit,
-            "joint": self.joint,
-            "success_time_s": self.success_time,
-            "last_update_s": self._last_time,
-            "criterion": self.predicate.describe(self.unit),
-        }
+    def summary(self) -> MonitorSummary:
+        return MonitorSummary(
+            success=bool(self.success),
+            failed=bool(self.failed),
+            failure_reason=self.failure_reason,
+            dof_value=None if self.dof_value is None else float(self.dof_value),
+            best_dof_value=None if self.best_dof_value is None else float(self.best_dof_value),
+            dof_unit=self.unit,
+            joint=self.joint,
+            success_time_s=None if self.success_time is None else float(self.success_time),
+            last_update_s=None if self._last_time is None else float(self._last_time),
+            criterion=self.predicate.describe(self.unit),
+        )
