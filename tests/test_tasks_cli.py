@@ -246,6 +246,20 @@ def test_a_bad_spec_in_the_task_directory_is_skipped_with_a_warning(capsys, tmp_
     assert json.loads(capsys.readouterr().out)["task"] == "open the drawer"
 
 
+def test_a_spec_written_into_the_task_directory_is_checked_against_its_model(capsys, tmp_path):
+    # `tasks add` checks a spec against its model; a spec copied in by hand (here with the joint's
+    # axis reversed) was loaded without that check and failed later without a reason.
+    task_dir = added_toolbox(tmp_path, capsys)
+    stored = next(task_dir.glob("*.yaml"))
+    data = yaml.safe_load(stored.read_text())
+    data["object"]["joint"]["axis_O"] = [0, -1, 0]
+    stored.write_text(yaml.safe_dump(data))
+    assert main(["tasks", "list", "--json", "--task-dir", str(task_dir)]) == 0
+    captured = capsys.readouterr()
+    assert len(json.loads(captured.out)) == 13  # the built-in tasks only
+    assert "skipping the user task spec" in captured.err and "the model's joint axis reversed" in captured.err
+
+
 FREE_OBJECT = {  # the toolbox as one free body without a joint, for pickup specs
     "category": "toolbox",
     "file": "toolbox.sdf",

@@ -454,8 +454,10 @@ def add_user_task(spec_path: str | Path, task_dir: str | Path | None = None) -> 
 def load_user_tasks(task_dir: str | Path | None = None) -> dict[str, Task]:
     """Every valid task spec (*.yaml) in task_dir (default: the user task directory, if it exists).
 
-    An invalid spec is skipped with a warning on stderr naming the file and what is wrong, so one
-    stale file does not hide the other tasks (the built-in ones included).
+    An invalid spec, or one that disagrees with its model (check_against_model: a spec written into
+    the directory by hand, or a model edited since `tasks add`), is skipped with a warning on stderr
+    naming the file and what is wrong, so one stale file does not hide the other tasks (the built-in
+    ones included).
     """
     directory = Path(task_dir) if task_dir is not None else default_task_dir()
     if not directory.is_dir():
@@ -466,6 +468,7 @@ def load_user_tasks(task_dir: str | Path | None = None) -> dict[str, Task]:
     for path in sorted(directory.glob("*.yaml")):
         try:
             task = load_task_spec(path)
+            check_against_model(task)  # its warnings were shown when the task was added
         except TaskSpecError as error:
             log.warning("skipping the user task spec %s: %s", path, error)
             continue
