@@ -351,7 +351,7 @@ def _check_joint_and_handle(task: Task, description: ObjectDescription, plant, i
     if np.linalg.norm(p_OB - np.asarray(handle.p_OB)) > SAME_POINT_DISTANCE:
         raise TaskSpecError(
             f"task {name!r}: object.handle.p_OB {list(handle.p_OB)} but the model puts body {handle.body!r} "
-            f"at {_rounded(p_OB)} in O with the joint at 0"
+            f"at {_rounded(p_OB)} in O with the joint at 0: set p_OB to that (it is [0, 0, 0] when omitted)"
         )
     p_OP = (X_OB @ handle.X_BP()).translation()
     distance, radius = float(np.hypot(p_OP[0], p_OP[1])), description.footprint_radius
