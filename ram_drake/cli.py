@@ -85,6 +85,23 @@ def build_parser() -> argparse.ArgumentParser:
 TORCH_HUGE_PAGES = ("THP_MEM_ALLOC_ENABLE", "1")
 
 
+# Where the command modules' subparsers put the name of the subcommand chosen.
+SUBCOMMAND_DESTS = (
+    "memory_command",
+    "tasks_command",
+    "hardware_command",
+    "diagnose_area",
+    "perf_area",
+    "export_format",
+)
+
+
+def command_name(args: argparse.Namespace) -> str:
+    """The command as typed, e.g. "ram-drake memory add-custom" (for its error lines)."""
+    chosen = [getattr(args, dest) for dest in SUBCOMMAND_DESTS if getattr(args, dest, None)]
+    return " ".join(["ram-drake", args.command, *chosen])
+
+
 def main(argv: list[str] | None = None) -> int:
     os.environ.setdefault(*TORCH_HUGE_PAGES)  # before any torch allocation; worker processes inherit it
     parser = build_parser()
@@ -102,7 +119,7 @@ def main(argv: list[str] | None = None) -> int:
         return 1
     except (CommandError, FileNotFoundError, ValueError, RuntimeError) as error:
         # Library errors are typed and say what is wrong; show them without a traceback.
-        print(f"ram-drake {args.command}: error: {error}", file=sys.stderr)
+        print(f"{command_name(args)}: error: {error}", file=sys.stderr)
         return 2
     return 0 if result is None else int(result)
 

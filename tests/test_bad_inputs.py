@@ -183,7 +183,8 @@ def test_add_custom_waypoints_have_an_upper_bound(tmp_path, capsys):
     memory = tmp_path / "memory"
     argv = ["memory", "add-custom", str(memory), "--image", str(tmp_path / "photo.png"), "--task", "t",
             "--object", "o", "--start", "1,1", "--end", "5,5", "--waypoints"]  # fmt: skip
-    assert "--waypoints must be 2 to 100, got 100000" in failed([*argv, "100000"], capsys)
+    line = failed([*argv, "100000"], capsys)
+    assert line.startswith("ram-drake memory add-custom: error: --waypoints must be 2 to 100, got 100000")
     assert "--waypoints must be 2 to 100, got 1" in failed([*argv, "1"], capsys)
     assert not memory.exists()
     assert main([*argv, "100"]) == 0
