@@ -168,7 +168,14 @@ def test_an_episode_time_limit_must_be_positive(time_limit):
 @pytest.mark.parametrize("text", ["{simulation_duration: -1}", "{simulation_duration: .nan}"])
 def test_a_scenario_duration_must_be_positive(tmp_path, capsys, text):
     err = failed(["simulate", "--scenario-text", text, "--no-meshcat", "--out", str(tmp_path)], capsys)
-    assert "simulation_duration must be a positive number of seconds" in err
+    assert "--scenario-text: simulation_duration must be a positive number of seconds" in err
+
+
+def test_a_scenario_file_with_a_bad_duration_is_named(tmp_path):
+    (tmp_path / "s.yaml").write_text("Mine:\n  simulation_duration: -2\n")
+    with pytest.raises(ScenarioError, match=r"s.yaml \[Mine\]: simulation_duration must be a positive"):
+        load_scenario(tmp_path / "s.yaml", "Mine")
+    assert load_scenario(tmp_path / "s.yaml", "Mine", "{simulation_duration: 1}").simulation_duration == 1
 
 
 @pytest.mark.parametrize("period", ["0", "-0.2", "nan"])

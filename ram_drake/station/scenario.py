@@ -202,6 +202,7 @@ def load_scenario(
 ) -> Scenario:
     """Load a scenario in layers: defaults <- filename[scenario_name] <- scenario_text."""
     scenario = Scenario()
+    duration_from = "the default scenario"  # the last layer that set simulation_duration
     if filename is not None:
         filename = Path(filename)
         if filename.is_dir():
@@ -217,13 +218,22 @@ def load_scenario(
             raise ScenarioError(f"{filename}: no scenario named {name!r}; the file defines {names}")
         node = next(v for k, v in root.value if k.value == name)
         scenario = _load_layer(scenario, node, f"{filename} [{name}]")
+        duration_from = f"{filename} [{name}]" if _sets(node, "simulation_duration") else duration_from
     overrides = _compose(scenario_text or "{}", "--scenario-text")
     if overrides is not None:
         scenario = _load_layer(scenario, overrides, "--scenario-text")
+        duration_from = "--scenario-text" if _sets(overrides, "simulation_duration") else duration_from
     duration = scenario.simulation_duration
     if not (math.isfinite(duration) and duration > 0):
-        raise ScenarioError(f"simulation_duration must be a positive number of seconds, got {duration}")
+        raise ScenarioError(
+            f"{duration_from}: simulation_duration must be a positive number of seconds, got {duration}"
+        )
     return scenario
+
+
+def _sets(node: yaml.Node, key: str) -> bool:
+    """Whether a YAML mapping node has `key`."""
+    return isinstance(node, yaml.MappingNode) and any(k.value == key for k, _ in node.value)
 
 
 def _compose(stream: typing.TextIO | str, where: str) -> yaml.Node | None:
