@@ -249,9 +249,9 @@ def _check_on_table(pose: PoseRange, radius: float, where: str) -> None:
             )
 
 
-def check_against_model(task: Task) -> list[str]:
+def check_against_model(task: Task) -> None:
     """Parse the task's model and check the spec against it (the module docstring lists what);
-    TaskSpecError says what disagrees. Returns warnings: what the spec allows but may not work."""
+    TaskSpecError says what disagrees."""
     from pydrake.multibody.plant import AddMultibodyPlantSceneGraph
     from pydrake.systems.framework import DiagramBuilder
 
@@ -276,7 +276,7 @@ def check_against_model(task: Task) -> list[str]:
     if spec is None:
         plant.Finalize()
         _check_masses(task, plant, plant.GetBodyIndices(instance), "the object")
-        return _visibility_warnings(task, description)
+        return
     if not plant.HasJointNamed(spec.name, instance):
         names = [plant.get_joint(j).name() for j in plant.GetJointIndices(instance)]
         raise TaskSpecError(
@@ -298,7 +298,6 @@ def check_against_model(task: Task) -> list[str]:
     plant.Finalize()
     _check_joint_and_handle(task, description, plant, instance)
     _check_handle_on_its_body(task, description, builder.Build(), plant, scene_graph, instance)
-    return _visibility_warnings(task, description)
 
 
 def _check_joint_and_handle(task: Task, description: ObjectDescription, plant, instance) -> None:
@@ -407,13 +406,15 @@ def _check_masses(task: Task, plant, bodies, what: str) -> None:
         )
 
 
-def _visibility_warnings(task: Task, description: ObjectDescription) -> list[str]:
+def visibility_warnings(task: Task) -> list[str]:
     """A warning for each corner of pose_range at which the handle centre falls outside camera0's
-    image in the default scenario (RAM perceives the object through camera0)."""
+    image in the default scenario (RAM perceives the object through camera0): what the spec allows
+    but may not work."""
     from ram_drake.geometry import project_points
     from ram_drake.station.commands import DEFAULT_SCENARIO_FILE
     from ram_drake.station.scenario import camera_intrinsics, camera_pose_in_world, load_scenario
 
+    description = task.source.describe(0, None)
     config = load_scenario(DEFAULT_SCENARIO_FILE).cameras["camera0"]
     intrinsics, X_WC = camera_intrinsics(config), camera_pose_in_world(config)
     pose = task.pose_range
@@ -439,7 +440,8 @@ def add_user_task(spec_path: str | Path, task_dir: str | Path | None = None) -> 
     task = load_task_spec(spec_path)
     if task.name in TASKS:
         raise TaskSpecError(f"{spec_path}: {task.name!r} is a built-in task; give the user task another name")
-    for warning in check_against_model(task):
+    check_against_model(task)
+    for warning in visibility_warnings(task):
         log.warning(warning)
     data = yaml.safe_load(spec_path.read_text())
     data["name"] = task.name
@@ -468,7 +470,7 @@ def load_user_tasks(task_dir: str | Path | None = None) -> dict[str, Task]:
     for path in sorted(directory.glob("*.yaml")):
         try:
             task = load_task_spec(path)
-            check_against_model(task)  # its warnings were shown when the task was added
+            check_against_model(task)
         except TaskSpecError as error:
             log.warning("skipping the user task spec %s: %s", path, error)
             continue
