@@ -162,18 +162,15 @@ def uses_demo(args: argparse.Namespace) -> bool:
     return any(value is not None for value in (args.demo, args.demo_start, args.demo_end, args.demo_mask))
 
 
-def check_instruction(args: argparse.Namespace) -> None:
-    """Refuse an instruction retrieval could not parse (empty, no object), before any model loads."""
+def check_instruction(instruction: str, store) -> None:
+    """Refuse an instruction retrieval could not parse (empty, no object), before any model loads;
+    store: the memory retrieved from (its object names), None for --demo."""
     from ram_drake.perception.errors import PerceptionError
     from ram_drake.perception.retrieval import parse_instruction
 
-    known_objects: list[str] = []
-    if args.memory is not None and not uses_demo(args):
-        from ram_drake.memory.store import MemoryStore
-
-        known_objects = [record.object_name for record in MemoryStore.open(args.memory).records()]
+    known_objects = [] if store is None else [record.object_name for record in store.records()]
     try:
-        parse_instruction(args.instruction, known_objects)
+        parse_instruction(instruction, known_objects)
     except PerceptionError as error:
         raise TransferArgumentError(f"--instruction: {error}") from None
 
@@ -262,12 +259,14 @@ def run_transfer(args: argparse.Namespace) -> None:
     from pathlib import Path
 
     from ram_drake.geometry import GeometryError, load_depth_image
+    from ram_drake.memory.store import MemoryStore
 
     if args.memory is None and not uses_demo(args):
         raise TransferArgumentError(
             "give --memory DIR to retrieve from, or --demo to transfer from one demonstration"
         )
-    check_instruction(args)
+    store = None if uses_demo(args) else MemoryStore.open(args.memory)
+    check_instruction(args.instruction, store)
     rgb = read_rgb(args.rgb)
     height, width = rgb.shape[:2]
     depth = intrinsics = None
@@ -299,14 +298,14 @@ def run_transfer(args: argparse.Namespace) -> None:
         )
     out = Path(args.out)
     with tempfile.TemporaryDirectory(prefix="ram-drake-demo-") as scratch:
-        perception = transfer_perception(args, scratch)
+        perception = transfer_perception(args, scratch, store)
         result = perception(rgb, depth, intrinsics, args.instruction, mask)
         write_transfer_outputs(args, out, perception, result, rgb, segmenter, segmentation)
 
 
-def transfer_perception(args: argparse.Namespace, scratch: str):
-    """RAM's perception over --memory, or one-shot imitation's over --demo (scratch: see demo_store)."""
-    from ram_drake.memory.store import MemoryStore
+def transfer_perception(args: argparse.Namespace, scratch: str, store):
+    """RAM's perception over store (--memory, opened), or one-shot imitation's over --demo when store
+    is None (scratch: see demo_store)."""
     from ram_drake.perception.features import make_backend, parse_backend_options
     from ram_drake.perception.oneshot import OneShotPerception
     from ram_drake.perception.pipeline import RamPerception
@@ -320,7 +319,7 @@ def transfer_perception(args: argparse.Namespace, scratch: str):
         cross_task=args.cross_task,
         silhouette_weight=args.silhouette_weight,
     )
-    if uses_demo(args):
+    if store is None:
         if retrieval_config != RetrievalConfig():
             raise TransferArgumentError("the retrieval flags do not apply to --demo: it skips retrieval")
         store, record_id = demo_store(args, args.instruction, scratch)
@@ -329,7 +328,7 @@ def transfer_perception(args: argparse.Namespace, scratch: str):
             store, record_id, backend, seed=args.seed, progress=stderr_counter("caching memory features")
         )
     return RamPerception(
-        MemoryStore.open(args.memory),
+        store,
         make_backend(args.backend, **parse_backend_options(args.backend_option)),
         retrieval=retrieval_config,
         seed=args.seed,
