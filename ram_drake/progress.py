@@ -7,7 +7,6 @@ commands pass these.
 from __future__ import annotations
 
 import sys
-from collections.abc import Callable
 from functools import partial
 
 
@@ -16,6 +15,5 @@ def stderr_progress(label: str, done: int, total: int) -> None:
     print(f"\r{label}: {done}/{total}", end="\n" if done == total else "", file=sys.stderr, flush=True)
 
 
-def stderr_counter(label: str) -> Callable[[int, int], None]:
-    """A progress(done, total) callback that shows `label: done/total` on stderr."""
-    return partial(stderr_progress, label)
+# A progress(done, total) for ensure_memory_features, as every command that builds a perception shows it.
+feature_caching = partial(stderr_progress, "caching memory features")

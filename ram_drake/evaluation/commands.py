@@ -280,13 +280,11 @@ def simulate_task_episode(args: argparse.Namespace, scenario) -> TaskEpisodeResu
         raise CommandError("--demo is its own affordance source (one-shot imitation): drop --affordance")
     from ram_drake.perception.features import make_backend
     from ram_drake.perception.oneshot import OneShotPerception
-    from ram_drake.progress import stderr_counter
+    from ram_drake.progress import feature_caching
 
     with tempfile.TemporaryDirectory(prefix="ram-drake-demo-") as scratch:
         store, record_id = demo_store(args, args.task, scratch)
-        perception = OneShotPerception(
-            store, record_id, make_backend(args.backend), progress=stderr_counter("caching memory features")
-        )
+        perception = OneShotPerception(store, record_id, make_backend(args.backend), progress=feature_caching)
         return run("oneshot", perception)
 
 

@@ -86,7 +86,7 @@ def run_diagnose_perception(args: argparse.Namespace) -> None:
     from ram_drake.memory.store import MemoryStore
     from ram_drake.perception.features import make_backend
     from ram_drake.perception.pipeline import RamPerception
-    from ram_drake.progress import stderr_counter
+    from ram_drake.progress import feature_caching
     from ram_drake.tasks.registry import TASKS
 
     seeds = parse_seeds(args.seeds)
@@ -94,7 +94,7 @@ def run_diagnose_perception(args: argparse.Namespace) -> None:
     perception = RamPerception(
         MemoryStore.open(args.memory),
         make_backend(args.backend),
-        progress=stderr_counter("caching memory features"),
+        progress=feature_caching,
         **configs,
     )
     log = sys.stderr if args.json else sys.stdout

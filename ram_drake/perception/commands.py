@@ -310,7 +310,7 @@ def transfer_perception(args: argparse.Namespace, scratch: str, store):
     from ram_drake.perception.oneshot import OneShotPerception
     from ram_drake.perception.pipeline import RamPerception
     from ram_drake.perception.retrieval import RetrievalConfig
-    from ram_drake.progress import stderr_counter
+    from ram_drake.progress import feature_caching
 
     retrieval_config = RetrievalConfig(
         use_task_retrieval=not args.no_task_retrieval,
@@ -324,15 +324,13 @@ def transfer_perception(args: argparse.Namespace, scratch: str, store):
             raise TransferArgumentError("the retrieval flags do not apply to --demo: it skips retrieval")
         store, record_id = demo_store(args, args.instruction, scratch)
         backend = make_backend(args.backend, **parse_backend_options(args.backend_option))
-        return OneShotPerception(
-            store, record_id, backend, seed=args.seed, progress=stderr_counter("caching memory features")
-        )
+        return OneShotPerception(store, record_id, backend, seed=args.seed, progress=feature_caching)
     return RamPerception(
         store,
         make_backend(args.backend, **parse_backend_options(args.backend_option)),
         retrieval=retrieval_config,
         seed=args.seed,
-        progress=stderr_counter("caching memory features"),
+        progress=feature_caching,
     )
 
 
