@@ -176,11 +176,16 @@ class SuccessMonitor:
             success=bool(self.success),
             failed=bool(self.failed),
             failure_reason=self.failure_reason,
-            dof_value=None if self.dof_value is None else float(self.dof_value),
-            best_dof_value=None if self.best_dof_value is None else float(self.best_dof_value),
+            dof_value=_float_or_none(self.dof_value),
+            best_dof_value=_float_or_none(self.best_dof_value),
             dof_unit=self.unit,
             joint=self.joint,
-            success_time_s=None if self.success_time is None else float(self.success_time),
-            last_update_s=None if self._last_time is None else float(self._last_time),
+            success_time_s=_float_or_none(self.success_time),
+            last_update_s=_float_or_none(self._last_time),
             criterion=self.predicate.describe(self.unit),
         )
+
+
+def _float_or_none(value) -> float | None:
+    """A numpy or Python number as a float (None stays None), for the JSON form."""
+    return None if value is None else float(value)
