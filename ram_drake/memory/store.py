@@ -330,13 +330,9 @@ class MemoryStore:
     def read_index(self, namespace: str, name: str) -> tuple[list[str], np.ndarray] | None:
         """An index written by `write_index`: (record ids, (N, D) matrix), or None if absent."""
         path = self._feature_dir(namespace) / f"index-{_checked_name(name, 'index name')}.npz"
-        if not path.is_file():
+        arrays = _read_npz_holding(path, ("record_ids", "matrix"), "index")
+        if arrays is None:
             return None
-        arrays = _read_npz(path)
-        if set(arrays) != {"record_ids", "matrix"}:
-            raise MemoryStoreError(
-                f"index {path} must hold arrays 'record_ids' and 'matrix', has {sorted(arrays)}"
-            )
         record_ids, matrix = [str(i) for i in arrays["record_ids"]], arrays["matrix"]
         if matrix.ndim != 2 or matrix.shape[0] != len(record_ids):
             raise MemoryStoreError(
@@ -427,13 +423,9 @@ class MemoryStore:
         directory = self._feature_dir(namespace)
         stem = f"pack-{_checked_name(name, 'pack name')}"
         path = directory / f"{stem}.npz"
-        if not path.is_file():
+        description = _read_npz_holding(path, ("record_ids", "generation"), "pack")
+        if description is None:
             return None
-        description = _read_npz(path)
-        if set(description) != {"record_ids", "generation"}:
-            raise MemoryStoreError(
-                f"pack {path} must hold 'record_ids' and 'generation', has {sorted(description)}"
-            )
         record_ids = [str(i) for i in description["record_ids"]]
         generation = str(description["generation"])
         arrays = {}
@@ -799,6 +791,18 @@ def _write_npz_atomically(path: Path, arrays: dict[str, np.ndarray]) -> None:
     buffer = io.BytesIO()
     np.savez(buffer, **checked)
     _write_bytes_atomically(path, buffer.getvalue())
+
+
+def _read_npz_holding(path: Path, names: tuple[str, ...], what: str) -> dict[str, np.ndarray] | None:
+    """The arrays of an index or pack description, which must be exactly `names`; None if absent."""
+    if not path.is_file():
+        return None
+    arrays = _read_npz(path)
+    if set(arrays) != set(names):
+        raise MemoryStoreError(
+            f"{what} {path} must hold arrays {' and '.join(map(repr, names))}, has {sorted(arrays)}"
+        )
+    return arrays
 
 
 def _read_npz(path: Path, names: Sequence[str] | None = None) -> dict[str, np.ndarray]:
