@@ -1,4 +1,5 @@
-"""The grasp planner tolerates a near miss: a contact a few cm off a handle still grasps the handle."""
+"""The grasp planner tolerates a near miss (a contact a few cm off a handle still grasps the handle)
+and prefers grasps that leave the arm room to move along the affordance."""
 
 from pathlib import Path
 
@@ -10,8 +11,11 @@ from ram_drake.control.grasp_planner import (
     GraspPlannerConfig,
     GraspPlanningError,
     WorldAffordance,
+    joint_limit_room,
+    path_room,
     plan_grasp,
 )
+from ram_drake.control.ik import IKSettings, tcp_pose
 from ram_drake.station.scenario import load_scenario
 from ram_drake.station.station import MakeArmControllerPlant
 from tests.test_grasp_sampling import single_view_handle
@@ -38,7 +42,8 @@ def cloud_W():
 def test_a_contact_on_the_front_below_the_handle_grasps_the_handle(plant, cloud_W):
     # 8 cm below the bar, on the wall: nothing there can be grasped.
     contact = WorldAffordance(np.array([0.645, 0.0, 0.22]), np.array([-1.0, 0.0, 0.0]))
-    plan = plan_grasp(plant, cloud_W, contact, panda.Q_HOME, VIEWPOINT_W, np.random.default_rng(0))
+    any_room = GraspPlannerConfig(min_path_room=0.0)  # the first reachable grasp, aligned ones first
+    plan = plan_grasp(plant, cloud_W, contact, panda.Q_HOME, VIEWPOINT_W, np.random.default_rng(0), any_room)
     p_WG = plan.X_WG_grasp[:3, 3]
     assert np.hypot(p_WG[0] - 0.6, p_WG[2] - 0.3) < 0.015  # on the bar's centre line
     assert plan.candidate.distance_to_contact == pytest.approx(np.linalg.norm(p_WG - contact.p_WC))
@@ -52,6 +57,38 @@ def test_a_contact_on_the_front_below_the_handle_grasps_the_handle(plant, cloud_
 
 def test_the_closest_graspable_part_wins(plant, cloud_W):
     on_bar = WorldAffordance(np.array([0.59, 0.05, 0.3]), np.array([-1.0, 0.0, 0.0]))
-    plan = plan_grasp(plant, cloud_W, on_bar, panda.Q_HOME, VIEWPOINT_W, np.random.default_rng(1))
+    any_room = GraspPlannerConfig(min_path_room=0.0)
+    plan = plan_grasp(plant, cloud_W, on_bar, panda.Q_HOME, VIEWPOINT_W, np.random.default_rng(1), any_room)
     assert plan.candidate.distance_to_contact < 0.02
     assert plan.X_WG_grasp[1, 3] == pytest.approx(0.05, abs=0.01)  # at the contact, not the bar's middle
+
+
+def test_path_room_is_the_least_room_along_the_motion_and_none_beyond_reach(plant):
+    q = panda.Q_HOME.copy()
+    q[4] = panda.Q_MAX[4] - 0.1  # joint 5 near its limit
+    X_WG = tcp_pose(plant, q)
+    assert path_room(plant, X_WG, q, np.array([0.0, 0.0, 1.0]), (), IKSettings()) == pytest.approx(
+        joint_limit_room(q)
+    )
+    along = path_room(plant, X_WG, q, np.array([0.0, 0.0, 1.0]), (0.05, 0.1), IKSettings())
+    assert 0.0 < along <= joint_limit_room(q)
+    assert path_room(plant, X_WG, q, np.array([1.0, 0.0, 0.0]), (1.5,), IKSettings()) == 0.0
+
+
+def test_a_grasp_without_room_to_pull_gives_way_to_one_with_room(plant, cloud_W):
+    on_bar = WorldAffordance(np.array([0.59, 0.0, 0.3]), np.array([-1.0, 0.0, 0.0]))
+
+    def planned(min_path_room):
+        config = GraspPlannerConfig(min_path_room=min_path_room)
+        plan = plan_grasp(plant, cloud_W, on_bar, panda.Q_HOME, VIEWPOINT_W, np.random.default_rng(0), config)
+        room = path_room(
+            plant, plan.X_WG_grasp, plan.q_grasp, on_bar.direction_W, config.path_distances, config.ik
+        )
+        return plan, room
+
+    first, first_room = planned(0.0)  # the first reachable grasp is taken
+    roomiest, roomiest_room = planned(1.0)  # none has that much: every candidate is tried
+    assert roomiest.candidates_tried > first.candidates_tried
+    # A level hand at the bar's height has a wrist joint at its limit; the roomiest grasp tilts down.
+    assert first_room < 0.01 < roomiest_room
+    assert first.X_WG_grasp[2, 2] > -0.3 > roomiest.X_WG_grasp[2, 2]

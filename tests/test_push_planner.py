@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from ram_drake.control.grasp import FINGERTIP_Z
+from ram_drake.control.grasp_planner import path_room
 from ram_drake.control.ik import tcp_pose
 from ram_drake.control.push_planner import (
     PushPlannerConfig,
@@ -48,10 +49,11 @@ def test_points_in_the_hands_path_are_counted_those_beyond_the_fingertips_not():
 
 
 def test_a_reachable_push_is_planned_level_with_its_pre_push_pose_back_along_it():
-    config = PushPlannerConfig()
+    config = PushPlannerConfig(min_path_room=0.0)  # any room will do: the first reachable orientation
     plan = plan_push(PLANT, np.zeros((0, 3)), PUSH, config)
     assert plan.contact == "push" and plan.width == 0.0 and plan.candidate is None
     assert plan.candidates_tried == 1  # the first orientation: level, closing axis vertical
+    assert abs(plan.X_WG_grasp[2, 1]) > 0.99
     assert np.allclose(tcp_pose(PLANT, plan.q_grasp), plan.X_WG_grasp, atol=0.03)
     assert np.allclose(tcp_pose(PLANT, plan.q_pregrasp), plan.X_WG_pregrasp, atol=0.03)
     back = plan.X_WG_grasp[:3, 3] - plan.X_WG_pregrasp[:3, 3]
@@ -64,7 +66,7 @@ def test_a_blocked_orientation_gives_way_to_the_next():
     # axis passes (100 mm to either side along y_G), clear of one turned about z_G (30 mm).
     offsets = np.concatenate([np.linspace(-0.09, -0.04, 5), np.linspace(0.04, 0.09, 5)])
     post = first[:3, 3] - 0.09 * first[:3, 2] + np.outer(offsets, first[:3, 1])
-    plan = plan_push(PLANT, post, PUSH)
+    plan = plan_push(PLANT, post, PUSH, PushPlannerConfig(min_path_room=0.0))
     assert plan.candidates_tried > 2 and abs(plan.X_WG_grasp[2, 1]) < 0.9  # closing axis no longer vertical
     assert points_in_path(post, plan.X_WG_grasp, PushPlannerConfig().pregrasp_distance) == 0
 
@@ -90,3 +92,28 @@ def test_unreachable_or_grasp_affordances_are_typed_errors():
         plan_push(PLANT, np.zeros((0, 3)), far)
     with pytest.raises(PushPlanningError, match="needs a push affordance"):
         plan_push(PLANT, np.zeros((0, 3)), replace(PUSH, contact="grasp"))
+
+
+def test_a_push_without_room_to_go_on_tries_every_orientation_and_keeps_the_roomiest():
+    # 0.6 m past the contact the hand is beyond the arm's reach whatever its orientation: no
+    # orientation has room, so all are tried; on a tie the earliest reachable one is kept.
+    config = PushPlannerConfig(path_distances=(0.1, 0.6))
+    plan = plan_push(PLANT, np.zeros((0, 3)), PUSH, config)
+    assert plan.candidates_tried == len(config.orientations)
+    first = plan_push(PLANT, np.zeros((0, 3)), PUSH, replace(config, min_path_room=0.0))
+    assert first.candidates_tried == 1 and np.allclose(plan.X_WG_grasp, first.X_WG_grasp)
+
+
+def test_a_level_push_at_a_joint_limit_gives_way_to_a_tilted_one_with_room():
+    # A level hand pushing forward at table height needs joint 6 or joint 5 at the edge of its
+    # range: the plan tilts the hand down instead, leaving every joint room along the push.
+    config = PushPlannerConfig()
+    level = plan_push(PLANT, np.zeros((0, 3)), PUSH, replace(config, min_path_room=0.0))
+    plan = plan_push(PLANT, np.zeros((0, 3)), PUSH, config)
+    rooms = [
+        path_room(PLANT, p.X_WG_grasp, p.q_grasp, PUSH.direction_W, config.path_distances, config.ik)
+        for p in (level, plan)
+    ]
+    assert rooms[0] < config.min_path_room <= rooms[1]
+    assert plan.X_WG_grasp[2, 2] < -0.3  # pointing down
+    assert np.allclose(tcp_pose(PLANT, plan.q_grasp), plan.X_WG_grasp, atol=0.03)

@@ -50,8 +50,10 @@ def affordance(contact: str = "grasp", direction=(-1.0, 0.0, 0.0)) -> WorldAffor
     return WorldAffordance(X_GRASP[:3, 3], np.array(direction), contact=contact)
 
 
-def planner_for(contact: str = "grasp", error: Exception | None = None) -> Planner:
-    return Planner((affordance(contact), plan(contact)), error)
+def planner_for(
+    contact: str = "grasp", error: Exception | None = None, direction=(-1.0, 0.0, 0.0)
+) -> Planner:
+    return Planner((affordance(contact, direction), plan(contact)), error)
 
 
 def measured(t, p=(0.6, 0.0, 0.3), width=OPEN, grasp_state=0.0, q=panda.Q_HOME, valid=True) -> Measurements:
@@ -67,9 +69,9 @@ def run_until(state, phase, config, planner, measure, t, limit=20.0):
     return state, t, cmd
 
 
-def at_contact(contact: str = "grasp", config: SequencerConfig = CONFIG):
+def at_contact(contact: str = "grasp", config: SequencerConfig = CONFIG, direction=(-1.0, 0.0, 0.0)):
     """(state, t, command) just after POST_CONTACT began at the grasp pose."""
-    planner = planner_for(contact)
+    planner = planner_for(contact, direction=direction)
     state, t = initial_state(0.0, panda.Q_HOME), 0.0
     width, holding = (0.02, 1.0) if contact == "grasp" else (0.0, 0.0)
     while state.phase != Phase.POST_CONTACT:
@@ -327,3 +329,46 @@ def test_turning_about_the_vertical_keeps_a_push_level():
     d = state.post_contact.direction_W
     assert abs(d[2]) < 1e-12 and np.degrees(np.arctan2(-d[1], -d[0])) > 5.0
     assert np.isclose(cmd.arm.X_WG[2, 3], X_GRASP[2, 3])  # the setpoint stays at the push height
+
+
+def test_a_lift_keeps_its_direction_when_the_hand_swings_off_it():
+    """A lifted object is free: the hand swinging sideways under its weight is not a turn (with
+    re-estimation it bent the lift towards the swing)."""
+    up = (0.0, 0.0, 1.0)
+    for reestimate in (True, False):
+        config = replace(CONFIG, reestimate_direction=reestimate)
+        state, t, _ = at_contact(config=config, direction=up)
+        p = X_GRASP[:3, 3].copy()
+        swing = np.array([np.sin(0.5), 0.0, np.cos(0.5)])  # 29 deg off the vertical
+        for _ in range(30):
+            t = round(t + DT, 9)
+            p = p + 0.003 * swing
+            state, cmd = step(state, measured(t, p, 0.02, 1.0), config, planner_for(direction=up))
+        turned = state.post_contact.direction_W @ up < 0.99
+        assert turned == reestimate
+    assert np.allclose(cmd.arm.X_WG[:3, 3][:2], X_GRASP[:3, 3][:2])  # the line stays vertical
+
+
+def test_a_push_that_lost_the_surface_keeps_its_direction():
+    """Only windows in which the arm feels the surface turn a push: a hand moving off sideways
+    without touching anything (a drawer run on ahead, a fingertip off its edge) is not a turn."""
+    config = replace(CONFIG, max_speed=np.inf, contact_torque=1.0)
+    d = np.array([-1.0, 0.0, 0.0])
+    turned = np.array([-np.cos(0.1), -np.sin(0.1), 0.0])
+    for torque, turns in ((0.0, False), (2.0, True)):
+        state, t, _ = at_contact("push", config)
+        p = X_GRASP[:3, 3].copy()
+        state, _ = step(state, replace(measured(t + DT, p, 0.0), external_torque=2.0), config, planner_for())
+        t += DT
+        for _ in range(5):  # the first window after the touch: the hand pushes straight on
+            t = round(t + DT, 9)
+            p = p + 0.003 * d
+            state, _ = step(state, replace(measured(t, p, 0.0), external_torque=2.0), config, planner_for())
+        assert np.allclose(state.post_contact.direction_W, d)
+        for _ in range(10):  # the next two: it moves off the line, feeling the surface or not
+            t = round(t + DT, 9)
+            p = p + 0.003 * turned
+            state, _ = step(
+                state, replace(measured(t, p, 0.0), external_torque=torque), config, planner_for()
+            )
+        assert (not np.allclose(state.post_contact.direction_W, d)) == turns

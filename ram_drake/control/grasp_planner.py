@@ -4,7 +4,14 @@ RAM's execution step (paper section 3.4, authors' code): among dense grasp propo
 cloud, take the one closest to c3D (preferably within 0.05 m, else the closest anywhere), grasp, then
 move along tau3D. Here proposals come from ram_drake.control.grasp in shells widening around the
 contact, are ranked by distance to it, and the first whose pre-grasp and grasp poses both have IK
-solutions within the joint limits wins: a contact that lands a few cm off a handle still grasps it.
+solutions within the joint limits, with room to move along tau3D, wins: a contact that lands a few
+cm off a handle still grasps it.
+
+Room to move: a hand pose may be reachable only with a joint at the edge of its range (low handles
+pulled with a level hand put joint 5 within 0.02 rad of its limit), and the post-contact motion then
+stalls there. So the arm is also solved along the first `path_distances` of the motion (IK chained
+from the grasp's), and a plan is taken at once only when every joint keeps `min_path_room` of its
+range along it; otherwise the candidates go on being tried and the one with the most room wins.
 """
 
 from __future__ import annotations
@@ -49,6 +56,10 @@ class GraspPlannerConfig:
     # is skipped, so the attempts spread over different approaches.
     similar_approach_angle: float = np.deg2rad(10.0)  # rad
     similar_distance: float = 0.01  # m
+    # m along the affordance's direction from the grasp where the arm is solved too (see above), and
+    # the room to each joint limit (a fraction of its range, joint_limit_room) that takes a plan at once.
+    path_distances: tuple[float, ...] = (0.1, 0.2)
+    min_path_room: float = 0.05
     sampler: GraspSamplerConfig = GraspSamplerConfig()
     ik: IKSettings = IKSettings()
 
@@ -101,7 +112,7 @@ def plan_grasp(
             inner = outer
             continue
         plan, shell_tried, failures = _first_reachable(
-            plant, candidates, q_current, preferred_approach_W, config
+            plant, candidates, q_current, preferred_approach_W, affordance.direction_W, config
         )
         tried += shell_tried
         if plan is not None:
@@ -122,10 +133,12 @@ def _first_reachable(
     candidates: list[GraspCandidate],
     q_current: np.ndarray,
     preferred_approach_W: np.ndarray,
+    direction_W: np.ndarray,
     config: GraspPlannerConfig,
 ) -> tuple[GraspPlan | None, int, list[str]]:
-    """The first candidate with IK solutions for pre-grasp and grasp, aligned approaches first
-    (at most config.max_candidates tried, spread over approaches); (plan or None, tried, failures)."""
+    """The first candidate with IK solutions for pre-grasp and grasp and config.min_path_room along
+    direction_W, aligned approaches first (at most config.max_candidates tried, spread over
+    approaches), else the reachable one with the most room; (plan or None, tried, failures)."""
     preferred = np.asarray(preferred_approach_W, dtype=float) / np.linalg.norm(preferred_approach_W)
     aligned = [c for c in candidates if c.X_WG[:3, 2] @ preferred >= np.cos(config.max_approach_angle)]
     candidates = aligned + [
@@ -133,18 +146,17 @@ def _first_reachable(
     ]
     failures: list[str] = []
     failed_poses: list[np.ndarray] = []
+    best: tuple[float, GraspPlan] | None = None
     tried = 0
     for k, candidate in enumerate(candidates):
         if tried == config.max_candidates:
             break
         if any(_similar(candidate.X_WG, X, config) for X in failed_poses):
-            continue  # IK just failed on nearly this pose: try a different approach instead
+            continue  # IK just failed (or left no room) on nearly this pose: try a different approach
         tried += 1
         failed_poses.append(candidate.X_WG)
         # Both twins of the symmetric hand, IK near the home posture; the one with the most room to
-        # each joint limit wins (a wrist at its limit cannot follow a door's arc: fridges stalled
-        # after 0.2 m with joint 5 at its limit when the first twin that IK reached was taken).
-        solutions = []
+        # each joint limit along the motion wins (a wrist at its limit cannot follow a door's arc).
         for X_WG in _symmetric_variants(candidate.X_WG):
             X_WG_pregrasp = X_WG.copy()
             X_WG_pregrasp[:3, 3] -= config.pregrasp_distance * X_WG[:3, 2]
@@ -154,15 +166,39 @@ def _first_reachable(
             except IKError as error:
                 failures.append(f"candidate {k}: {error}")
                 continue
-            solutions.append((X_WG_pregrasp, X_WG, q_pregrasp, q_grasp))
-        if solutions:
-            X_WG_pregrasp, X_WG, q_pregrasp, q_grasp = max(solutions, key=lambda s: joint_limit_room(s[3]))
-            return (
-                GraspPlan(X_WG_pregrasp, X_WG, q_pregrasp, q_grasp, candidate.width, candidate, tried),
-                tried,
-                [],
-            )
-    return None, tried, failures
+            room = path_room(plant, X_WG, q_grasp, direction_W, config.path_distances, config.ik)
+            if best is None or room > best[0]:
+                plan = GraspPlan(X_WG_pregrasp, X_WG, q_pregrasp, q_grasp, candidate.width, candidate, tried)
+                best = (room, plan)
+        if best is not None and best[0] >= config.min_path_room:
+            break
+    if best is None:
+        return None, tried, failures
+    return replace(best[1], candidates_tried=tried), tried, []
+
+
+def path_room(
+    plant: MultibodyPlant,
+    X_WG: np.ndarray,
+    q: np.ndarray,
+    direction_W: np.ndarray,
+    distances: tuple[float, ...],
+    ik: IKSettings,
+) -> float:
+    """The least joint_limit_room of the arm at q (which puts the TCP at X_WG) and along the straight
+    motion by `distances` (m) along direction_W, each posture solved from the one before; 0 where
+    the motion leaves the arm's reach within the limits' margins."""
+    room = joint_limit_room(q)
+    step = np.asarray(direction_W, dtype=float) / np.linalg.norm(direction_W)
+    for distance in distances:
+        X_WG_along = X_WG.copy()
+        X_WG_along[:3, 3] += distance * step
+        try:
+            q = solve_tcp_ik(plant, X_WG_along, q, settings=replace(ik, restarts=0))
+        except IKError:
+            return 0.0
+        room = min(room, joint_limit_room(q))
+    return room
 
 
 def default_approach(affordance: WorldAffordance, viewpoint_W: np.ndarray) -> np.ndarray:

@@ -12,19 +12,22 @@ hand body stays behind the fingertips' plane) they are within it.
 
 A pose is rejected when cloud points lie in the hand's path: the box of the hand body and the open
 fingers swept from the pre-push pose to the push pose. The first orientation whose pre-push and
-push poses both have IK solutions wins; IK starts from the home posture (an elbow-up arm clear of
-the table), not from wherever the arm waits, and the push pose's from the pre-push one.
+push poses both have IK solutions, with room to push on (grasp_planner.path_room: every joint
+`min_path_room` of its range from its limits along the first `path_distances` of the push), wins,
+else the reachable one with the most room; IK starts from the home posture (an elbow-up arm clear
+of the table), not from wherever the arm waits, and the push pose's from the pre-push one.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import TYPE_CHECKING
 
 import numpy as np
 
 from ram_drake import panda
 from ram_drake.control.grasp import FINGERTIP_Z, HAND_BODY_SIZE, HAND_FRONT_Z
+from ram_drake.control.grasp_planner import path_room
 from ram_drake.control.ik import IKError, IKSettings, solve_tcp_ik
 from ram_drake.messages import GraspPlan, WorldAffordance
 from ram_drake.panda import HAND_OPENING_MAX
@@ -62,6 +65,11 @@ class PushPlannerConfig:
     max_raise: float = 0.08  # m
     surface_radius: float = 0.015  # m
     surface_points: int = 5
+    # m along the push where the arm is solved too, and the room (fraction of each joint's range)
+    # that takes a pose at once (grasp_planner.path_room): a drawer pushed with joint 5 at its limit
+    # slid sideways off its front (memory drawers 0 and 4 at 0.09 m open).
+    path_distances: tuple[float, ...] = (0.1, 0.2)
+    min_path_room: float = 0.05
     ik: IKSettings = IKSettings()
 
 
@@ -112,6 +120,7 @@ def plan_push(
         raise PushPlanningError(f"plan_push needs a push affordance, got contact {affordance.contact!r}")
     failures: list[str] = []
     blocked = tried = 0
+    best: tuple[float, GraspPlan] | None = None
     points = push_points(cloud_W, affordance.p_WC, config)
     for p_WC in points:
         for pitch, roll in config.orientations:
@@ -130,7 +139,13 @@ def plan_push(
             except IKError as error:
                 failures.append(f"pitch {pitch:.0f} deg, roll {roll:.0f} deg: {error}")
                 continue
-            return GraspPlan(X_WG_pre, X_WG, q_pre, q_push, 0.0, None, tried, contact="push")
+            room = path_room(plant, X_WG, q_push, affordance.direction_W, config.path_distances, config.ik)
+            if best is None or room > best[0]:
+                best = (room, GraspPlan(X_WG_pre, X_WG, q_pre, q_push, 0.0, None, tried, contact="push"))
+            if room >= config.min_path_room:
+                return best[1]
+    if best is not None:
+        return replace(best[1], candidates_tried=tried)
     raise PushPlanningError(
         f"no push of {np.round(affordance.p_WC, 3).tolist()} along "
         f"{np.round(affordance.direction_W, 3).tolist()} (from {len(points)} points up the surface): "

@@ -19,15 +19,18 @@ What happens in each phase:
   the hand open), CLOSE (a grasp must end holding something; a push only closes the fingers).
 - POST_CONTACT moves along a line in the affordance's direction with a setpoint leading the hand
   by `lead`: stiff along the line, soft across it (by default), so a drawer's slide or a door's
-  hinge guides the hand. The direction is re-estimated from the hand's measured motion every
+  hinge guides the hand. The direction is re-estimated (unless `reestimate_direction` is off: a
+  lifted object is free, nothing guides the hand) from the hand's measured motion every
   `direction_window`, never turned by more than `max_direction_change` at once nor by more than
   progress / `min_turn_radius` (a joint bends a path gradually, it does not reverse it), and the
   line then restarts at the hand; the wrist turns with the direction's heading. A push first
   crosses its standoff in free space, where the motion says nothing of the surface's: its
   direction is kept until the arm has felt the contact (an external joint torque of
   `contact_torque`), then follows the surface's motion (a pushed door's contact point moves along
-  the door's normal); its force is bounded by lead * stiffness_along and, until the first touch,
-  its setpoint's speed by `max_speed`, so a light door is pushed, not knocked away.
+  the door's normal) in the windows in which it feels the surface (a hand that lost it, to a
+  drawer running on ahead or off an edge, keeps its direction); its force is bounded by
+  lead * stiffness_along and, until the first touch, its setpoint's speed by `max_speed`, so a
+  light door is pushed, not knocked away.
   It ends after `post_contact_distance` of progress, or when no `stall_distance` of progress came
   in `stall_time` (a door shut, an end stop).
 - RELEASE opens the hand (pickups keep holding and end DONE), RETREAT backs off along the hand's
@@ -104,6 +107,9 @@ class SequencerConfig:
     stiffness_along: float = 600.0  # N/m along the direction (force bound: lead * stiffness_along)
     stiffness_across: float = 100.0  # N/m across it: soft, so the object's joint guides the hand
     stiffness_rotational: float = 30.0  # Nm/rad of the hand's orientation during post-contact motion
+    # Re-estimate the direction from the hand's motion (a joint guides a handle or a pushed point);
+    # False keeps the affordance's direction: a lifted object is free, nothing guides the hand.
+    reestimate_direction: bool = True
     direction_window: float = 0.05  # s: the direction is re-estimated this often
     contact_torque: float = 1.0  # Nm: an external torque this large on any joint means contact
     min_direction_motion: float = 0.003  # m of motion in a window needed to re-estimate it
@@ -238,6 +244,7 @@ class PostContactState(_Immutable):
     gains: CartesianImpedanceGains  # stiff along direction_W, soft across it
     s_setpoint: float  # m: where the setpoint is on the line, from anchor_W along direction_W
     touched: bool  # the hand has touched the part (a grasp holds it from the start)
+    window_touched: bool  # the part was felt in the current direction window (always, for a grasp)
 
 
 @dataclass(frozen=True)
@@ -390,7 +397,9 @@ def _update_close(s: SequencerState, m: Measurements, c: SequencerConfig, planne
     gains = _post_contact_gains(d, c)
     touching = s.plan.contact == "grasp"
     lead = c.lead if touching else 0.0  # a push's setpoint starts at the hand and speeds up
-    post_contact = PostContactState(d, d, p, m.t, p, p, 0.0, m.t, 0.0, 0.0, R_WG, gains, lead, touching)
+    post_contact = PostContactState(
+        d, d, p, m.t, p, p, 0.0, m.t, 0.0, 0.0, R_WG, gains, lead, touching, touching
+    )
     return _enter(s, Phase.POST_CONTACT, m.t, post_contact=post_contact, X_WG_hold=None)
 
 
@@ -404,8 +413,12 @@ def _update_post_contact(
     travelled = pc.travelled + max(0.0, float((p - pc.p_last) @ pc.direction_W))
     direction, p_window, t_window = pc.direction_W, pc.p_window_start, pc.t_window_start
     gains, anchor = pc.gains, pc.anchor_W
-    # A grasp holds the part throughout; a push has touched it once the arm felt it.
-    touched = pc.touched or m.external_torque >= c.contact_torque
+    # A grasp holds the part throughout; a push touches it while the arm feels it. A window of a
+    # push without a touch says nothing of the surface (the hand lost it: a drawer run on ahead, a
+    # fingertip slid off its edge) and keeps the direction.
+    feeling = s.plan.contact == "grasp" or m.external_torque >= c.contact_torque
+    touched = pc.touched or feeling
+    window_touched = pc.window_touched or feeling
     # The setpoint leads the hand's progress along the line by `lead`; until the first contact it
     # advances at most at max_speed (the impact), then the force bound alone limits the motion.
     s_hand = float((p - anchor) @ direction)
@@ -415,14 +428,14 @@ def _update_post_contact(
     if touched and not pc.touched:  # the first touch: guided motion starts here
         p_window, t_window = p, t
     elif t - t_window >= c.direction_window:
-        if touched:
+        if window_touched and c.reestimate_direction:
             direction = _reestimate(direction, p - p_window, c)
         if direction is not pc.direction_W:  # the line restarts at the hand, the lead kept
             restart = p.copy()
             if c.turn_about_vertical:  # at the old line's height: the hand must not climb
                 restart[2] = anchor[2] + s_hand * pc.direction_W[2]
             gains, anchor, s_setpoint = _post_contact_gains(direction, c), restart, s_setpoint - s_hand
-        p_window, t_window = p, t
+        p_window, t_window, window_touched = p, t, False
     yaw = pc.yaw
     if c.follow_wrist:
         target = heading_change(pc.initial_direction_W, direction, c.min_horizontal_fraction)
@@ -444,6 +457,7 @@ def _update_post_contact(
         gains=gains,
         s_setpoint=s_setpoint,
         touched=touched,
+        window_touched=window_touched,
     )
     if s.plan.contact == "grasp" and m.hand_width < c.min_grasp_width:
         reason = f"lost the grasp after {travelled:.3f} m of post-contact motion"

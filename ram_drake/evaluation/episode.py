@@ -65,7 +65,10 @@ AFFORDANCES = ("oracle", "ram", "oneshot", "roboabc", "random")
 # meets the surface at most at 0.1 m/s; its direction turns only about the vertical (doors here hinge
 # vertically) and it is as stiff across the direction as along it: a fingertip on a surface is not
 # guided across it the way a grasped handle is (softer, it drifted sideways off drawer fronts: memory
-# drawers 0/4 at 100 N/m, 2/4 at 300 N/m, 3/4 at 600 N/m, doors 4/4 at 300 and 600 N/m).
+# drawers 0/4 at 100 N/m, 2/4 at 300 N/m, 3/4 at 600 N/m, doors 4/4 at 300 and 600 N/m). A lift
+# follows the affordance's direction, stiff across it: a free object guides nothing, and re-estimating
+# from the hand's motion bent lifts sideways as a heavy pot swung in the fingers (memory pots: lifted
+# 0.25 m along a path that ended 60 deg off the vertical, the pot's centre 0.09 m up).
 POST_CONTACT = {
     "open": SequencerConfig(post_contact_distance=0.40, release_after=True),
     "close": SequencerConfig(
@@ -77,7 +80,9 @@ POST_CONTACT = {
         turn_about_vertical=True,
         stiffness_across=600.0,
     ),
-    "pickup": SequencerConfig(post_contact_distance=0.25, release_after=False),
+    "pickup": SequencerConfig(
+        post_contact_distance=0.25, release_after=False, reestimate_direction=False, stiffness_across=600.0
+    ),
 }
 
 
