@@ -86,9 +86,13 @@ def test_a_grasp_without_room_to_pull_gives_way_to_one_with_room(plant, cloud_W)
         )
         return plan, room
 
-    first, first_room = planned(0.0)  # the first reachable grasp is taken
-    roomiest, roomiest_room = planned(1.0)  # none has that much: every candidate is tried
-    assert roomiest.candidates_tried > first.candidates_tried
-    # A level hand at the bar's height has a wrist joint at its limit; the roomiest grasp tilts down.
-    assert first_room < 0.01 < roomiest_room
-    assert first.X_WG_grasp[2, 2] > -0.3 > roomiest.X_WG_grasp[2, 2]
+    first, first_room = planned(0.0)  # any room will do: the first reachable grasp is taken
+    # A level hand at the bar's height has a wrist joint at its limit; a grasp tilted down has room.
+    roomy, roomy_room = planned(0.03)
+    assert first_room < 0.01 and roomy_room >= 0.03
+    assert roomy.candidates_tried > first.candidates_tried
+    assert first.X_WG_grasp[2, 2] > -0.3 > roomy.X_WG_grasp[2, 2]
+    # No grasp has that much: every candidate is tried, and the first reachable one is kept.
+    none, _ = planned(1.0)
+    assert none.candidates_tried > roomy.candidates_tried
+    assert np.allclose(none.X_WG_grasp, first.X_WG_grasp)

@@ -11,7 +11,8 @@ Room to move: a hand pose may be reachable only with a joint at the edge of its 
 pulled with a level hand put joint 5 within 0.02 rad of its limit), and the post-contact motion then
 stalls there. So the arm is also solved along the first `path_distances` of the motion (IK chained
 from the grasp's), and a plan is taken at once only when every joint keeps `min_path_room` of its
-range along it; otherwise the candidates go on being tried and the one with the most room wins.
+range along it; otherwise the candidates go on being tried, and when none has that room the first
+reachable one is taken (a grasp from an approach far off the preferred one holds a handle badly).
 """
 
 from __future__ import annotations
@@ -138,7 +139,7 @@ def _first_reachable(
 ) -> tuple[GraspPlan | None, int, list[str]]:
     """The first candidate with IK solutions for pre-grasp and grasp and config.min_path_room along
     direction_W, aligned approaches first (at most config.max_candidates tried, spread over
-    approaches), else the reachable one with the most room; (plan or None, tried, failures)."""
+    approaches), else the first reachable one; (plan or None, tried, failures)."""
     preferred = np.asarray(preferred_approach_W, dtype=float) / np.linalg.norm(preferred_approach_W)
     aligned = [c for c in candidates if c.X_WG[:3, 2] @ preferred >= np.cos(config.max_approach_angle)]
     candidates = aligned + [
@@ -147,6 +148,7 @@ def _first_reachable(
     failures: list[str] = []
     failed_poses: list[np.ndarray] = []
     best: tuple[float, GraspPlan] | None = None
+    first: GraspPlan | None = None
     tried = 0
     for k, candidate in enumerate(candidates):
         if tried == config.max_candidates:
@@ -167,14 +169,20 @@ def _first_reachable(
                 failures.append(f"candidate {k}: {error}")
                 continue
             room = path_room(plant, X_WG, q_grasp, direction_W, config.path_distances, config.ik)
+            plan = GraspPlan(X_WG_pregrasp, X_WG, q_pregrasp, q_grasp, candidate.width, candidate, tried)
+            if first is None:
+                first = plan
             if best is None or room > best[0]:
-                plan = GraspPlan(X_WG_pregrasp, X_WG, q_pregrasp, q_grasp, candidate.width, candidate, tried)
                 best = (room, plan)
         if best is not None and best[0] >= config.min_path_room:
             break
     if best is None:
         return None, tried, failures
-    return replace(best[1], candidates_tried=tried), tried, []
+    # Without a roomy grasp the first reachable one (the most aligned and closest) is held: a handle
+    # grasped from an approach far from the preferred one slips (a drawer lost at once, its hand
+    # tilted 45 deg for 0.047 of room where the level grasp had none and opened it).
+    plan = best[1] if best[0] >= config.min_path_room else first
+    return replace(plan, candidates_tried=tried), tried, []
 
 
 def path_room(
