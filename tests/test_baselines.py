@@ -190,18 +190,27 @@ def test_a_spec_builds_ram_perception_with_its_settings(memory):
 
 
 def test_a_random_episode_has_no_retrieval_stage_to_fail():
-    from ram_drake.evaluation.diagnostics import first_failed_stage
+    from ram_drake.evaluation.diagnostics import (
+        ExecutionDiagnostics,
+        GraspDiagnostics,
+        LiftingDiagnostics,
+        MotionDiagnostics,
+        PerceptionDiagnostics,
+        RetrievalDiagnostics,
+        TransferDiagnostics,
+        first_failed_stage,
+    )
 
     def perception(contact_on_part):
-        return {
-            "retrieval": {"record": None, "task_match": None, "object_match": None},
-            "transfer": {"contact_on_part": contact_on_part, "direction_2d_right": True},
-            "lifting": {"contact_on_part": contact_on_part, "direction_right": True},
-        }
+        distance = 0.0 if contact_on_part else 0.1
+        return PerceptionDiagnostics(
+            RetrievalDiagnostics(None, None, None, None, None),
+            TransferDiagnostics("handle", 100 * distance, 100 * distance, contact_on_part, 0.0, True, None),
+            LiftingDiagnostics("handle", distance, contact_on_part, 0.0, True, (0.0, 0.0, 1.0)),
+        )
 
-    execution = {
-        "grasp": {"found": True, "on_part": True},
-        "motion": {"phase": "done", "reached_post_contact": True},
-    }
+    execution = ExecutionDiagnostics(
+        GraspDiagnostics(True, True, on_part=True), MotionDiagnostics("done", "", False, True, 0.0)
+    )
     assert first_failed_stage(False, perception(False), execution) == "transfer"
     assert first_failed_stage(False, perception(True), execution) == "motion"

@@ -88,15 +88,15 @@ def test_robo_abc_transfers_the_most_similar_image_s_contact_onto_the_object(mem
     check_valid(crop, result, target)
     assert result.record.record_id == drawer.record_id  # the drawer looks more like a drawer than a mug
     assert result.retrieval.matched_tasks == [] and len(result.retrieval.ranked_ids) == 2
-    assert diagnostics["retrieval"]["task_match"] and diagnostics["transfer"]["dtm_crop_px"] < 60.0
+    assert diagnostics.retrieval.task_match and diagnostics.transfer.dtm_crop_px < 60.0
 
 
 def test_random_draws_a_contact_on_the_object_and_a_lifting_candidate(target):
     perceived = [perceive(RandomAffordance(seed), target) for seed in (0, 1)]
     for crop, result, diagnostics in perceived:
         check_valid(crop, result, target)
-        assert diagnostics["retrieval"]["record"] is None and diagnostics["retrieval"]["task_match"] is None
-        assert 0.0 <= diagnostics["lifting"]["direction_error_deg"] <= 180.0
+        assert diagnostics.retrieval.record is None and diagnostics.retrieval.task_match is None
+        assert 0.0 <= diagnostics.lifting.direction_error_deg <= 180.0
     again = perceive(RandomAffordance(1), target)[1]
     np.testing.assert_array_equal(again.affordance_3d.contact_C, perceived[1][1].affordance_3d.contact_C)
     assert not np.allclose(perceived[0][1].affordance_3d.contact_C, perceived[1][1].affordance_3d.contact_C)

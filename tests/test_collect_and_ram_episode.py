@@ -104,14 +104,12 @@ def test_ram_perception_drives_an_episode_on_an_evaluation_object(collected, per
     assert isinstance(result.success, bool)
     # ... and every stage's diagnostics against the truth, naming the first wrong stage of a failure.
     diagnostics = result.diagnostics
-    retrieval = diagnostics["perception"]["retrieval"]
-    assert retrieval["task_match"] and retrieval["object_match"]
-    assert diagnostics["perception"]["transfer"]["dtm_crop_px"] >= 0.0
-    assert 0.0 <= diagnostics["perception"]["lifting"]["direction_error_deg"] <= 180.0
-    assert (diagnostics["failed_stage"] is None) == result.success
-    assert diagnostics["execution"]["grasp"]["found"] == (
-        "pregrasp" in [p for _, p in result.simulation.phases]
-    )
+    retrieval = diagnostics.perception.retrieval
+    assert retrieval.task_match and retrieval.object_match
+    assert diagnostics.perception.transfer.dtm_crop_px >= 0.0
+    assert 0.0 <= diagnostics.perception.lifting.direction_error_deg <= 180.0
+    assert (diagnostics.failed_stage is None) == result.success
+    assert diagnostics.execution.grasp.found == ("pregrasp" in [p for _, p in result.simulation.phases])
     assert (tmp_path / "perception.png").stat().st_size > 10_000
     assert result.outputs["perception panel"] == str(tmp_path / "perception.png")
     written = json.loads((tmp_path / "result.json").read_text())

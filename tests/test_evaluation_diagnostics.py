@@ -7,9 +7,18 @@ import pytest
 
 from ram_drake.evaluation.diagnostics import (
     DiagnosticsError,
+    EpisodeDiagnostics,
+    ExecutionDiagnostics,
+    GraspDiagnostics,
+    LiftingDiagnostics,
+    MotionDiagnostics,
     PerceivedAffordance,
+    PerceptionDiagnostics,
+    PerceptionFailure,
+    RetrievalDiagnostics,
     SceneTruth,
     TargetPart,
+    TransferDiagnostics,
     angle_deg,
     contact_distance_to_parts,
     execution_diagnostics,
@@ -17,6 +26,7 @@ from ram_drake.evaluation.diagnostics import (
     image_direction,
     perception_diagnostics,
     summarise_rows,
+    summary_row,
 )
 from ram_drake.evaluation.perception_harness import format_perception_table, summarise_perception
 from ram_drake.geometry import CameraIntrinsics, ImageCrop, project_points
@@ -90,34 +100,34 @@ def test_perception_diagnostics_measure_a_known_contact_and_direction():
     # On the handle, tau3D 45 deg off the pull (towards the camera and left), tau2D on its image.
     tilted = np.array([-np.sin(np.pi / 4), 0.0, -np.cos(np.pi / 4)])
     result = perception_diagnostics(perceived(on_handle, tilted, true_uv), truth)
-    assert result["retrieval"]["task_match"] and result["retrieval"]["object_match"]
-    assert result["transfer"]["dtm_crop_px"] == 0.0 and result["transfer"]["contact_on_part"]
-    assert result["transfer"]["direction_2d_error_deg"] == pytest.approx(0.0, abs=1e-6)
-    assert result["lifting"]["contact_to_part_m"] == 0.0
-    assert result["lifting"]["direction_error_deg"] == pytest.approx(45.0)
-    assert not result["lifting"]["direction_right"]
+    assert result.retrieval.task_match and result.retrieval.object_match
+    assert result.transfer.dtm_crop_px == 0.0 and result.transfer.contact_on_part
+    assert result.transfer.direction_2d_error_deg == pytest.approx(0.0, abs=1e-6)
+    assert result.lifting.contact_to_part_m == 0.0
+    assert result.lifting.direction_error_deg == pytest.approx(45.0)
+    assert not result.lifting.direction_right
     # 9 cm below the handle, pulled right on, tau2D turned 90 deg: the contact is off, tau3D right.
     below = np.array([0.2, 0.2, 0.99])
     off = perception_diagnostics(perceived(below, [0, 0, -1.0], [-true_uv[1], true_uv[0]]), truth)
-    assert off["lifting"]["contact_to_part_m"] == pytest.approx(0.09)
-    assert off["lifting"]["direction_error_deg"] == pytest.approx(0.0, abs=1e-6)
-    assert not off["transfer"]["contact_on_part"] and off["transfer"]["dtm_crop_px"] > 5.0
-    assert off["transfer"]["direction_2d_error_deg"] == pytest.approx(90.0, abs=3.0)
-    assert not off["transfer"]["direction_2d_right"]
+    assert off.lifting.contact_to_part_m == pytest.approx(0.09)
+    assert off.lifting.direction_error_deg == pytest.approx(0.0, abs=1e-6)
+    assert not off.transfer.contact_on_part and off.transfer.dtm_crop_px > 5.0
+    assert off.transfer.direction_2d_error_deg == pytest.approx(90.0, abs=3.0)
+    assert not off.transfer.direction_2d_right
 
 
 def test_a_motion_along_the_cameras_ray_has_no_image_direction_to_miss():
     truth = scene_truth([drawer_handle()])  # straight ahead, pulled straight at the camera
     result = perception_diagnostics(perceived(np.array([0.0, 0.0, 0.99]), [0, 0, -1.0], [1.0, 0]), truth)
-    assert result["transfer"]["direction_2d_error_deg"] is None and result["transfer"]["direction_2d_right"]
-    assert result["lifting"]["direction_error_deg"] == pytest.approx(0.0, abs=1e-6)
+    assert result.transfer.direction_2d_error_deg is None and result.transfer.direction_2d_right
+    assert result.lifting.direction_error_deg == pytest.approx(0.0, abs=1e-6)
 
 
 def test_the_nearest_acceptable_part_is_the_one_diagnosed():
     truth = scene_truth([drawer_handle(y=-0.2, name="top"), drawer_handle(y=0.2, name="bottom")])
     result = perception_diagnostics(perceived(np.array([0.0, 0.2, 0.99]), [0, 0, -1.0], [0, 1.0]), truth)
-    assert result["transfer"]["dtm_crop_px"] == 0.0
-    assert result["transfer"]["part"] == "bottom" and result["lifting"]["contact_to_part_m"] == 0.0
+    assert result.transfer.dtm_crop_px == 0.0
+    assert result.transfer.part == "bottom" and result.lifting.contact_to_part_m == 0.0
 
 
 def test_angles_and_image_directions():
@@ -127,17 +137,22 @@ def test_angles_and_image_directions():
     assert np.allclose(image_direction(CAMERA, X_WC, np.array([0.2, 0.1, 1.0]), [1.0, 0, 0]), [1, 0])
 
 
-def stage_inputs(task_match=True, dtm_ok=True, dir2d_ok=True, c3d_ok=True, dir3d_ok=True):
-    return {
-        "retrieval": {"task_match": task_match, "object_match": True},
-        "transfer": {"contact_on_part": dtm_ok, "direction_2d_right": dir2d_ok},
-        "lifting": {"contact_on_part": c3d_ok, "direction_right": dir3d_ok},
-    }
+def stage_inputs(task_match=True, dtm_ok=True, dir2d_ok=True, c3d_ok=True, dir3d_ok=True, lifted=True):
+    lifting = LiftingDiagnostics("handle")
+    if lifted:
+        lifting = LiftingDiagnostics(
+            "handle", 0.0 if c3d_ok else 0.1, c3d_ok, 0.0 if dir3d_ok else 90.0, dir3d_ok, (0, 0, 1)
+        )
+    return PerceptionDiagnostics(
+        RetrievalDiagnostics("r0", "open the drawer", "drawer", task_match, True),
+        TransferDiagnostics("handle", 0.0 if dtm_ok else 20.0, 0.0, dtm_ok, 0.0, dir2d_ok, None),
+        lifting,
+    )
 
 
 def execution(found=True, on_part=True, phase="done", post_contact=True):
-    grasp = {"found": found, "on_part": on_part} if found else {"found": False}
-    return {"grasp": grasp, "motion": {"phase": phase, "reached_post_contact": post_contact}}
+    grasp = GraspDiagnostics(True, True, on_part=on_part) if found else GraspDiagnostics(False, None)
+    return ExecutionDiagnostics(grasp, MotionDiagnostics(phase, "", False, post_contact, None))
 
 
 def test_the_first_wrong_stage_is_named_in_pipeline_order():
@@ -151,7 +166,7 @@ def test_the_first_wrong_stage_is_named_in_pipeline_order():
     assert first_failed_stage(False, stage_inputs(dir2d_ok=False), execution()) == "motion"
     assert first_failed_stage(False, stage_inputs(dtm_ok=False), execution(found=False)) == "grasp"
     # Without lifting (no depth) transfer is judged in 2D.
-    unlifted = {**stage_inputs(dir2d_ok=False), "lifting": {}}
+    unlifted = stage_inputs(dir2d_ok=False, lifted=False)
     assert first_failed_stage(False, unlifted, execution()) == "transfer"
     assert first_failed_stage(False, stage_inputs(dir3d_ok=False), execution(found=False)) == "lifting"
     assert first_failed_stage(False, stage_inputs(), execution(found=False)) == "grasp"
@@ -159,7 +174,8 @@ def test_the_first_wrong_stage_is_named_in_pipeline_order():
     assert first_failed_stage(False, stage_inputs(), execution(phase="failed", post_contact=False)) == "grasp"
     assert first_failed_stage(False, stage_inputs(), execution()) == "motion"
     assert (
-        first_failed_stage(False, {"error": "perception: DepthError"}, execution(found=False)) == "perception"
+        first_failed_stage(False, PerceptionFailure("perception: DepthError"), execution(found=False))
+        == "perception"
     )
     assert first_failed_stage(False, None, execution(found=False)) == "grasp"  # an oracle episode
 
@@ -175,9 +191,9 @@ def test_execution_diagnostics_measure_the_grasp_against_contact_and_part():
         history=((0.0, "plan"), (1.0, "post_contact"), (2.0, "done")),
     )
     result = execution_diagnostics(status, [drawer_handle()], True, 0.2)
-    assert result["grasp"]["distance_to_contact_m"] == pytest.approx(0.03)
-    assert result["grasp"]["distance_to_part_m"] == pytest.approx(0.02) and result["grasp"]["on_part"]
-    assert result["motion"]["reached_post_contact"] and result["motion"]["success"]
+    assert result.grasp.distance_to_contact_m == pytest.approx(0.03)
+    assert result.grasp.distance_to_part_m == pytest.approx(0.02) and result.grasp.on_part
+    assert result.motion.reached_post_contact and result.motion.success
     failed = SimpleNamespace(
         plan=None,
         affordance=status.affordance,
@@ -186,10 +202,29 @@ def test_execution_diagnostics_measure_the_grasp_against_contact_and_part():
         history=((0.0, "plan"), (0.1, "failed")),
     )
     result = execution_diagnostics(failed, [drawer_handle()], False)
-    assert result["grasp"] == {"found": False, "ik": False, "reason": failed.reason}
+    assert result.grasp.to_dict() == {"found": False, "ik": False, "reason": failed.reason}
     push = SimpleNamespace(X_WG_grasp=X_WG, candidate=None, candidates_tried=0, contact="push")
     result = execution_diagnostics(SimpleNamespace(**{**vars(status), "plan": push}), [drawer_handle()], True)
-    assert result["grasp"]["kind"] == "push"  # a push plan has no grasp candidate
+    assert result.grasp.kind == "push"  # a push plan has no grasp candidate
+
+
+def test_the_json_form_keeps_only_the_figures_a_stage_has():
+    """to_dict is what result.json and the benchmark's rows hold: a stage's figures that do not
+    apply (no lifting without depth, no distances without a grasp) are left out, not null."""
+    unlifted = stage_inputs(lifted=False)
+    failed = ExecutionDiagnostics(GraspDiagnostics(False, None, reason="no candidate"), execution().motion)
+    data = EpisodeDiagnostics(unlifted, failed, "grasp").to_dict()
+    assert data["perception"]["lifting"] == {"part": "handle"}
+    assert data["execution"]["grasp"] == {"found": False, "ik": None, "reason": "no candidate"}
+    assert set(data["perception"]) == {"retrieval", "transfer", "lifting"} and data["failed_stage"] == "grasp"
+    lifted = EpisodeDiagnostics(stage_inputs(), execution(), None).to_dict()["perception"]["lifting"]
+    assert lifted["true_direction_world"] == [0, 0, 1] and lifted["direction_right"] is True
+    assert EpisodeDiagnostics(PerceptionFailure("perception: DepthError"), failed, "perception").to_dict()[
+        "perception"
+    ] == {"error": "perception: DepthError"}
+    row = summary_row(EpisodeDiagnostics(PerceptionFailure("perception: DepthError"), failed, "perception"))
+    assert row["perception_error"] == "perception: DepthError" and row["dtm_crop_px"] is None
+    assert row["grasp_found"] is False and row["failed_stage"] == "perception"
 
 
 def test_summaries_give_per_task_medians_and_rates():

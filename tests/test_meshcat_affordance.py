@@ -90,7 +90,7 @@ def test_a_simulate_recording_shows_the_oracle_affordance_and_the_grasp(browser,
     result = run_task_episode(
         TASK, TARGET_SEED, "memory", "oracle", out_dir=tmp_path, record_meshcat=True, time_limit=PLANNED_BY_S
     )
-    assert result.diagnostics["execution"]["grasp"]["found"]
+    assert result.diagnostics.execution.grasp.found
     check_recording(browser, result.to_dict())
 
 

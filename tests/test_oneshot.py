@@ -62,11 +62,11 @@ def test_two_demonstrations_on_one_chest_lead_to_grasps_on_their_own_drawers(dem
         assert result.affordance_world["retrieved_record"] == store.records()[0].record_id
         diagnostics = result.diagnostics
         # The same diagnostics and panel as a RAM episode; the demonstration is the "retrieved" record.
-        assert diagnostics["perception"]["retrieval"]["task_match"]
-        assert diagnostics["perception"]["retrieval"]["object_match"]
-        assert diagnostics["execution"]["grasp"]["found"]
+        assert diagnostics.perception.retrieval.task_match
+        assert diagnostics.perception.retrieval.object_match
+        assert diagnostics.execution.grasp.found
         assert (tmp_path / joint / "perception.png").stat().st_size > 10_000
-        assert diagnostics["perception"]["lifting"]["part"] == f"drawer::{joint}"
+        assert diagnostics.perception.lifting.part == f"drawer::{joint}"
         grasps[joint] = p_WG
     # The top drawer's handle is 16 cm above the bottom one's; the grasps follow the demonstrations.
     assert grasps["drawer1_slide"][2] - grasps["drawer0_slide"][2] > 0.1

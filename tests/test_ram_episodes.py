@@ -28,15 +28,15 @@ def perception(tmp_path_factory):
 def test_ram_succeeds_with_its_contact_near_the_part_and_its_direction_right(perception, task, seed):
     result = run_task_episode(task, seed=seed, affordance="ram", perception=perception)
     assert result.split == "evaluation"
-    lifting = result.diagnostics["perception"]["lifting"]
-    assert result.diagnostics["perception"]["retrieval"]["task_match"]
+    lifting = result.diagnostics.perception.lifting
+    assert result.diagnostics.perception.retrieval.task_match
     if task == "open the drawer":
-        assert lifting["contact_on_part"], lifting
+        assert lifting.contact_on_part, lifting
     else:
         # One demonstration's contact at the handle of a mug whose handle faces elsewhere lands on the
         # body beside it (2-5 cm from the handle's box, on-part meaning 2 cm): the grasp search
         # widening around c3D (GraspPlannerConfig.max_contact_distance) must find a grasp that lifts it.
-        assert lifting["contact_to_part_m"] <= GraspPlannerConfig().max_contact_distance, lifting
-    assert lifting["direction_error_deg"] <= 30.0, lifting
+        assert lifting.contact_to_part_m <= GraspPlannerConfig().max_contact_distance, lifting
+    assert lifting.direction_error_deg <= 30.0, lifting
     assert result.success, (result.simulation, result.monitor)
-    assert result.diagnostics["failed_stage"] is None
+    assert result.diagnostics.failed_stage is None

@@ -12,6 +12,8 @@ For each stage of RAM, how far it was from the truth:
 - execution: whether a grasp was found (and IK solved), the grasp's distance to c3D and to the part,
   and the motion's outcome.
 A failed episode names the first stage that went wrong (FAILURE_STAGES, in pipeline order).
+The results are typed (EpisodeDiagnostics, one dataclass per stage); their JSON form, as result.json
+and `simulate --json` hold it, is made by to_dict at the edge.
 
 Every function takes a LIST of acceptable parts (TargetPart) and reports the nearest one, so a task
 that accepts several parts (any drawer of a cabinet) needs no change here. Pixels are (u, v), u
@@ -20,6 +22,7 @@ right, v down; poses are 4x4 in monogram notation (X_WC: camera C in world W).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -218,6 +221,161 @@ class PerceivedAffordance:
         )
 
 
+@dataclass(frozen=True)
+class RetrievalDiagnostics:
+    """The retrieved record and whether its task and object match the episode's (None: no record)."""
+
+    record: str | None
+    record_task: str | None
+    record_object: str | None
+    task_match: bool | None
+    object_match: bool | None
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+
+@dataclass(frozen=True)
+class TransferDiagnostics:
+    """The 2D contact's distance to the nearest acceptable part's mask (px) and tau2D's angle to the
+    image of the part's true motion (None: that motion runs along the camera's ray)."""
+
+    part: str
+    dtm_crop_px: float
+    dtm_image_px: float
+    contact_on_part: bool
+    direction_2d_error_deg: float | None
+    direction_2d_right: bool
+    true_direction_2d: tuple[float, float] | None
+
+    def to_dict(self) -> dict[str, Any]:
+        data = dataclasses.asdict(self)
+        data["true_direction_2d"] = None if self.true_direction_2d is None else list(self.true_direction_2d)
+        return data
+
+
+@dataclass(frozen=True)
+class LiftingDiagnostics:
+    """c3D's distance to the part's box (m) and tau3D's angle to its true motion; None (and left out
+    of the JSON form) when perception stopped in 2D."""
+
+    part: str
+    contact_to_part_m: float | None = None
+    contact_on_part: bool | None = None
+    direction_error_deg: float | None = None
+    direction_right: bool | None = None
+    true_direction_world: tuple[float, float, float] | None = None
+
+    @property
+    def lifted(self) -> bool:
+        return self.contact_to_part_m is not None
+
+    def to_dict(self) -> dict[str, Any]:
+        if not self.lifted:
+            return {"part": self.part}
+        data = dataclasses.asdict(self)
+        data["true_direction_world"] = list(self.true_direction_world)
+        return data
+
+
+@dataclass(frozen=True)
+class PerceptionDiagnostics:
+    """Retrieval, transfer and lifting against the truth."""
+
+    retrieval: RetrievalDiagnostics
+    transfer: TransferDiagnostics
+    lifting: LiftingDiagnostics
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "retrieval": self.retrieval.to_dict(),
+            "transfer": self.transfer.to_dict(),
+            "lifting": self.lifting.to_dict(),
+        }
+
+
+@dataclass(frozen=True)
+class PerceptionFailure:
+    """Perception raised (the sequencer's reason, "perception: ...")."""
+
+    error: str
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"error": self.error}
+
+
+@dataclass(frozen=True)
+class GraspDiagnostics:
+    """Whether a plan was found and, if so, how it was reached and how far its TCP lies from c3D and
+    the part; if not, whether IK was what failed (None: no candidate at all) and the planner's reason.
+    Fields that do not apply are None and left out of the JSON form."""
+
+    found: bool
+    ik: bool | None
+    kind: str | None = None  # the candidate's kind ("antipodal", "enclosing") or the plan's contact
+    candidates_tried: int | None = None
+    distance_to_contact_m: float | None = None
+    distance_to_part_m: float | None = None
+    on_part: bool | None = None
+    reason: str | None = None
+
+    def to_dict(self) -> dict[str, Any]:
+        if self.found:
+            keys = (
+                "found",
+                "ik",
+                "kind",
+                "candidates_tried",
+                "distance_to_contact_m",
+                "distance_to_part_m",
+                "on_part",
+            )
+        else:
+            keys = ("found", "ik", "reason")
+        return {key: getattr(self, key) for key in keys}
+
+
+@dataclass(frozen=True)
+class MotionDiagnostics:
+    """The sequencer's final phase and reason, the task's success and the DoF's last value."""
+
+    phase: str
+    reason: str
+    success: bool
+    reached_post_contact: bool
+    dof_value: float | None
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+
+@dataclass(frozen=True)
+class ExecutionDiagnostics:
+    grasp: GraspDiagnostics
+    motion: MotionDiagnostics
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"grasp": self.grasp.to_dict(), "motion": self.motion.to_dict()}
+
+
+@dataclass(frozen=True)
+class EpisodeDiagnostics:
+    """Every stage of an episode against the truth, and the first that went wrong (FAILURE_STAGES; None
+    on success). perception: None for an affordance that was not perceived (the oracle)."""
+
+    perception: PerceptionDiagnostics | PerceptionFailure | None
+    execution: ExecutionDiagnostics
+    failed_stage: str | None
+
+    def to_dict(self) -> dict[str, Any]:
+        """The JSON form (result.json, `simulate --json`)."""
+        return {
+            "perception": None if self.perception is None else self.perception.to_dict(),
+            "execution": self.execution.to_dict(),
+            "failed_stage": self.failed_stage,
+        }
+
+
 def contact_distance_to_parts(
     contact_uv: np.ndarray,
     parts: Sequence[TargetPart],
@@ -238,7 +396,7 @@ def contact_distance_to_parts(
     return float(distances[index]), index
 
 
-def perception_diagnostics(perceived: PerceivedAffordance, truth: SceneTruth) -> dict[str, Any]:
+def perception_diagnostics(perceived: PerceivedAffordance, truth: SceneTruth) -> PerceptionDiagnostics:
     """Retrieval, transfer and lifting against the truth (see the module docstring)."""
     if truth.depth is None:
         raise DiagnosticsError("diagnosing perception needs the scene's depth image (render=True)")
@@ -252,13 +410,13 @@ def perception_diagnostics(perceived: PerceivedAffordance, truth: SceneTruth) ->
         perceived.contact_uv, truth.parts, truth.intrinsics, truth.X_WC, truth.depth
     )
     retrieved = perceived.record_id is not None  # False: a source without a memory (random)
-    retrieval = {
-        "record": perceived.record_id,
-        "record_task": perceived.record_task,
-        "record_object": perceived.record_object,
-        "task_match": perceived.record_task == truth.task if retrieved else None,
-        "object_match": perceived.record_object == truth.category if retrieved else None,
-    }
+    retrieval = RetrievalDiagnostics(
+        perceived.record_id,
+        perceived.record_task,
+        perceived.record_object,
+        perceived.record_task == truth.task if retrieved else None,
+        perceived.record_object == truth.category if retrieved else None,
+    )
     if perceived.contact_C is not None:
         p_W = transform_points(truth.X_WC, perceived.contact_C)
         part_index = int(np.argmin([part.distance(p_W) for part in truth.parts]))
@@ -271,121 +429,120 @@ def perception_diagnostics(perceived: PerceivedAffordance, truth: SceneTruth) ->
     # The true motion's image (none for a motion along the camera's ray: then tau2D cannot be wrong).
     true_uv = image_direction(truth.intrinsics, truth.X_WC, on_part_W, motion_W)
     direction_2d_error = None if true_uv is None else angle_deg(perceived.direction_uv, true_uv)
-    transfer = {
-        "part": part.name,
-        "dtm_crop_px": dtm_crop,
-        "dtm_image_px": dtm_image,
-        "contact_on_part": bool(dtm_crop <= CONTACT_TOLERANCE_PX),
-        "direction_2d_error_deg": direction_2d_error,
-        "direction_2d_right": direction_2d_error is None or direction_2d_error <= DIRECTION_TOLERANCE_DEG,
-        "true_direction_2d": None if true_uv is None else true_uv.tolist(),
-    }
-    lifting: dict[str, Any] = {"part": part.name}
+    transfer = TransferDiagnostics(
+        part.name,
+        dtm_crop,
+        dtm_image,
+        bool(dtm_crop <= CONTACT_TOLERANCE_PX),
+        direction_2d_error,
+        bool(direction_2d_error is None or direction_2d_error <= DIRECTION_TOLERANCE_DEG),
+        None if true_uv is None else tuple(float(x) for x in true_uv),
+    )
+    lifting = LiftingDiagnostics(part.name)
     if perceived.contact_C is not None:
         direction_W = truth.X_WC[:3, :3] @ perceived.direction_C
         distance = part.distance(p_W)
         error = angle_deg(direction_W, motion_W)
-        lifting.update(
-            {
-                "contact_to_part_m": distance,
-                "contact_on_part": bool(distance <= CONTACT_TOLERANCE_M),
-                "direction_error_deg": error,
-                "direction_right": bool(error <= DIRECTION_TOLERANCE_DEG),
-                "true_direction_world": motion_W.tolist(),
-            }
+        lifting = LiftingDiagnostics(
+            part.name,
+            float(distance),
+            bool(distance <= CONTACT_TOLERANCE_M),
+            error,
+            bool(error <= DIRECTION_TOLERANCE_DEG),
+            tuple(float(x) for x in motion_W),
         )
-    return {"retrieval": retrieval, "transfer": transfer, "lifting": lifting}
+    return PerceptionDiagnostics(retrieval, transfer, lifting)
 
 
 def execution_diagnostics(
     status, parts: Sequence[TargetPart], success: bool, dof_value: float | None = None
-) -> dict[str, Any]:
+) -> ExecutionDiagnostics:
     """Grasp and motion from the sequencer's final status (a systems.sequencer.SequencerStatus)."""
     plan, affordance, reason = status.plan, status.affordance, status.reason
-    grasp: dict[str, Any] = {"found": plan is not None}
     if plan is not None:
         p_WG = np.asarray(plan.X_WG_grasp)[:3, 3]
-        grasp.update(
-            {
-                "ik": True,
-                "kind": plan.candidate.kind if plan.candidate is not None else plan.contact,
-                "candidates_tried": int(plan.candidates_tried),
-                "distance_to_contact_m": float(np.linalg.norm(p_WG - affordance.p_WC)),
-                "distance_to_part_m": min(part.distance(p_WG) for part in parts),
-            }
+        to_part = min(part.distance(p_WG) for part in parts)
+        grasp = GraspDiagnostics(
+            found=True,
+            ik=True,
+            kind=plan.candidate.kind if plan.candidate is not None else plan.contact,
+            candidates_tried=int(plan.candidates_tried),
+            distance_to_contact_m=float(np.linalg.norm(p_WG - affordance.p_WC)),
+            distance_to_part_m=float(to_part),
+            on_part=bool(to_part <= GRASP_TOLERANCE_M),
         )
-        grasp["on_part"] = bool(grasp["distance_to_part_m"] <= GRASP_TOLERANCE_M)
     else:
         # The planner says whether it found no candidate or found some that IK could not reach.
-        grasp["ik"] = False if "reachable" in reason else None
-        grasp["reason"] = reason
+        grasp = GraspDiagnostics(found=False, ik=False if "reachable" in reason else None, reason=reason)
     phases = [phase for _, phase in status.history]
-    motion = {
-        "phase": status.phase.value,
-        "reason": reason,
-        "success": bool(success),
-        "reached_post_contact": "post_contact" in phases,
-        "dof_value": dof_value,
-    }
-    return {"grasp": grasp, "motion": motion}
+    motion = MotionDiagnostics(
+        status.phase.value,
+        reason,
+        bool(success),
+        "post_contact" in phases,
+        None if dof_value is None else float(dof_value),
+    )
+    return ExecutionDiagnostics(grasp, motion)
 
 
 def first_failed_stage(
-    success: bool, perception: dict[str, Any] | None, execution: dict[str, Any] | None
+    success: bool,
+    perception: PerceptionDiagnostics | PerceptionFailure | None,
+    execution: ExecutionDiagnostics | None,
 ) -> str | None:
     """The first stage (FAILURE_STAGES order) that went wrong in a failed episode; None on success.
 
-    perception: perception_diagnostics' dict, {"error": ...} when perception raised, or None (an
-    oracle episode). A stage is wrong when it is off the truth by more than the tolerances above
+    perception: perception_diagnostics' result, a PerceptionFailure when perception raised, or None
+    (an oracle episode). A stage is wrong when it is off the truth by more than the tolerances above
     and, for transfer, when lifting did not bring that figure back within them.
     """
     if success:
         return None
+    if isinstance(perception, PerceptionFailure):
+        return "perception"
     if perception is not None:
-        if "error" in perception:
-            return "perception"
-        retrieval, transfer, lifting = perception["retrieval"], perception["transfer"], perception["lifting"]
-        retrieved = retrieval["task_match"] is not None  # None: no record was retrieved (random)
-        if retrieved and not (retrieval["task_match"] and retrieval["object_match"]):
+        retrieval, transfer, lifting = perception.retrieval, perception.transfer, perception.lifting
+        retrieved = retrieval.task_match is not None  # None: no record was retrieved (random)
+        if retrieved and not (retrieval.task_match and retrieval.object_match):
             return "retrieval"
-        lifted = "contact_on_part" in lifting  # False: not lifted (no depth), judged in 2D alone
+        lifted = lifting.lifted  # False: not lifted (no depth), judged in 2D alone
         # A transfer error counts where lifting did not repair it: lifting picks tau3D among surface
         # normals by their image angle to tau2D, so a 2D direction 40-70 deg off can still lift right.
-        contact_wrong = not transfer["contact_on_part"] and not (lifted and lifting["contact_on_part"])
-        direction_wrong = not transfer["direction_2d_right"] and not (lifted and lifting["direction_right"])
+        contact_wrong = not transfer.contact_on_part and not (lifted and lifting.contact_on_part)
+        direction_wrong = not transfer.direction_2d_right and not (lifted and lifting.direction_right)
         if contact_wrong or direction_wrong:
             return "transfer"
-        if lifted and not (lifting["contact_on_part"] and lifting["direction_right"]):
+        if lifted and not (lifting.contact_on_part and lifting.direction_right):
             return "lifting"
     if execution is not None:
-        grasp, motion = execution["grasp"], execution["motion"]
-        if not grasp["found"] or not grasp.get("on_part", True):
+        grasp, motion = execution.grasp, execution.motion
+        if not grasp.found or not grasp.on_part:
             return "grasp"
-        if motion["phase"] == "failed" and not motion["reached_post_contact"]:
+        if motion.phase == "failed" and not motion.reached_post_contact:
             return "grasp"  # the approach failed or the hand closed on nothing
     return "motion"
 
 
-def summary_row(diagnostics: dict[str, Any]) -> dict[str, Any]:
+def summary_row(diagnostics: EpisodeDiagnostics) -> dict[str, Any]:
     """The flat figures a benchmark row keeps of an episode's diagnostics (None where absent)."""
-    perception = diagnostics.get("perception") or {}
-    retrieval = perception.get("retrieval", {})
-    transfer = perception.get("transfer", {})
-    lifting = perception.get("lifting", {})
-    grasp = (diagnostics.get("execution") or {}).get("grasp", {})
+    perception, grasp = diagnostics.perception, diagnostics.execution.grasp
+    perceived = perception if isinstance(perception, PerceptionDiagnostics) else None
+    retrieval = None if perceived is None else perceived.retrieval
+    transfer = None if perceived is None else perceived.transfer
+    lifting = None if perceived is None else perceived.lifting
     return {
-        "failed_stage": diagnostics.get("failed_stage"),
-        "perception_error": perception.get("error"),
-        "record": retrieval.get("record"),
-        "task_match": retrieval.get("task_match"),
-        "object_match": retrieval.get("object_match"),
-        "dtm_crop_px": transfer.get("dtm_crop_px"),
-        "direction_2d_error_deg": transfer.get("direction_2d_error_deg"),
-        "contact_to_part_m": lifting.get("contact_to_part_m"),
-        "direction_error_deg": lifting.get("direction_error_deg"),
-        "grasp_found": grasp.get("found"),
-        "grasp_to_contact_m": grasp.get("distance_to_contact_m"),
-        "grasp_to_part_m": grasp.get("distance_to_part_m"),
+        "failed_stage": diagnostics.failed_stage,
+        "perception_error": perception.error if isinstance(perception, PerceptionFailure) else None,
+        "record": None if retrieval is None else retrieval.record,
+        "task_match": None if retrieval is None else retrieval.task_match,
+        "object_match": None if retrieval is None else retrieval.object_match,
+        "dtm_crop_px": None if transfer is None else transfer.dtm_crop_px,
+        "direction_2d_error_deg": None if transfer is None else transfer.direction_2d_error_deg,
+        "contact_to_part_m": None if lifting is None else lifting.contact_to_part_m,
+        "direction_error_deg": None if lifting is None else lifting.direction_error_deg,
+        "grasp_found": grasp.found,
+        "grasp_to_contact_m": grasp.distance_to_contact_m,
+        "grasp_to_part_m": grasp.distance_to_part_m,
     }
 
 
@@ -498,7 +655,9 @@ def capture_scene_truth(run, camera: str = "camera0", render: bool = True) -> Sc
     )
 
 
-def episode_diagnostics(truth: SceneTruth, status, success: bool, dof_value: float | None) -> dict[str, Any]:
+def episode_diagnostics(
+    truth: SceneTruth, status, success: bool, dof_value: float | None
+) -> EpisodeDiagnostics:
     """Every stage's diagnostics for a finished episode, and the first stage that went wrong.
 
     truth: capture_scene_truth() from before the episode ran (with images for a RAM episode);
@@ -510,13 +669,9 @@ def episode_diagnostics(truth: SceneTruth, status, success: bool, dof_value: flo
     if affordance is not None and "retrieved_record" in affordance.info:
         perception = perception_diagnostics(PerceivedAffordance.from_info(affordance.info), truth)
     elif status.reason.startswith("perception:"):
-        perception = {"error": status.reason}
+        perception = PerceptionFailure(status.reason)
     execution = execution_diagnostics(status, truth.parts, success, dof_value)
-    return {
-        "perception": perception,
-        "execution": execution,
-        "failed_stage": first_failed_stage(success, perception, execution),
-    }
+    return EpisodeDiagnostics(perception, execution, first_failed_stage(success, perception, execution))
 
 
 def panel_image(
@@ -524,7 +679,7 @@ def panel_image(
     record_waypoints: np.ndarray,
     perceived: PerceivedAffordance,
     truth: SceneTruth,
-    diagnostics: dict[str, Any],
+    diagnostics: PerceptionDiagnostics,
 ):
     """The perception panel (a PIL image): the retrieved record with its waypoints beside the target
     crop with the transferred waypoints, c2D, tau2D, and the true part's outline and motion."""
@@ -535,27 +690,26 @@ def panel_image(
     crop = perceived.crop
     crop_intrinsics = crop.intrinsics(truth.intrinsics)
     names = [part.name for part in truth.parts]
-    transfer, lifting = diagnostics["transfer"], diagnostics["lifting"]
-    part = truth.parts[names.index(transfer["part"])]
+    retrieval, transfer, lifting = diagnostics.retrieval, diagnostics.transfer, diagnostics.lifting
+    part = truth.parts[names.index(transfer.part)]
     mask = part.mask(crop_intrinsics, truth.X_WC, crop.apply(truth.depth.astype(np.float32), nearest=True))
     contact_uv = crop.to_crop(perceived.contact_uv)
-    true_uv = transfer["true_direction_2d"]
+    true_uv = transfer.true_direction_2d
     if true_uv is not None:
         true_uv = np.asarray(true_uv) * np.array(crop.scale)
         true_uv /= np.linalg.norm(true_uv)
     direction_uv = perceived.direction_uv * np.array(crop.scale)
-    retrieval = diagnostics["retrieval"]
     lines = [
-        f"record {retrieval['record']} ({retrieval['record_task']}, {retrieval['record_object']}): "
-        f"task {'ok' if retrieval['task_match'] else 'WRONG'}, object "
-        f"{'ok' if retrieval['object_match'] else 'WRONG'}",
-        f"DTM {transfer['dtm_crop_px']:.1f} px (crop), 2D direction off by "
-        f"{_degrees(transfer['direction_2d_error_deg'])}",
+        f"record {retrieval.record} ({retrieval.record_task}, {retrieval.record_object}): "
+        f"task {'ok' if retrieval.task_match else 'WRONG'}, object "
+        f"{'ok' if retrieval.object_match else 'WRONG'}",
+        f"DTM {transfer.dtm_crop_px:.1f} px (crop), 2D direction off by "
+        f"{_degrees(transfer.direction_2d_error_deg)}",
     ]
-    if "contact_to_part_m" in lifting:
+    if lifting.lifted:
         lines.append(
-            f"c3D {100 * lifting['contact_to_part_m']:.1f} cm from the part, tau3D off by "
-            f"{_degrees(lifting['direction_error_deg'])} (magenta: truth)"
+            f"c3D {100 * lifting.contact_to_part_m:.1f} cm from the part, tau3D off by "
+            f"{_degrees(lifting.direction_error_deg)} (magenta: truth)"
         )
     return affordance_panel(
         record_image,
@@ -572,7 +726,7 @@ def panel_image(
 
 
 def write_diagnostics_panel(
-    path, store, info: dict[str, Any], truth: SceneTruth, diagnostics: dict[str, Any]
+    path, store, info: dict[str, Any], truth: SceneTruth, diagnostics: PerceptionDiagnostics
 ):
     """Write panel_image() of a RAM episode (its affordance's info and perception diagnostics) as
     PNG to path; store: the MemoryStore holding the retrieved record. Returns the path."""

@@ -30,6 +30,8 @@ from pydrake.systems.framework import Context, Diagram
 
 from ram_drake.control.sequencing import SequencerConfig
 from ram_drake.evaluation.diagnostics import (
+    EpisodeDiagnostics,
+    PerceptionDiagnostics,
     capture_scene_truth,
     episode_diagnostics,
     write_diagnostics_panel,
@@ -248,7 +250,7 @@ class TaskEpisodeResult:
     success: bool  # the task's own success predicate, read from the object's joint
     monitor: MonitorSummary  # the success monitor's: dof_value, dof_unit, criterion, ...
     episode: Episode  # the instance: objects and their poses
-    diagnostics: dict[str, Any]  # each stage against the ground truth, plain JSON (evaluation.diagnostics)
+    diagnostics: EpisodeDiagnostics  # each stage against the ground truth (evaluation.diagnostics)
     simulation: EpisodeResult  # the sequencer's end, times and torques (systems.episode)
     affordance_world: dict[str, Any] | None = None  # the affordance executed (world frame), if any
     demonstration: dict[str, Any] | None = None  # one-shot imitation: the demonstration's source
@@ -286,7 +288,7 @@ class TaskEpisodeResult:
             data["affordance_world"] = self.affordance_world
         if self.demonstration is not None:
             data["demonstration"] = self.demonstration
-        data["diagnostics"] = self.diagnostics
+        data["diagnostics"] = self.diagnostics.to_dict()
         return plain(data)
 
 
@@ -355,17 +357,15 @@ def run_task_episode(
         monitor=monitor_summary,
         episode=run.episode,
         simulation=simulation,
-        diagnostics=plain(
-            episode_diagnostics(truth, status, bool(monitor.success), monitor_summary.dof_value)
-        ),
+        diagnostics=episode_diagnostics(truth, status, bool(monitor.success), monitor_summary.dof_value),
         affordance_world=affordance_world,
         demonstration=perception.demonstration_info() if affordance == "oneshot" else None,
     )
     if out_dir is not None:
         out_dir = Path(out_dir)
         out_dir.mkdir(parents=True, exist_ok=True)
-        perceived = result.diagnostics["perception"]
-        if perceived and "error" not in perceived and affordance_used.info.get("retrieved_record"):
+        perceived = result.diagnostics.perception
+        if isinstance(perceived, PerceptionDiagnostics) and affordance_used.info.get("retrieved_record"):
             panel = write_diagnostics_panel(
                 out_dir / "perception.png", perception.store, affordance_used.info, truth, perceived
             )

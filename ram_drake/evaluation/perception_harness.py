@@ -207,19 +207,19 @@ def diagnose_scene(perception, scene: Scene, instruction: str | None = None) -> 
     row["wall_ms"] = 1e3 * (time.perf_counter() - start)
     row["stage_ms"] = dict(result.stage_ms)
     diagnostics = perception_diagnostics(PerceivedAffordance.from_result(crop, result), truth)
-    retrieval, transfer, lifting = diagnostics["retrieval"], diagnostics["transfer"], diagnostics["lifting"]
+    retrieval, transfer, lifting = diagnostics.retrieval, diagnostics.transfer, diagnostics.lifting
     row.update(
         {
-            "record": retrieval["record"],
-            "record_task": retrieval["record_task"],
-            "retrieval_ok": retrieval["task_match"] and retrieval["object_match"],
-            "dtm_crop_px": transfer["dtm_crop_px"],
-            "dtm_image_px": transfer["dtm_image_px"],
-            "contact_on_part": transfer["contact_on_part"],
-            "direction_2d_error_deg": transfer["direction_2d_error_deg"],
-            "contact_to_part_m": lifting.get("contact_to_part_m"),
-            "direction_error_deg": lifting.get("direction_error_deg"),
-            "direction_right": lifting.get("direction_right"),
+            "record": retrieval.record,
+            "record_task": retrieval.record_task,
+            "retrieval_ok": retrieval.task_match and retrieval.object_match,
+            "dtm_crop_px": transfer.dtm_crop_px,
+            "dtm_image_px": transfer.dtm_image_px,
+            "contact_on_part": transfer.contact_on_part,
+            "direction_2d_error_deg": transfer.direction_2d_error_deg,
+            "contact_to_part_m": lifting.contact_to_part_m,
+            "direction_error_deg": lifting.direction_error_deg,
+            "direction_right": lifting.direction_right,
         }
     )
     return row
