@@ -159,6 +159,7 @@ def _first_reachable(
         failed_poses.append(candidate.X_WG)
         # Both twins of the symmetric hand, IK near the home posture; the one with the most room to
         # each joint limit along the motion wins (a wrist at its limit cannot follow a door's arc).
+        twins: list[tuple[float, GraspPlan]] = []
         for X_WG in _symmetric_variants(candidate.X_WG):
             X_WG_pregrasp = X_WG.copy()
             X_WG_pregrasp[:3, 3] -= config.pregrasp_distance * X_WG[:3, 2]
@@ -170,11 +171,15 @@ def _first_reachable(
                 continue
             room = path_room(plant, X_WG, q_grasp, direction_W, config.path_distances, config.ik)
             plan = GraspPlan(X_WG_pregrasp, X_WG, q_pregrasp, q_grasp, candidate.width, candidate, tried)
-            if first is None:
-                first = plan
-            if best is None or room > best[0]:
-                best = (room, plan)
-        if best is not None and best[0] >= config.min_path_room:
+            twins.append((room, plan))
+        if not twins:
+            continue
+        roomier = max(twins, key=lambda twin: twin[0])
+        if first is None:
+            first = roomier[1]
+        if best is None or roomier[0] > best[0]:
+            best = roomier
+        if best[0] >= config.min_path_room:
             break
     if best is None:
         return None, tried, failures
