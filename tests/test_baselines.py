@@ -190,27 +190,12 @@ def test_a_spec_builds_ram_perception_with_its_settings(memory):
 
 
 def test_a_random_episode_has_no_retrieval_stage_to_fail():
-    from ram_drake.evaluation.diagnostics import (
-        ExecutionDiagnostics,
-        GraspDiagnostics,
-        LiftingDiagnostics,
-        MotionDiagnostics,
-        PerceptionDiagnostics,
-        RetrievalDiagnostics,
-        TransferDiagnostics,
-        first_failed_stage,
-    )
+    from ram_drake.evaluation.diagnostics import first_failed_stage
+    from tests.doubles.diagnostics import executed, perceived_stages
 
     def perception(contact_on_part):
-        distance = 0.0 if contact_on_part else 0.1
-        return PerceptionDiagnostics(
-            RetrievalDiagnostics(None, None, None, None, None),
-            TransferDiagnostics("handle", 100 * distance, 100 * distance, contact_on_part, 0.0, True, None),
-            LiftingDiagnostics("handle", distance, contact_on_part, 0.0, True, (0.0, 0.0, 1.0)),
-        )
+        return perceived_stages(retrieved=False, dtm_ok=contact_on_part, c3d_ok=contact_on_part)
 
-    execution = ExecutionDiagnostics(
-        GraspDiagnostics(True, True, on_part=True), MotionDiagnostics("done", "", False, True, 0.0)
-    )
+    execution = executed()
     assert first_failed_stage(False, perception(False), execution) == "transfer"
     assert first_failed_stage(False, perception(True), execution) == "motion"

@@ -10,15 +10,10 @@ from ram_drake.evaluation.diagnostics import (
     EpisodeDiagnostics,
     ExecutionDiagnostics,
     GraspDiagnostics,
-    LiftingDiagnostics,
-    MotionDiagnostics,
     PerceivedAffordance,
-    PerceptionDiagnostics,
     PerceptionFailure,
-    RetrievalDiagnostics,
     SceneTruth,
     TargetPart,
-    TransferDiagnostics,
     angle_deg,
     contact_distance_to_parts,
     execution_diagnostics,
@@ -30,6 +25,7 @@ from ram_drake.evaluation.diagnostics import (
 )
 from ram_drake.evaluation.perception_harness import format_perception_table, summarise_perception
 from ram_drake.geometry import CameraIntrinsics, ImageCrop, project_points
+from tests.doubles.diagnostics import executed, perceived_stages
 
 CAMERA = CameraIntrinsics(200, 200, 100.0, 100.0, 99.5, 99.5)
 X_WC = np.eye(4)  # camera at the origin looking along +z: world = camera frame
@@ -137,47 +133,35 @@ def test_angles_and_image_directions():
     assert np.allclose(image_direction(CAMERA, X_WC, np.array([0.2, 0.1, 1.0]), [1.0, 0, 0]), [1, 0])
 
 
-def stage_inputs(task_match=True, dtm_ok=True, dir2d_ok=True, c3d_ok=True, dir3d_ok=True, lifted=True):
-    lifting = LiftingDiagnostics("handle")
-    if lifted:
-        lifting = LiftingDiagnostics(
-            "handle", 0.0 if c3d_ok else 0.1, c3d_ok, 0.0 if dir3d_ok else 90.0, dir3d_ok, (0, 0, 1)
-        )
-    return PerceptionDiagnostics(
-        RetrievalDiagnostics("r0", "open the drawer", "drawer", task_match, True),
-        TransferDiagnostics("handle", 0.0 if dtm_ok else 20.0, 0.0, dtm_ok, 0.0, dir2d_ok, None),
-        lifting,
-    )
-
-
-def execution(found=True, on_part=True, phase="done", post_contact=True):
-    grasp = GraspDiagnostics(True, True, on_part=on_part) if found else GraspDiagnostics(False, None)
-    return ExecutionDiagnostics(grasp, MotionDiagnostics(phase, "", False, post_contact, None))
-
-
 def test_the_first_wrong_stage_is_named_in_pipeline_order():
-    assert first_failed_stage(True, stage_inputs(task_match=False), execution()) is None
-    assert first_failed_stage(False, stage_inputs(task_match=False, dtm_ok=False), execution()) == "retrieval"
-    # The 2D contact off the part but c3D on it; the direction right in 2D, wrong in 3D.
-    assert first_failed_stage(False, stage_inputs(dtm_ok=False, dir3d_ok=False), execution()) == "lifting"
-    assert first_failed_stage(False, stage_inputs(dir2d_ok=False, dir3d_ok=False), execution()) == "transfer"
-    assert first_failed_stage(False, stage_inputs(dtm_ok=False, c3d_ok=False), execution()) == "transfer"
-    # A 2D error lifting repaired is not where the episode went wrong.
-    assert first_failed_stage(False, stage_inputs(dir2d_ok=False), execution()) == "motion"
-    assert first_failed_stage(False, stage_inputs(dtm_ok=False), execution(found=False)) == "grasp"
-    # Without lifting (no depth) transfer is judged in 2D.
-    unlifted = stage_inputs(dir2d_ok=False, lifted=False)
-    assert first_failed_stage(False, unlifted, execution()) == "transfer"
-    assert first_failed_stage(False, stage_inputs(dir3d_ok=False), execution(found=False)) == "lifting"
-    assert first_failed_stage(False, stage_inputs(), execution(found=False)) == "grasp"
-    assert first_failed_stage(False, stage_inputs(), execution(on_part=False)) == "grasp"
-    assert first_failed_stage(False, stage_inputs(), execution(phase="failed", post_contact=False)) == "grasp"
-    assert first_failed_stage(False, stage_inputs(), execution()) == "motion"
+    assert first_failed_stage(True, perceived_stages(task_match=False), executed()) is None
     assert (
-        first_failed_stage(False, PerceptionFailure("perception: DepthError"), execution(found=False))
+        first_failed_stage(False, perceived_stages(task_match=False, dtm_ok=False), executed()) == "retrieval"
+    )
+    # The 2D contact off the part but c3D on it; the direction right in 2D, wrong in 3D.
+    assert first_failed_stage(False, perceived_stages(dtm_ok=False, dir3d_ok=False), executed()) == "lifting"
+    assert (
+        first_failed_stage(False, perceived_stages(dir2d_ok=False, dir3d_ok=False), executed()) == "transfer"
+    )
+    assert first_failed_stage(False, perceived_stages(dtm_ok=False, c3d_ok=False), executed()) == "transfer"
+    # A 2D error lifting repaired is not where the episode went wrong.
+    assert first_failed_stage(False, perceived_stages(dir2d_ok=False), executed()) == "motion"
+    assert first_failed_stage(False, perceived_stages(dtm_ok=False), executed(found=False)) == "grasp"
+    # Without lifting (no depth) transfer is judged in 2D.
+    unlifted = perceived_stages(dir2d_ok=False, lifted=False)
+    assert first_failed_stage(False, unlifted, executed()) == "transfer"
+    assert first_failed_stage(False, perceived_stages(dir3d_ok=False), executed(found=False)) == "lifting"
+    assert first_failed_stage(False, perceived_stages(), executed(found=False)) == "grasp"
+    assert first_failed_stage(False, perceived_stages(), executed(on_part=False)) == "grasp"
+    assert (
+        first_failed_stage(False, perceived_stages(), executed(phase="failed", post_contact=False)) == "grasp"
+    )
+    assert first_failed_stage(False, perceived_stages(), executed()) == "motion"
+    assert (
+        first_failed_stage(False, PerceptionFailure("perception: DepthError"), executed(found=False))
         == "perception"
     )
-    assert first_failed_stage(False, None, execution(found=False)) == "grasp"  # an oracle episode
+    assert first_failed_stage(False, None, executed(found=False)) == "grasp"  # an oracle episode
 
 
 def test_execution_diagnostics_measure_the_grasp_against_contact_and_part():
@@ -211,13 +195,13 @@ def test_execution_diagnostics_measure_the_grasp_against_contact_and_part():
 def test_the_json_form_keeps_only_the_figures_a_stage_has():
     """to_dict is what result.json and the benchmark's rows hold: a stage's figures that do not
     apply (no lifting without depth, no distances without a grasp) are left out, not null."""
-    unlifted = stage_inputs(lifted=False)
-    failed = ExecutionDiagnostics(GraspDiagnostics(False, None, reason="no candidate"), execution().motion)
+    unlifted = perceived_stages(lifted=False)
+    failed = ExecutionDiagnostics(GraspDiagnostics(False, None, reason="no candidate"), executed().motion)
     data = EpisodeDiagnostics(unlifted, failed, "grasp").to_dict()
     assert data["perception"]["lifting"] == {"part": "handle"}
     assert data["execution"]["grasp"] == {"found": False, "ik": None, "reason": "no candidate"}
     assert set(data["perception"]) == {"retrieval", "transfer", "lifting"} and data["failed_stage"] == "grasp"
-    lifted = EpisodeDiagnostics(stage_inputs(), execution(), None).to_dict()["perception"]["lifting"]
+    lifted = EpisodeDiagnostics(perceived_stages(), executed(), None).to_dict()["perception"]["lifting"]
     assert lifted["true_direction_world"] == [0, 0, 1] and lifted["direction_right"] is True
     assert EpisodeDiagnostics(PerceptionFailure("perception: DepthError"), failed, "perception").to_dict()[
         "perception"

@@ -4,32 +4,19 @@ collection's (the collect command's report)."""
 import numpy as np
 
 from ram_drake.evaluation.collect import CollectionOutcome
-from ram_drake.evaluation.diagnostics import (
-    EpisodeDiagnostics,
-    ExecutionDiagnostics,
-    GraspDiagnostics,
-    LiftingDiagnostics,
-    MotionDiagnostics,
-    PerceptionDiagnostics,
-    RetrievalDiagnostics,
-    TransferDiagnostics,
-)
+from ram_drake.evaluation.diagnostics import EpisodeDiagnostics
 from ram_drake.evaluation.episode import TaskEpisodeResult
 from ram_drake.systems.episode import EpisodeResult
 from ram_drake.tasks.success import MonitorSummary
+from tests.doubles.diagnostics import executed, perceived_stages
 
 
 def fake_result(task, seed, split, affordance, success, dtm=None, stage=None) -> TaskEpisodeResult:
     """A run_task_episode result with what the benchmark keeps of it: success, a DTM, a failed stage."""
-    perception = None
-    if dtm is not None:
-        perception = PerceptionDiagnostics(
-            RetrievalDiagnostics("r0", task, "drawer", True, True),
-            TransferDiagnostics("handle", dtm, dtm, dtm <= 5.0, 0.0, True, None),
-            LiftingDiagnostics("handle"),
-        )
-    motion = MotionDiagnostics("done", "", success, True, 0.0)
-    execution = ExecutionDiagnostics(GraspDiagnostics(True, True, on_part=True), motion)
+    perception = (
+        None if dtm is None else perceived_stages(dtm_ok=dtm <= 5.0, lifted=False, dtm=dtm, task=task)
+    )
+    execution = executed(success=success)
     simulation = EpisodeResult(True, "done", "", 1.0, 1.0, [], [0.0] * 7, [0.0] * 7)
     monitor = MonitorSummary(success, False, None, 0.0, 0.0, "m", None, None, 1.0, ">= 0.1 m")
     return TaskEpisodeResult(
