@@ -130,8 +130,10 @@ FURNITURE_POSES = PoseRange(x=(0.62, 0.7), y=(-0.1, 0.1), yaw_deg=(-15.0, 15.0))
 # A drawer to close stands 50-90% open, its front up to 0.2 m nearer: the hand pushes it level only
 # from further out (closer, the Panda reaches a low front with a level hand only folded over itself).
 DRAWER_CLOSE_POSES = PoseRange(x=(0.74, 0.8), y=(-0.1, 0.1), yaw_deg=(-15.0, 15.0))
-# A dishwasher door folds down towards the robot, bringing its handle ~0.25 m nearer: stand it back.
-DISHWASHER_POSES = PoseRange(x=(0.68, 0.74), y=(-0.08, 0.08), yaw_deg=(-10.0, 10.0))
+# A dishwasher door folds down towards the robot, bringing its handle ~0.25 m nearer and lower: stand
+# it back. At 0.68-0.74 m the arm folded onto itself (joints 4 and 5 at their limits) and pulls stalled
+# at 43-44 deg (the oracle opened 8 of 10 of the memory split; here 10, the doors 50-75 deg open).
+DISHWASHER_POSES = PoseRange(x=(0.74, 0.80), y=(-0.08, 0.08), yaw_deg=(-10.0, 10.0))
 # A trashcan lid's handle is grasped from above and rises away as it opens: bring the can closer.
 # A refrigerator door's handle swings ~0.3 m towards the robot by 45 deg: nearer, the arm folded onto
 # its own base and the pull stalled after 0.21-0.23 m (0/3 at x 0.62-0.7).
