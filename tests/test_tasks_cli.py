@@ -458,6 +458,21 @@ def test_a_built_in_task_name_is_found_without_reading_the_user_task_directory(t
         user_tasks.find_task("open the drawer", tmp_path / "absent")
 
 
+def test_a_user_task_name_reads_only_its_own_spec(tmp_path, capsys, monkeypatch):
+    # Each spec is checked against its model when read (~70 ms each): a lookup by name read them all.
+    import ram_drake.tasks.user_tasks as user_tasks
+
+    task_dir = added_toolbox(tmp_path, capsys)
+    (task_dir / "another.yaml").write_text("name: wiggle the toolbox\n")
+    read = []
+    load = user_tasks.load_task_spec
+    monkeypatch.setattr(user_tasks, "load_task_spec", lambda path: read.append(path.name) or load(path))
+    assert user_tasks.find_task("open the toolbox", task_dir).name == "open the toolbox"
+    assert read == ["open_the_toolbox.yaml"]
+    assert user_tasks.find_task("lift the toolbox lid", task_dir).name == "open the toolbox"  # every spec
+    assert "another.yaml" in read
+
+
 def test_no_task_matches_says_where_user_tasks_come_from(capsys, tmp_path, monkeypatch):
     monkeypatch.setenv("RAM_DRAKE_TASKS", str(tmp_path / "no-user-tasks"))
     for argv in (["simulate", "--task", "open the toolbox"], ["tasks", "show", "open the toolbox"]):

@@ -448,9 +448,14 @@ def add_user_task(spec_path: str | Path, task_dir: str | Path | None = None) -> 
     data["object"]["file"] = task.source.description.file
     directory = Path(task_dir) if task_dir is not None else default_task_dir()
     directory.mkdir(parents=True, exist_ok=True)
-    out = directory / (re.sub(r"[^a-z0-9]+", "_", task.name).strip("_") + ".yaml")
+    out = directory / spec_file_name(task.name)
     out.write_text(yaml.safe_dump(data, sort_keys=False))
     return out
+
+
+def spec_file_name(name: str) -> str:
+    """The file `tasks add` stores a task named `name` in: "open the toolbox" -> open_the_toolbox.yaml."""
+    return re.sub(r"[^a-z0-9]+", "_", name).strip("_") + ".yaml"
 
 
 def load_user_tasks(task_dir: str | Path | None = None) -> dict[str, Task]:
@@ -478,6 +483,21 @@ def load_user_tasks(task_dir: str | Path | None = None) -> dict[str, Task]:
     return tasks
 
 
+def _stored_task(name: str, directory: Path) -> Task | None:
+    """The task named `name` from the file `tasks add` stored it in, if that file holds a valid spec
+    of that name that agrees with its model; None otherwise (the caller then reads every spec, and
+    says what is wrong with this one)."""
+    path = directory / spec_file_name(name)
+    if not path.is_file():
+        return None
+    try:
+        task = load_task_spec(path)
+        check_against_model(task)
+    except TaskSpecError:
+        return None
+    return task if task.name == name else None
+
+
 def available_tasks(task_dir: str | Path | None = None) -> dict[str, Task]:
     """The 13 built-in tasks and the user's tasks; built-in names win."""
     return {**load_user_tasks(task_dir), **TASKS}
@@ -489,13 +509,17 @@ def find_task(name_or_instruction: str, task_dir: str | Path | None = None) -> T
     A built-in task's name is answered without reading the user's task directory (built-in names win)."""
     if name_or_instruction in TASKS and (task_dir is None or Path(task_dir).is_dir()):
         return TASKS[name_or_instruction]
+    directory = Path(task_dir) if task_dir is not None else default_task_dir()
+    if name_or_instruction not in TASKS:  # a user task's name: its own file first, not every spec's model
+        task = _stored_task(name_or_instruction, directory)
+        if task is not None:
+            return task
     tasks = available_tasks(task_dir)
     if name_or_instruction in tasks:
         return get_task(name_or_instruction, tasks)
     try:
         return resolve_task(name_or_instruction, tasks)
     except TaskError as error:
-        directory = Path(task_dir) if task_dir is not None else default_task_dir()
         raise TaskError(
             f"{error}. `ram-drake tasks list` shows every task; user tasks are read from {directory} "
             f"(--task-dir DIR or ${TASKS_ENV} to read another directory) and `ram-drake tasks add "
