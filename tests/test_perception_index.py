@@ -108,6 +108,28 @@ def test_retrieval_with_a_shortlist_picks_the_record_exhaustive_imd_picks(
     assert all(index.exact is not approximate for index in memory._indexes.values())
 
 
+def test_coarse_to_fine_imd_picks_the_record_exact_imd_picks(patch_memory):
+    """With more candidates than imd_refined, IMD estimated from a subsample of each candidate's
+    cells chooses which get the exact IMD: every record's own view still retrieves itself, the
+    refined rows come first with the exact IMDs, and the others follow."""
+    store, backend = patch_memory
+    memory = MemoryFeatures(store, backend)
+    exact = RetrievalConfig(use_semantic_filter=False, imd_refined=0)
+    coarse = RetrievalConfig(use_semantic_filter=False, imd_refined=2, imd_coarse_stride=4)
+    for record in store.records():
+        everything = retrieve_own_view(store, backend, memory, record, exact)
+        assert everything.refined == 8
+        fine = retrieve_own_view(store, backend, memory, record, coarse)
+        assert fine.best.record_id == everything.best.record_id == record.record_id
+        assert fine.refined == 2 and len(fine.geometric) == 8
+        exact_imd = {row[0]: row[1] for row in everything.geometric}
+        for record_id, imd, _, _ in fine.geometric[:2]:
+            assert imd == pytest.approx(exact_imd[record_id], rel=1e-6)
+        assert fine.geometric[0][3] <= fine.geometric[1][3]
+    with pytest.raises(PerceptionError, match="imd_coarse_stride"):
+        RetrievalConfig(imd_coarse_stride=0)
+
+
 def test_memory_fraction_applies_to_each_task_rows(patch_memory):
     store, backend = patch_memory
     memory = MemoryFeatures(store, backend)

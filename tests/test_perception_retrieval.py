@@ -19,6 +19,7 @@ from ram_drake.perception.memory_features import (
 )
 from ram_drake.perception.retrieval import (
     RetrievalConfig,
+    estimated_instance_matching_distances,
     instance_matching_distance,
     instance_matching_distances,
     parse_instruction,
@@ -125,6 +126,13 @@ def test_imd_with_products_on_the_maps_pixels_is_the_imd_with_hypercolumns(defau
     # Without the target features: their squared norms come from the products.
     products_only = instance_matching_distances(sources, None, target_products=target.masked_cell_products())
     np.testing.assert_allclose(products_only, exhaustive, rtol=1e-5)
+    # The coarse stage's estimate from every sample is the IMD; from every 4th, each one's own.
+    products = target.masked_cell_products()
+    estimated = estimated_instance_matching_distances(sources, products, 1)
+    np.testing.assert_allclose(estimated, exhaustive, rtol=1e-5)
+    subsampled = instance_matching_distances([source[::4] for source in sources], target_features)
+    every_fourth = estimated_instance_matching_distances(sources, products, 4)
+    np.testing.assert_allclose(every_fourth, subsampled, rtol=1e-5)
     with pytest.raises(PerceptionError, match="needs the target features"):
         instance_matching_distances(
             sources, None, bfloat16=True, target_products=target.masked_cell_products()

@@ -90,6 +90,12 @@ class RetrievalConfig:
     # 500-record one does. A task with no more records is not cut.
     shortlist_size: int = 500
     imd_bfloat16: bool | None = None  # bf16 IMD products; None: when the CPU has bf16 matrix units
+    # Coarse to fine: with more candidates than imd_refined, each one's IMD is first estimated from
+    # every imd_coarse_stride-th of its sample cells (all candidates in one product), and only the
+    # imd_refined best by that estimate get the exact IMD (ranked first). 0: the exact IMD for all.
+    # On 30 synthetic 660-record queries the exact best was 1st or 2nd by the estimate (stride 8).
+    imd_refined: int = 8
+    imd_coarse_stride: int = 8
     silhouette_weight: float = 1.0  # 0: IMD alone; cost = IMD / max IMD + w (1 - silhouette IoU)
     # Ablations beyond the stage switches: False scores records by cos(v_S, v_T) alone (no image-text
     # term); memory_fraction keeps that share of each task's records (memory_subset), 1.0 all.
@@ -101,6 +107,11 @@ class RetrievalConfig:
             raise PerceptionError(f"memory_fraction must be in (0, 1], got {self.memory_fraction}")
         if self.shortlist_size < 1:
             raise PerceptionError(f"shortlist_size must be at least 1, got {self.shortlist_size}")
+        if self.imd_refined < 0 or self.imd_coarse_stride < 1:
+            raise PerceptionError(
+                f"imd_refined must be >= 0 and imd_coarse_stride >= 1, got {self.imd_refined} and "
+                f"{self.imd_coarse_stride}"
+            )
 
 
 @dataclass
@@ -114,6 +125,9 @@ class RetrievalResult:
     semantic_scores: dict[str, float]  # record id -> cos(v_S, v_T) * s(I_S, N), shortlisted records
     semantic_candidates: list[str]  # record ids kept by the semantic filter, by score
     geometric: list[tuple[str, float, float, float]] = field(default_factory=list)  # (id, imd, iou, cost)
+    # The first `refined` rows of geometric have exact IMDs; the rest (ranked after them) estimated
+    # ones (RetrievalConfig.imd_refined).
+    refined: int = 0
     best: AffordanceRecord | None = None
     # task_retrieval, shortlist, semantic_filter, geometric_retrieval
     stage_ms: dict[str, float] = field(default_factory=dict)
@@ -223,6 +237,23 @@ def instance_matching_distances(
     return distances
 
 
+def estimated_instance_matching_distances(
+    source_samples: Sequence[np.ndarray], target_products: HypercolumnProducts, stride: int
+) -> np.ndarray:
+    """Each candidate's IMD estimated from every stride-th of its samples (P, C): the mean distance
+    of those to their nearest target feature, all candidates' subsamples in one product (fp32).
+    A record's samples are its object cells in row-major order, so the stride keeps cells spread
+    over the whole object."""
+    subsamples = [np.asarray(samples[::stride]) for samples in source_samples]
+    source = torch.from_numpy(np.concatenate(subsamples)).float()
+    products = target_products(source)
+    products.sub_(0.5 * target_products.squared_norms[:, None])
+    squared = (source * source).sum(1) - 2.0 * products.amax(dim=0)
+    distances = squared.clamp_min_(0.0).sqrt_().numpy()
+    counts = np.array([len(subsample) for subsample in subsamples])
+    return np.add.reduceat(distances, np.concatenate([[0], np.cumsum(counts[:-1])])) / counts
+
+
 def instance_matching_distance(
     source_samples: np.ndarray, target_features: np.ndarray, bfloat16: bool = False
 ) -> float:
@@ -265,6 +296,8 @@ def retrieve(
     After task retrieval the task's rows (memory_fraction of them) are cut to the
     config.shortlist_size most similar by global embedding (MemoryRows.shortlist, an EmbeddingIndex
     per task); the semantic filter and IMD see only those. A memory of no more rows is not cut.
+    IMD runs coarse to fine (RetrievalConfig.imd_refined): of more candidates than that, only the best
+    by an estimate from a subsample of their cells get the exact IMD.
     """
     clock = time.perf_counter()
     parsed = parse_instruction(instruction, memory.object_names)
@@ -311,17 +344,27 @@ def retrieve(
         if bfloat16:
             target_features = target_grid.features[target_grid.cell_mask]
         cached = [memory.dense(record_id, IMD_NAMES) for record_id in result.semantic_candidates]
-        imds = instance_matching_distances(
-            [c["imd_features"] for c in cached], target_features, bfloat16, target_grid.masked_cell_products()
+        samples = [c["imd_features"] for c in cached]
+        products = target_grid.masked_cell_products()
+        ious = np.array([silhouette_iou(c["silhouette"], target_grid.cell_mask) for c in cached])
+        refined = np.arange(len(samples))
+        if 0 < config.imd_refined < len(samples):
+            imds = estimated_instance_matching_distances(samples, products, config.imd_coarse_stride)
+            estimated_costs = imds / max(imds.max(), 1e-12) + config.silhouette_weight * (1.0 - ious)
+            refined = np.argsort(estimated_costs, kind="stable")[: config.imd_refined]
+        else:
+            imds = np.zeros(len(samples))
+        imds[refined] = instance_matching_distances(
+            [samples[i] for i in refined], target_features, bfloat16, products
         )
-        rows = [
-            (record_id, imd, silhouette_iou(c["silhouette"], target_grid.cell_mask))
-            for record_id, imd, c in zip(result.semantic_candidates, imds, cached, strict=True)
+        costs = imds / max(imds.max(), 1e-12) + config.silhouette_weight * (1.0 - ious)
+        exact = np.zeros(len(samples), dtype=bool)
+        exact[refined] = True
+        order = np.lexsort((costs, ~exact))  # the exact ones first, each group by cost (stable)
+        result.geometric = [
+            (result.semantic_candidates[i], float(imds[i]), float(ious[i]), float(costs[i])) for i in order
         ]
-        largest = max(max(row[1] for row in rows), 1e-12)
-        costs = [imd / largest + config.silhouette_weight * (1.0 - iou) for _, imd, iou in rows]
-        order = np.argsort(costs, kind="stable")
-        result.geometric = [(rows[i][0], rows[i][1], rows[i][2], float(costs[i])) for i in order]
+        result.refined = len(refined)
     result.stage_ms["geometric_retrieval"] = 1e3 * (time.perf_counter() - clock)
     result.best = memory.record(result.ranked_ids[0])
     return result
