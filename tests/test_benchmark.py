@@ -110,8 +110,13 @@ def test_an_interrupted_run_resumes_without_rerunning_finished_episodes(tmp_path
 
 
 def test_summary_and_table_carry_the_stage_diagnostics_and_failure_taxonomy():
-    def row(success, dtm, direction, stage):
-        diagnostics = {"dtm_crop_px": dtm, "direction_error_deg": direction, "failed_stage": stage}
+    def row(success, dtm, direction, stage, approach_torque=0.5):
+        diagnostics = {
+            "dtm_crop_px": dtm,
+            "direction_error_deg": direction,
+            "failed_stage": stage,
+            "approach_torque_nm": approach_torque,
+        }
         return {
             "task": "open the drawer",
             "affordance": "ram",
@@ -121,15 +126,20 @@ def test_summary_and_table_carry_the_stage_diagnostics_and_failure_taxonomy():
             "diagnostics": diagnostics,
         }
 
-    rows = [row(True, 0.0, 5.0, None), row(False, 30.0, 80.0, "transfer"), row(False, 2.0, 60.0, "lifting")]
+    rows = [
+        row(True, 0.0, 5.0, None, 40.0),
+        row(False, 30.0, 80.0, "transfer"),
+        row(False, 2.0, 60.0, "lifting"),
+    ]
     summary = summarise(rows, "ram")
     figures = summary["diagnostics"]["open the drawer"]
     assert figures["median_dtm_crop_px"] == 2.0 and figures["median_direction_error_deg"] == 60.0
     assert figures["failed_stages"] == {"transfer": 1, "lifting": 1}
     assert summary["overall_diagnostics"]["failed_stages"] == {"transfer": 1, "lifting": 1}
+    assert figures["approach_collisions"] == 1  # the success hit something on its way (40 Nm)
     table = results_markdown({"methods": {"ram": summary}, "tasks": ["open the drawer"]})
-    # success, episodes, DTM, direction, real time, failures by stage (perception ... motion).
-    assert "| open the drawer | 33% (1/3) | 3 | 2.0 | 60.0 | 0.50 | 0 | 0 | 1 | 1 | 0 | 0 |" in table
+    # success, episodes, DTM, direction, real time, hit on the way, failures by stage (perception ...).
+    assert "| open the drawer | 33% (1/3) | 3 | 2.0 | 60.0 | 0.50 | 1 | 0 | 0 | 1 | 1 | 0 | 0 |" in table
     # Rows recorded before diagnostics existed still summarise.
     bare = {"task": "a", "success": True, "sim_time_s": 1.0, "wall_time_s": 2.0}
     assert "| a | 100% (1/1) | 1 | - | - |" in results_markdown(

@@ -173,20 +173,24 @@ def test_execution_diagnostics_measure_the_grasp_against_contact_and_part():
         reason="",
         phase=SimpleNamespace(value="done"),
         history=((0.0, "plan"), (1.0, "post_contact"), (2.0, "done")),
+        details={"post_contact_travel_m": 0.2, "approach_torque_nm": 14.5},
     )
     result = execution_diagnostics(status, [drawer_handle()], True, 0.2)
     assert result.grasp.distance_to_contact_m == pytest.approx(0.03)
     assert result.grasp.distance_to_part_m == pytest.approx(0.02) and result.grasp.on_part
     assert result.motion.reached_post_contact and result.motion.success
+    assert result.motion.approach_torque_nm == 14.5
     failed = SimpleNamespace(
         plan=None,
         affordance=status.affordance,
         reason="GraspPlanningError: none of the 20 grasps tried ... is reachable",
         phase=SimpleNamespace(value="failed"),
         history=((0.0, "plan"), (0.1, "failed")),
+        details={},
     )
     result = execution_diagnostics(failed, [drawer_handle()], False)
     assert result.grasp.to_dict() == {"found": False, "ik": False, "reason": failed.reason}
+    assert result.motion.approach_torque_nm is None  # no plan: the arm never moved to a grasp
     push = SimpleNamespace(X_WG_grasp=X_WG, candidate=None, candidates_tried=0, contact="push")
     result = execution_diagnostics(SimpleNamespace(**{**vars(status), "plan": push}), [drawer_handle()], True)
     assert result.grasp.kind == "push"  # a push plan has no grasp candidate

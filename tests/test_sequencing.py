@@ -148,6 +148,25 @@ def test_pregrasp_then_approach_then_close():
     assert planner.calls == 1
 
 
+def test_the_largest_torque_on_the_way_to_the_grasp_is_kept_and_contact_after_it_is_not():
+    # The arm may sweep through the object on its way (the oracle's joint motions knocked drawers
+    # open with 50-150 Nm): the status reports it; the post-contact motion's forces are not counted.
+    planner = planner_for()
+    bump = {Phase.PREGRASP: 30.0, Phase.APPROACH: 4.0, Phase.CLOSE: 50.0}
+    state, t = initial_state(0.0, panda.Q_HOME), 0.0
+    while state.phase != Phase.POST_CONTACT:
+        t = round(t + CONFIG.update_period, 9)
+        closing = state.phase == Phase.CLOSE
+        m = replace(
+            measured(t, X_GRASP[:3, 3], 0.02 if closing else OPEN, 1.0 if closing else 0.0),
+            external_torque=bump.get(state.phase, 0.0),
+        )
+        state, _ = step(state, m, CONFIG, planner)
+    assert state.approach_torque == 30.0
+    assert state.status().details["approach_torque_nm"] == 30.0
+    assert "approach_torque_nm" not in initial_state(0.0, panda.Q_HOME).status().details  # no plan yet
+
+
 def test_close_detects_a_grasp_or_a_miss():
     planner = planner_for()
     state, t, _ = run_until(initial_state(0.0, panda.Q_HOME), Phase.CLOSE, CONFIG, planner, measured, 0.0)

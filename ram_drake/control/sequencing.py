@@ -261,6 +261,9 @@ class SequencerState(_Immutable):
     post_contact: PostContactState | None = None
     reason: str = ""
     history: tuple[tuple[float, str], ...] = ()  # (time, phase) at each phase change
+    # Nm: the largest external joint torque while the hand moved to the grasp (PREGRASP, APPROACH),
+    # where it should touch nothing: what the arm hit on its way.
+    approach_torque: float = 0.0
 
     @property
     def finished(self) -> bool:
@@ -270,6 +273,8 @@ class SequencerState(_Immutable):
         details = {}
         if self.post_contact is not None:
             details["post_contact_travel_m"] = self.post_contact.travelled
+        if self.plan is not None:
+            details["approach_torque_nm"] = self.approach_torque
         return SequencerStatus(self.phase, self.reason, self.affordance, self.plan, self.history, details)
 
 
@@ -285,12 +290,17 @@ def is_valid_state(q: np.ndarray) -> bool:
     return bool(((q >= panda.Q_MIN) & (q <= panda.Q_MAX)).all() and q.any())
 
 
+_FREE_MOTION = (Phase.PREGRASP, Phase.APPROACH)  # the hand moves to the grasp, touching nothing
+
+
 def step(
     state: SequencerState, m: Measurements, config: SequencerConfig, planner: Planner
 ) -> tuple[SequencerState, Command]:
     """The next state after measurements m, and the command to follow until the next step.
 
     planner is called at most once per episode (when perception should run)."""
+    if state.phase in _FREE_MOTION and m.external_torque > state.approach_torque:
+        state = replace(state, approach_torque=float(m.external_torque))
     handler = _HANDLERS.get(state.phase)
     if handler is not None:
         state = handler(state, m, config, planner)

@@ -39,6 +39,10 @@ CONTACT_TOLERANCE_PX = 5.0
 CONTACT_TOLERANCE_M = 0.02  # m: c3D this close to the part's box is on the part
 GRASP_TOLERANCE_M = 0.03  # m: a grasp (TCP) this close to the part's box holds the part
 DIRECTION_TOLERANCE_DEG = 30.0  # a direction within this angle of the true motion is right
+# Nm of external joint torque while the hand moves to the grasp that counts as hitting something on
+# the way: the smallest of the joint collision thresholds libfranka's examples set (20, 20, 18, 18,
+# 16, 14, 12 Nm), where a real Panda stops with a reflex (a free motion measures < 1 Nm here).
+APPROACH_COLLISION_NM = 12.0
 FAILURE_STAGES = ("perception", "retrieval", "transfer", "lifting", "grasp", "motion")
 PROBE_LENGTH_M = 0.05  # m: a direction's image is that of the segment from a point to point + this
 
@@ -337,13 +341,15 @@ class GraspDiagnostics:
 
 @dataclass(frozen=True)
 class MotionDiagnostics:
-    """The sequencer's final phase and reason, the task's success and the DoF's last value."""
+    """The sequencer's final phase and reason, the task's success, the DoF's last value and the
+    largest external joint torque on the way to the grasp (None without a plan)."""
 
     phase: str
     reason: str
     success: bool
     reached_post_contact: bool
     dof_value: float | None
+    approach_torque_nm: float | None = None
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
@@ -481,6 +487,7 @@ def execution_diagnostics(
         bool(success),
         "post_contact" in phases,
         None if dof_value is None else float(dof_value),
+        status.details.get("approach_torque_nm"),
     )
     return ExecutionDiagnostics(grasp, motion)
 
@@ -526,6 +533,7 @@ def first_failed_stage(
 def summary_row(diagnostics: EpisodeDiagnostics) -> dict[str, Any]:
     """The flat figures a benchmark row keeps of an episode's diagnostics (None where absent)."""
     perception, grasp = diagnostics.perception, diagnostics.execution.grasp
+    motion = diagnostics.execution.motion
     perceived = perception if isinstance(perception, PerceptionDiagnostics) else None
     retrieval = None if perceived is None else perceived.retrieval
     transfer = None if perceived is None else perceived.transfer
@@ -543,6 +551,7 @@ def summary_row(diagnostics: EpisodeDiagnostics) -> dict[str, Any]:
         "grasp_found": grasp.found,
         "grasp_to_contact_m": grasp.distance_to_contact_m,
         "grasp_to_part_m": grasp.distance_to_part_m,
+        "approach_torque_nm": motion.approach_torque_nm,
     }
 
 
@@ -550,8 +559,9 @@ def summarise_rows(rows: Sequence[dict[str, Any]]) -> dict[str, Any]:
     """Per-task medians and rates over summary_row()s, each with the episode's "task" added.
 
     Returns {task: {episodes, median_dtm_crop_px, median_contact_to_part_m, median_direction_error_deg,
-    contact_on_part_rate, direction_right_rate, failed_stages {stage: count}}} (rates in %, medians
-    over the episodes that have the figure; None when none has it).
+    contact_on_part_rate, direction_right_rate, failed_stages {stage: count}, approach_collisions}}
+    (rates in %, medians over the episodes that have the figure; None when none has it;
+    approach_collisions: episodes with approach_torque_nm >= APPROACH_COLLISION_NM).
     """
     tasks: dict[str, list[dict[str, Any]]] = {}
     for row in rows:
@@ -571,6 +581,7 @@ def _summarise_task(rows: list[dict[str, Any]]) -> dict[str, Any]:
         found = [row[key] for row in rows if row.get(key) is not None]
         return 100.0 * sum(value <= limit for value in found) / len(found) if found else None
 
+    torques = values("approach_torque_nm")
     stages: dict[str, int] = {}
     for row in rows:
         if row.get("failed_stage"):
@@ -583,6 +594,8 @@ def _summarise_task(rows: list[dict[str, Any]]) -> dict[str, Any]:
         "contact_on_part_rate": rate("dtm_crop_px", CONTACT_TOLERANCE_PX),
         "direction_right_rate": rate("direction_error_deg", DIRECTION_TOLERANCE_DEG),
         "failed_stages": stages,
+        # episodes whose arm hit something on its way to the grasp (None: none reported the torque)
+        "approach_collisions": sum(t >= APPROACH_COLLISION_NM for t in torques) if torques else None,
     }
 
 

@@ -147,7 +147,9 @@ def results_markdown(summary: dict[str, Any]) -> str:
         "object-centric crop (0 on the part). Direction error: the angle between the lifted direction "
         "and the part's true motion at the contact. Failures count each failed episode's first wrong "
         "stage (perception raised; retrieval: wrong task or object; transfer: contact off the part or "
-        "2D direction > 30 deg off; lifting: c3D > 2 cm off or direction > 30 deg off; grasp; motion).",
+        "2D direction > 30 deg off; lifting: c3D > 2 cm off or direction > 30 deg off; grasp; motion). "
+        "Hit on the way: episodes whose arm felt 12 Nm or more of external joint torque on its way to the "
+        "grasp (where a real Panda's collision reflex would stop it), successful or not.",
         "",
     ]
     return "\n".join(lines)
@@ -155,6 +157,7 @@ def results_markdown(summary: dict[str, Any]) -> str:
 
 def _method_rows(method: dict[str, Any], tasks: Sequence[str]) -> tuple[list[str], list[list[str]]]:
     header = ["task", "success", "episodes", "median DTM px", "median dir. error deg", "x real time"]
+    header += ["hit on the way"]
     header += [f"failed: {stage}" for stage in FAILURE_STAGES]
     diagnostics = method.get("diagnostics") or {}
     rows = []
@@ -174,6 +177,7 @@ def _method_rows(method: dict[str, Any], tasks: Sequence[str]) -> tuple[list[str
                 _cell(figures.get("median_dtm_crop_px")),
                 _cell(figures.get("median_direction_error_deg")),
                 _cell((method.get("real_time_factor") or {}).get(task), 2),
+                _cell(figures.get("approach_collisions"), 0),
                 *(str(stages.get(stage, 0)) for stage in FAILURE_STAGES),
             ]
         )
@@ -187,6 +191,7 @@ def _method_rows(method: dict[str, Any], tasks: Sequence[str]) -> tuple[list[str
             _cell(overall.get("median_dtm_crop_px")),
             _cell(overall.get("median_direction_error_deg")),
             _cell(method.get("overall_real_time_factor"), 2),
+            _cell(overall.get("approach_collisions"), 0),
             *(str(stages.get(stage, 0)) for stage in FAILURE_STAGES),
         ]
     )
