@@ -100,7 +100,10 @@ class TaskSpecError(TaskError):
     """A user task spec is malformed or disagrees with its model; the message names the field."""
 
 
-def default_task_dir() -> Path:
+def task_directory(task_dir: str | Path | None = None) -> Path:
+    """task_dir, or by default the user task directory: $RAM_DRAKE_TASKS or ~/.config/ram_drake/tasks."""
+    if task_dir is not None:
+        return Path(task_dir)
     return Path(os.environ.get(TASKS_ENV, Path.home() / ".config" / "ram_drake" / "tasks"))
 
 
@@ -446,7 +449,7 @@ def add_user_task(spec_path: str | Path, task_dir: str | Path | None = None) -> 
     data = yaml.safe_load(spec_path.read_text())
     data["name"] = task.name
     data["object"]["file"] = task.source.description.file
-    directory = Path(task_dir) if task_dir is not None else default_task_dir()
+    directory = task_directory(task_dir)
     directory.mkdir(parents=True, exist_ok=True)
     out = directory / spec_file_name(task.name)
     out.write_text(yaml.safe_dump(data, sort_keys=False))
@@ -458,6 +461,13 @@ def spec_file_name(name: str) -> str:
     return re.sub(r"[^a-z0-9]+", "_", name).strip("_") + ".yaml"
 
 
+def load_checked_spec(path: Path) -> Task:
+    """The task of a stored spec file, checked against its model (TaskSpecError says what is wrong)."""
+    task = load_task_spec(path)
+    check_against_model(task)
+    return task
+
+
 def load_user_tasks(task_dir: str | Path | None = None) -> dict[str, Task]:
     """Every valid task spec (*.yaml) in task_dir (default: the user task directory, if it exists).
 
@@ -466,7 +476,7 @@ def load_user_tasks(task_dir: str | Path | None = None) -> dict[str, Task]:
     naming the file and what is wrong, so one stale file does not hide the other tasks (the built-in
     ones included).
     """
-    directory = Path(task_dir) if task_dir is not None else default_task_dir()
+    directory = task_directory(task_dir)
     if not directory.is_dir():
         if task_dir is not None:
             raise TaskSpecError(f"task directory {directory} does not exist")
@@ -474,8 +484,7 @@ def load_user_tasks(task_dir: str | Path | None = None) -> dict[str, Task]:
     tasks = {}
     for path in sorted(directory.glob("*.yaml")):
         try:
-            task = load_task_spec(path)
-            check_against_model(task)
+            task = load_checked_spec(path)
         except TaskSpecError as error:
             log.warning("skipping the user task spec %s: %s", path, error)
             continue
@@ -491,8 +500,7 @@ def _stored_task(name: str, directory: Path) -> Task | None:
     if not path.is_file():
         return None
     try:
-        task = load_task_spec(path)
-        check_against_model(task)
+        task = load_checked_spec(path)
     except TaskSpecError:
         return None
     return task if task.name == name else None
@@ -509,7 +517,7 @@ def find_task(name_or_instruction: str, task_dir: str | Path | None = None) -> T
     A built-in task's name is answered without reading the user's task directory (built-in names win)."""
     if name_or_instruction in TASKS and (task_dir is None or Path(task_dir).is_dir()):
         return TASKS[name_or_instruction]
-    directory = Path(task_dir) if task_dir is not None else default_task_dir()
+    directory = task_directory(task_dir)
     if name_or_instruction not in TASKS:  # a user task's name: its own file first, not every spec's model
         task = _stored_task(name_or_instruction, directory)
         if task is not None:
