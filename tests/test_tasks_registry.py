@@ -68,10 +68,36 @@ def test_unknown_task_names_list_the_valid_ones():
         ("grab the bottles", "pickup the bottle"),
         ("push the drawers shut", "close the drawer"),
         ("pickup the pot", "pickup the pot"),
+        ("open the fridge's door", "open the refrigerator"),
+        ("pick-up the mug", "pickup the mug"),
+        ("open drawer 2", "open the drawer"),
     ],
 )
 def test_free_instructions_resolve_to_their_task(instruction, expected):
     assert resolve_task(instruction).name == expected
+
+
+def test_one_tokeniser_reads_instructions_for_tasks_objects_and_parsing():
+    from ram_drake.instructions import instruction_words
+    from ram_drake.memory.object_names import object_name_from_task
+    from ram_drake.perception.retrieval import parse_instruction
+
+    text = "Please, open the fridge's top-drawer 2, then close it"
+    assert instruction_words(text) == [
+        "please",
+        "open",
+        "the",
+        "fridge's",
+        "top-drawer",
+        "2",
+        "then",
+        "close",
+        "it",
+    ]
+    assert instruction_words(text, commas=True).count(",") == 2
+    assert object_name_from_task("open the fridge's top-drawer 2") == "fridge's top-drawer 2"
+    assert parse_instruction(text).task == "open the fridge's top-drawer 2"
+    assert resolve_task(text).name == "open the drawer"  # the fridge's drawer is the object
 
 
 def test_an_instruction_naming_no_known_object_is_an_error():

@@ -2,8 +2,7 @@
 
 from __future__ import annotations
 
-import re
-
+from ram_drake.instructions import instruction_words
 from ram_drake.memory.record import RecordError
 
 # Verbs and particles that open manipulation instructions; articles and quantifiers before the noun.
@@ -23,7 +22,7 @@ def object_name_from_task(task: str) -> str:
     Drops leading verbs, particles and articles, and stops at the first preposition. Raises
     RecordError when no object is left ("open up").
     """
-    words = re.findall(r"[a-z0-9][a-z0-9'-]*", task.lower())
+    words = instruction_words(task)
     start = 0
     while start < len(words) and words[start] in _LEADING_WORDS:
         start += 1

@@ -30,6 +30,7 @@ from functools import lru_cache
 import numpy as np
 import torch
 
+from ram_drake.instructions import instruction_words
 from ram_drake.memory.object_names import object_name_from_task
 from ram_drake.memory.record import AffordanceRecord, RecordError
 from ram_drake.perception.errors import PerceptionError
@@ -53,7 +54,7 @@ def parse_instruction(instruction: str, known_objects: Sequence[str] = ()) -> Pa
     known_objects: object names of the memory; the longest one that appears in the task phrase wins,
     else the object is read off the phrase (words after the verb and article, up to a preposition).
     """
-    text = " ".join(re.findall(r"[a-z0-9'-]+|,", instruction.lower()))
+    text = " ".join(instruction_words(instruction, commas=True))
     if not text.strip(" ,"):
         raise PerceptionError("the instruction is empty: say what to do, e.g. 'open the drawer'")
     while (match := _POLITE_PREFIX.match(text)) and match.end() > 0:

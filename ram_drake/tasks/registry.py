@@ -23,6 +23,8 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Protocol
 
+from ram_drake.instructions import instruction_words
+
 if TYPE_CHECKING:  # the object library imports pydrake: keep the registry light
     from ram_drake.tasks.episode import Episode
     from ram_drake.tasks.objects.spec import ObjectDescription
@@ -291,7 +293,8 @@ def _words(text: str) -> list[str]:
     text = text.lower()
     for phrase, word in PHRASES.items():
         text = text.replace(phrase, word)
-    words = re.findall(r"[a-z]+", text)
+    # Possessives and compounds count as their parts here: "the fridge's door", "pick-up".
+    words = [part for word in instruction_words(text) for part in re.split(r"'s\b|['-]", word) if part]
     return [w[:-1] if w.endswith("s") and len(w) > 3 and w[:-1] in _VOCABULARY else w for w in words]
 
 
