@@ -302,3 +302,49 @@ def test_transfer_depth_errors_name_the_flag(tmp_path, capsys, transfer_inputs):
     err = failed([*argv, "--out", str(tmp_path / "out")], capsys)
     assert f"error: --depth: depth image {tmp_path / 'depth.npy'} holds <U4 values" in err
     assert not (tmp_path / "out").exists()
+
+
+@pytest.mark.parametrize(
+    ("click", "message"),
+    [("nan,nan", "--click must be 2 comma-separated pixel coordinates u,v, got 'nan,nan'"),
+     ("40,10", f"--click 40,10 lies outside the {WIDTH}x{HEIGHT} image")],
+)  # fmt: skip
+def test_transfer_click_must_be_a_pixel_of_the_image(tmp_path, capsys, transfer_inputs, click, message):
+    save_npy(tmp_path / "depth.npy", np.full((HEIGHT, WIDTH), 0.8, dtype=np.float32))
+    argv = [*transfer_inputs, "--depth", str(tmp_path / "depth.npy"), "--intrinsics", "50,50,19.5,14.5"]
+    err = failed([*argv, "--click", click, "--out", str(tmp_path / "out")], capsys)
+    assert message in err and not (tmp_path / "out").exists()
+
+
+def test_transfer_intrinsics_without_depth_are_refused(tmp_path, capsys, transfer_inputs):
+    err = failed(
+        [*transfer_inputs, "--intrinsics", "50,50,19.5,14.5", "--out", str(tmp_path / "out")], capsys
+    )
+    assert "--intrinsics is for lifting --depth" in err and not (tmp_path / "out").exists()
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["diagram", "--depth", "-3"],
+        ["perf", "perception", "--width", "0"],
+        ["perf", "perception", "--height", "-1"],
+    ],
+)
+def test_sizes_and_depths_must_be_in_range(argv, capsys):
+    line = refused_by_argparse(argv, capsys)
+    assert f"argument {argv[-2]}: expected an integer >=" in line
+
+
+def test_collect_into_a_file_is_refused_before_perception_loads(tmp_path, capsys):
+    (tmp_path / "memory").write_text("not a memory")
+    argv = [
+        "collect",
+        str(tmp_path / "memory"),
+        "--affordance",
+        "ram",
+        "--perception-memory",
+        str(tmp_path / "src"),
+    ]
+    err = failed(argv, capsys)
+    assert f"MEMORY {tmp_path / 'memory'} is a file" in err

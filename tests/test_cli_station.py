@@ -6,6 +6,10 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
+import pytest
+from PIL import Image
+
 from ram_drake import __version__
 
 REPO = Path(__file__).resolve().parents[1]
@@ -54,9 +58,11 @@ def test_defaults_scenario_without_meshcat(tmp_path):
     )
     assert result.returncode == 0, result.stderr
     summary = json.loads(result.stdout)
-    assert summary["duration_s"] == 0.1
+    assert summary["duration_s"] == pytest.approx(0.1, abs=1e-9)  # the simulator's own clock
     assert summary["tcp_drift_m"] < 1e-3
     assert (tmp_path / "result.json").is_file() and (tmp_path / "camera0.png").is_file()
+    camera0 = np.asarray(Image.open(tmp_path / "camera0.png"))
+    assert camera0.std() > 5  # a rendered scene, not a blank frame
     assert "meshcat recording" not in summary["outputs"]
 
 

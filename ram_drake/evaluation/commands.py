@@ -335,6 +335,8 @@ def run_collect(args: argparse.Namespace) -> int:
         raise CommandError("--perception-memory is for --affordance ram")
     # Every task resolves and has objects in the split before any model loads or store is created.
     tasks = [task.name for task in collection_tasks(args.tasks or list(TASKS), args.split, args.task_dir)]
+    if args.memory is not None and Path(args.memory).exists() and not Path(args.memory).is_dir():
+        raise CommandError(f"MEMORY {args.memory} is a file: give a memory directory (new or existing)")
     spec = perception = None
     if args.affordance == "ram":  # workers build theirs from spec; this one fills the feature caches once
         spec = perception_spec(args.perception_memory, args.backend)

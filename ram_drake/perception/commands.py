@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import math
 from pathlib import Path
 
 from ram_drake import arguments
@@ -104,8 +105,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "directory); above 660 records it also holds the scaled memory's global embeddings "
         "(5.1 GB for 1,000,000 records)",
     )
-    perception.add_argument("--width", type=int, default=640)
-    perception.add_argument("--height", type=int, default=480)
+    perception.add_argument("--width", type=arguments.bounded_int(16), default=640)
+    perception.add_argument("--height", type=arguments.bounded_int(16), default=480)
     perception.add_argument(
         "--view",
         choices=("object-centric", "full-frame"),
@@ -217,17 +218,26 @@ def _read_image(load, flag: str, path: str):
         raise TransferArgumentError(f"{flag}: {error}") from None
 
 
-def parse_numbers(text: str | None, count: int, flag: str, form: str) -> tuple[float, ...] | None:
+def parse_numbers(
+    text: str | None, count: int, flag: str, form: str, size: tuple[int, int] | None = None
+) -> tuple[float, ...] | None:
+    """count finite comma-separated pixel coordinates (u, v pairs), inside an image of size
+    (width, height) when given."""
     if text is None:
         return None
     try:
         values = tuple(float(part) for part in text.split(","))
     except ValueError:
         values = ()
-    if len(values) != count:
+    if len(values) != count or not all(math.isfinite(v) for v in values):
         raise TransferArgumentError(
             f"{flag} must be {count} comma-separated pixel coordinates {form}, got {text!r}"
         )
+    if size is not None:
+        width, height = size
+        pairs = zip(values[::2], values[1::2], strict=True)
+        if any(not (0 <= u < width and 0 <= v < height) for u, v in pairs):
+            raise TransferArgumentError(f"{flag} {text} lies outside the {width}x{height} image")
     return values
 
 
@@ -283,8 +293,12 @@ def run_transfer(args: argparse.Namespace) -> None:
             )
     if args.intrinsics:
         intrinsics = parse_intrinsics(args.intrinsics, width, height)
+    if args.intrinsics and depth is None:
+        raise TransferArgumentError("--intrinsics is for lifting --depth: give --depth too, or drop it")
     if (args.click or args.box) and (args.mask or depth is None):
         raise TransferArgumentError("--click and --box name the object to segment: give --depth, not --mask")
+    parse_numbers(args.click, 2, "--click", "u,v", (width, height))
+    parse_numbers(args.box, 4, "--box", "u0,v0,u1,v1", (width, height))
     segmentation = None
     if args.mask:
         mask, segmenter = read_mask(args.mask, (height, width)), "mask_file"
@@ -378,7 +392,7 @@ def write_transfer_outputs(args, out, perception, result, rgb, segmenter, segmen
     if segmentation is not None:
         summary["segmentation"] = segmentation.details
         save_mask(segmentation.mask, out / "mask.png")
-    (out / "result.json").write_text(json.dumps(summary, indent=2) + "\n")
+    (out / "result.json").write_text(json.dumps(summary, indent=2, allow_nan=False) + "\n")
     figure = transfer_figure(record, perception.store.load_image(record), rgb, a2)
     figure.save(out / "transfer.png")
     source = "transferred from the demonstration" if uses_demo(args) else "retrieved"

@@ -25,7 +25,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     diagram = subparsers.add_parser("diagram", help="draw a scenario's station diagram (SVG or DOT)")
     add_scenario_arguments(diagram)
     diagram.add_argument("--out", type=diagram_file, required=True, help="output file: NAME.svg or NAME.dot")
-    diagram.add_argument("--depth", type=int, default=1, help="levels of subdiagrams to expand")
+    diagram.add_argument(
+        "--depth", type=arguments.bounded_int(0), default=1, help="levels of subdiagrams to expand"
+    )
     diagram.set_defaults(handler=run_diagram)
 
 

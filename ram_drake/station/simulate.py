@@ -94,7 +94,7 @@ def simulate_station(
 
     p_WTcp_end = tcp.CalcPoseInWorld(plant_context).translation()
     result = StationRunResult(
-        duration_s=duration,
+        duration_s=context.get_time(),
         wall_s=wall,
         q_final=station.GetOutputPort("panda.position_measured").Eval(station_context).tolist(),
         hand_width_m=float(station.GetOutputPort("hand.state_measured").Eval(station_context)[0]),
