@@ -209,6 +209,18 @@ def test_real_table_normals_cluster_to_one_direction(real_rgbd_dir):
     assert counts[0] > 0.25 * len(normals)
 
 
+def test_normals_of_a_few_points_agree_with_every_points_on_a_real_frame(real_rgbd_dir):
+    depth, intrinsics, workspace = graspnet_frame(real_rgbd_dir)
+    cloud, _ = depth_to_point_cloud(intrinsics, depth, workspace)
+    cloud = voxel_downsample(cloud, None, 0.003)[0]  # as the grasp sampler prepares its cloud
+    every = estimate_normals(cloud, np.zeros(3), radius=0.015)  # open3d
+    seeds = np.random.default_rng(0).choice(len(cloud), 500, replace=False)
+    few = estimate_normals(cloud, np.zeros(3), radius=0.015, indices=seeds)  # numpy, as the sampler's
+    agreement = np.sum(few * every[seeds], axis=1)
+    assert np.all(np.sum(few * -cloud[seeds], axis=1) >= 0)  # towards the camera at the origin
+    assert np.mean(agreement > 0.999) > 0.99
+
+
 def test_lifting_on_real_frames_handles_holes(real_rgbd_dir):
     depth, intrinsics, workspace = graspnet_frame(real_rgbd_dir)
     holes = np.argwhere(~np.isfinite(depth) | (depth <= 0))
