@@ -132,6 +132,31 @@ def forward_kinematics_dh(q: np.ndarray) -> list[np.ndarray]:
     return poses
 
 
+# The link shells of models/panda (generate_panda.py): a cylinder along each link from its joint to
+# the next (link7: to the flange), radius by link 0..7; the collision capsule is the shell's axis
+# with SHELL_COLLISION_SCALE of its radius.
+LINK_SHELL_RADII = (0.055, 0.055, 0.055, 0.055, 0.055, 0.045, 0.045, 0.045)  # m
+SHELL_COLLISION_SCALE = 0.9
+LINK0_SHELL_START_Z = 0.1  # m: link0's shell starts above the base box
+
+
+def arm_capsules(q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The arm links' collision capsules at q, in the base frame: starts (L, 3), ends (L, 3), radii
+    (L,), links 0..7 without the zero-length ones (link1 and link5)."""
+    frames = forward_kinematics_dh(q)  # link1..link7, flange, TCP
+    origins = [np.array([0.0, 0.0, LINK0_SHELL_START_Z])] + [X[:3, 3] for X in frames[:8]]
+    starts, ends, radii = [], [], []
+    for link in range(8):
+        start, end = origins[link], origins[link + 1]
+        if link == 0:
+            end = frames[0][:3, 3]
+        if np.linalg.norm(end - start) > 1e-9:
+            starts.append(start)
+            ends.append(end)
+            radii.append(SHELL_COLLISION_SCALE * LINK_SHELL_RADII[link])
+    return np.array(starts), np.array(ends), np.array(radii)
+
+
 def inertia_is_physical(inertia: tuple[float, ...]) -> bool:
     """True when the rotational inertia is positive definite and meets the triangle inequality."""
     ixx, iyy, izz, ixy, ixz, iyz = inertia

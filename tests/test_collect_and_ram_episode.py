@@ -96,9 +96,10 @@ def test_ram_perception_drives_an_episode_on_an_evaluation_object(collected, per
     )
     assert result.split == "evaluation"
     used = result.affordance_world
-    assert used["retrieved_record"] == outcomes[0].record_id
-    assert set(used["stage_ms"]) == {"encode", "retrieval", "transfer", "lifting"}
-    assert np.isclose(np.linalg.norm(used["direction"]), 1.0)
+    assert used.info["retrieved_record"] == outcomes[0].record_id
+    assert set(used.info["stage_ms"]) == {"encode", "retrieval", "transfer", "lifting"}
+    assert np.isclose(np.linalg.norm(used.direction_W), 1.0)
+    assert result.to_dict()["affordance_world"]["retrieved_record"] == outcomes[0].record_id
     # Whatever the outcome, the episode ends with the task's verdict and the sequencer's account.
     assert result.simulation.phase in ("done", "failed")
     assert isinstance(result.success, bool)

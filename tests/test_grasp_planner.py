@@ -11,6 +11,7 @@ from ram_drake.control.grasp_planner import (
     GraspPlannerConfig,
     GraspPlanningError,
     WorldAffordance,
+    arm_meets,
     joint_limit_room,
     path_room,
     plan_grasp,
@@ -96,3 +97,28 @@ def test_a_grasp_without_room_to_pull_gives_way_to_one_with_room(plant, cloud_W)
     none, _ = planned(1.0)
     assert none.candidates_tried > roomy.candidates_tried
     assert np.allclose(none.X_WG_grasp, first.X_WG_grasp)
+
+
+def test_the_arm_meets_points_on_its_links_only():
+    starts, ends, radii = panda.arm_capsules(panda.Q_HOME)
+    on_link4 = 0.5 * (starts[3] + ends[3])  # link0, link2, link3, link4, link6, link7
+    p_tcp = panda.forward_kinematics_dh(panda.Q_HOME)[-1][:3, 3]
+    assert arm_meets(np.array([on_link4 + [0.0, 0.0, radii[3]]]), panda.Q_HOME, 0.005)
+    assert not arm_meets(np.array([on_link4 + [0.0, 0.0, radii[3] + 0.01]]), panda.Q_HOME, 0.005)
+    assert not arm_meets(np.array([p_tcp, p_tcp + [0.3, 0.0, 0.0]]), panda.Q_HOME, 0.005)
+
+
+def test_a_grasp_whose_arm_would_meet_the_cloud_gives_way_to_a_clear_one(plant, cloud_W):
+    on_bar = WorldAffordance(np.array([0.59, 0.0, 0.3]), np.array([-1.0, 0.0, 0.0]))
+    config = GraspPlannerConfig(min_path_room=0.0)
+    first = plan_grasp(plant, cloud_W, on_bar, panda.Q_HOME, VIEWPOINT_W, np.random.default_rng(0), config)
+    # Something where the first plan's forearm (link6) would be at the grasp: a 3 cm ball of points.
+    starts, ends, _ = panda.arm_capsules(first.q_grasp)
+    centre = 0.5 * (starts[4] + ends[4])
+    ball = centre + 0.015 * np.random.default_rng(1).normal(size=(400, 3)).clip(-1, 1)
+    assert arm_meets(ball, first.q_grasp, config.arm_clearance)
+    cluttered = np.concatenate([cloud_W, ball])
+    plan = plan_grasp(plant, cluttered, on_bar, panda.Q_HOME, VIEWPOINT_W, np.random.default_rng(0), config)
+    assert not np.allclose(plan.q_grasp, first.q_grasp, atol=1e-3)
+    for q in (plan.q_pregrasp, 0.5 * (plan.q_pregrasp + plan.q_grasp), plan.q_grasp):
+        assert not arm_meets(ball, q, config.arm_clearance)

@@ -59,7 +59,7 @@ def test_two_demonstrations_on_one_chest_lead_to_grasps_on_their_own_drawers(dem
     for joint, store in demonstrations.items():
         result, p_WG = planned_grasp(store, tmp_path / joint)
         assert result.affordance == "oneshot"
-        assert result.affordance_world["retrieved_record"] == store.records()[0].record_id
+        assert result.affordance_world.info["retrieved_record"] == store.records()[0].record_id
         diagnostics = result.diagnostics
         # The same diagnostics and panel as a RAM episode; the demonstration is the "retrieved" record.
         assert diagnostics.perception.retrieval.task_match

@@ -40,6 +40,38 @@ def test_forward_kinematics_matches_the_dh_table(arm_plant):
             assert np.allclose(X[:3, :3], X_expected[:3, :3], atol=1e-6), frame
 
 
+def test_arm_capsules_are_the_models_link_collision_capsules():
+    from pydrake.geometry import Capsule, Role
+    from pydrake.multibody.plant import AddMultibodyPlantSceneGraph
+    from pydrake.systems.framework import DiagramBuilder
+
+    plant, scene_graph = AddMultibodyPlantSceneGraph(DiagramBuilder(), 0.0)
+    make_parser(plant).AddModels(url="package://ram_drake_models/panda/panda_arm.sdf")
+    plant.WeldFrames(plant.world_frame(), plant.GetFrameByName("panda_link0"))
+    plant.Finalize()
+    inspector = scene_graph.model_inspector()
+    context = plant.CreateDefaultContext()
+    q = np.random.default_rng(3).uniform(panda.Q_MIN, panda.Q_MAX)
+    plant.SetPositions(context, q)
+    from_model = []
+    for body in (plant.GetBodyByName(f"panda_link{i}") for i in range(8)):
+        X_WB = body.EvalPoseInWorld(context)
+        for geometry in plant.GetCollisionGeometriesForBody(body):
+            shape = inspector.GetShape(geometry)
+            if not isinstance(shape, Capsule) or "shell" not in inspector.GetName(geometry):
+                continue
+            X_WG = X_WB @ inspector.GetPoseInFrame(geometry)
+            ends = [X_WG.multiply([0.0, 0.0, s * shape.length() / 2]) for s in (-1, 1)]
+            assert inspector.GetProperties(geometry, Role.kProximity) is not None
+            from_model.append((sorted(map(tuple, np.round(ends, 6))), round(shape.radius(), 6)))
+    starts, ends, radii = panda.arm_capsules(q)
+    ours = [
+        (sorted(map(tuple, np.round([start, end], 6))), round(radius, 6))
+        for start, end, radius in zip(starts, ends, radii, strict=True)
+    ]
+    assert sorted(ours) == sorted(from_model) and len(ours) == 6
+
+
 def test_dh_home_pose_is_the_familiar_one():
     p_tcp = panda.forward_kinematics_dh(panda.Q_HOME)[-1][:3, 3]
     # Franka's ready pose puts the TCP about 0.31 m in front of and 0.49 m above the base.

@@ -296,7 +296,7 @@ LID_BAR = dict(HANDLE, p_OB=[0.3, 0, 0.2])
         ({"time_limit": [20]}, "time_limit: .* is invalid"),
         ({"success_threshold": -5}, "must be positive"),
         ({"paraphrases": "lift the lid"}, "paraphrases must be a list"),
-        ({"pose_range": {"x": [0.5, 0.6]}}, "pose_range must map x, y and yaw_deg"),
+        ({"pose_range": {"x": [0.5, 0.6]}}, r"pose_range: missing field\(s\) \['y', 'yaw_deg'\]"),
         ({"pose_range": {"x": [0.5, "a"], "y": [0, 0], "yaw_deg": [0, 0]}}, r"pose_range.x: 'a' is invalid"),
         ({"object.joint": dict(HINGE, axis_O=1.0)}, r"object.joint.axis_O: 1.0 is invalid \(expected 3"),
         ({"object.joint": dict(HINGE, axis_O=[0, 2, 0])}, "axis_O: .* is not a unit vector"),

@@ -38,7 +38,6 @@ FINGER_DAMPING = 2.0  # N s / m
 FINGER_KP = 2000.0  # N/m
 FINGER_KD = 20.0  # N s/m
 HOUSING_RADIUS = 0.06  # m, radius of the joint housings
-SHELL_RADIUS = 0.055  # m, radius of the link shells between joints
 FINGER_BASE_Z = 0.0584  # m, finger joints' origin along the hand z axis
 PAD_SIZE = (0.02, 0.008, 0.02)  # m, x (width) y (thickness, closing axis) z (length)
 
@@ -92,7 +91,7 @@ def cylinder_between(name: str, p0: np.ndarray, p1: np.ndarray, radius: float, c
       </visual>
       <collision name="{name}_collision">
         {pose}
-        <geometry><capsule><radius>{radius * 0.9:.9g}</radius><length>{length:.9g}</length></capsule></geometry>
+        <geometry><capsule><radius>{radius * panda.SHELL_COLLISION_SCALE:.9g}</radius><length>{length:.9g}</length></capsule></geometry>
       </collision>
 """
 
@@ -125,11 +124,11 @@ def arm_link(i: int) -> str:
         body += housing(name, HOUSING_RADIUS, 0.12 if i < 5 else 0.1)
     if i < 7:
         target = next_origin_in_link(i)
-        start = np.array([0.0, 0.0, 0.1 if i == 0 else 0.0])
-        body += cylinder_between(f"{name}_shell", start, target, SHELL_RADIUS if i < 5 else 0.045, WHITE)
+        start = np.array([0.0, 0.0, panda.LINK0_SHELL_START_Z if i == 0 else 0.0])
+        body += cylinder_between(f"{name}_shell", start, target, panda.LINK_SHELL_RADII[i], WHITE)
     else:
         body += cylinder_between(
-            f"{name}_shell", np.zeros(3), np.array([0.0, 0.0, panda.FLANGE_D]), 0.045, WHITE
+            f"{name}_shell", np.zeros(3), np.array([0.0, 0.0, panda.FLANGE_D]), panda.LINK_SHELL_RADII[7], WHITE
         )
     if i == 0:
         pose = '<pose relative_to="__model__">0 0 0 0 0 0</pose>'

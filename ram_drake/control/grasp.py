@@ -37,7 +37,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
-from ram_drake.geometry import voxel_downsample
+from ram_drake.geometry import estimate_normals, voxel_downsample
 from ram_drake.panda import HAND_OPENING_MAX
 
 # Panda hand geometry in the gripper frame G (metres).
@@ -88,7 +88,7 @@ class GraspSamplerConfig:
     distance_resolution: float = 0.005  # ranking: TCP distances to p_WC in bins this wide
     voxel_size: float = 0.003  # downsample the cloud to this voxel size first (0: keep all)
     collision_voxel_size: float = 0.006  # the hand body's collision check runs on this coarser grid
-    normal_radius: float = 0.015  # open3d normal estimation: neighbourhood radius
+    normal_radius: float = 0.015  # normal estimation (geometry.estimate_normals): neighbourhood radius
     normal_max_nn: int = 30  # and at most this many neighbours
     antipodal_weight: float = 1.0
     coverage_weight: float = 0.5
@@ -162,9 +162,9 @@ class GraspCloud:
     """A cloud prepared for sampling: validated, cropped, voxelised, with KD-trees and normals.
 
     Build it once and sample from it several times (e.g. in widening shells around a contact).
-    Normals are given, or estimated only where the samplers need them (seeds and opposite contacts):
-    a local plane fit over at most normal_max_nn neighbours within normal_radius (open3d's hybrid
-    search), oriented towards viewpoint_W. The hand body's collision check runs on a coarser copy of
+    Normals are given, or estimated only where the samplers need them (seeds and opposite contacts)
+    by ram_drake.geometry.estimate_normals (normal_radius, normal_max_nn), oriented towards
+    viewpoint_W. The hand body's collision check runs on a coarser copy of
     the cloud (collision_voxel_size); fingers, pads and contacts use the fine one.
     """
 
@@ -214,30 +214,11 @@ class GraspCloud:
         indices = np.asarray(indices, dtype=int)
         missing = np.unique(indices[np.isnan(self._normals[indices, 0])])
         if len(missing):
-            self._normals[missing] = self._estimate(missing)
+            config = self.config
+            self._normals[missing] = estimate_normals(
+                self.points, self.viewpoint_W, config.normal_radius, config.normal_max_nn, missing, self.tree
+            )
         return self._normals[indices]
-
-    def _estimate(self, indices: np.ndarray) -> np.ndarray:
-        config = self.config
-        k = min(config.normal_max_nn, len(self.points))
-        distances, neighbours = self.tree.query(
-            self.points[indices], k=k, distance_upper_bound=config.normal_radius
-        )
-        distances, neighbours = distances.reshape(len(indices), k), neighbours.reshape(len(indices), k)
-        valid = np.isfinite(distances)
-        points = self.points[np.where(valid, neighbours, 0)]
-        counts = valid.sum(axis=1, keepdims=True)
-        centred = np.where(
-            valid[:, :, None],
-            points - (points * valid[:, :, None]).sum(1, keepdims=True) / counts[:, :, None],
-            0.0,
-        )
-        covariance = np.einsum("nki,nkj->nij", centred, centred)
-        normals = np.linalg.eigh(covariance)[1][:, :, 0]  # the least-variance direction
-        normals[counts[:, 0] < 3] = [0.0, 0.0, 1.0]  # too few neighbours for a plane
-        flip = np.sum(normals * (self.viewpoint_W - self.points[indices]), axis=1) < 0
-        normals[flip] *= -1
-        return normals
 
 
 def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -652,7 +633,7 @@ def sample_antipodal_grasps(
 ) -> list[GraspCandidate]:
     """Antipodal grasp candidates on cloud_W (N, 3), best first; both contact surfaces must be seen.
 
-    normals_W: unit outward normals (N, 3); if None they are estimated with open3d and oriented
+    normals_W: unit outward normals (N, 3); if None they are estimated (geometry.estimate_normals), oriented
     towards viewpoint_W (the camera position in W), which is then required. p_WC: the requested
     contact point; candidates are kept within config.contact_radius of it and ranked by distance.
     preferred_approach_W: the approach direction to favour; default the camera ray through the grasp

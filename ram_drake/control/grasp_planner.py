@@ -13,6 +13,11 @@ stalls there. So the arm is also solved along the first `path_distances` of the 
 from the grasp's), and a plan is taken at once only when every joint keeps `min_path_room` of its
 range along it; otherwise the candidates go on being tried, and when none has that room the first
 reachable one is taken (a grasp from an approach far off the preferred one holds a handle badly).
+
+The arm itself: the sampler keeps the hand out of the cloud, and the planner keeps the arm's links
+(their collision capsules, panda.arm_capsules) out of it at the pre-grasp, the grasp and halfway
+between. A shell whose reachable grasps all bring the arm into the cloud does not end the search:
+the next shells up to fallback_search_distance are tried for a clear grasp first.
 """
 
 from __future__ import annotations
@@ -52,6 +57,16 @@ class GraspPlannerConfig:
     # Candidates approaching within this angle of the preferred approach go first (closest to the
     # contact among them); the rest follow, so an awkward grasp is tried only when no aligned one works.
     max_approach_angle: float = np.deg2rad(35.0)  # rad
+    # The arm's links (panda.arm_capsules) at the pre-grasp, the grasp and halfway between must keep
+    # this clearance from the cloud (the hand itself is checked by the sampler): a grasp on a bowl's
+    # rim beside a tall bottle brought the elbow down onto the bottle's cap.
+    arm_clearance: float = 0.005  # m
+    # A shell whose reachable grasps all bring the arm into the cloud does not end the search at
+    # once: the next shells, up to this distance from the contact, are searched for a clear one, and
+    # the nearer grasp is taken only when they have none (a bowl's rim beside a bottle: the rim
+    # 5-10 cm round was free). Only the arm: a grasp far off the preferred approach near the contact
+    # held a microwave's handle where an aligned one 7 cm along it slipped off.
+    fallback_search_distance: float = 0.10  # m
     max_candidates: int = 20  # IK is tried on at most this many of a shell's best-ranked candidates
     # A candidate whose approach is within this angle of one that just failed IK, at a TCP this close,
     # is skipped, so the attempts spread over different approaches.
@@ -61,7 +76,9 @@ class GraspPlannerConfig:
     # the room to each joint limit (a fraction of its range, joint_limit_room) that takes a plan at once.
     path_distances: tuple[float, ...] = (0.1, 0.2)
     min_path_room: float = 0.05
-    sampler: GraspSamplerConfig = GraspSamplerConfig()
+    # The hand is checked against the cloud swept back over the whole approach from the pre-grasp
+    # (pregrasp_distance; the sampler's default 5 cm let a hand coming in at 60 deg meet a mug).
+    sampler: GraspSamplerConfig = GraspSamplerConfig(approach_distance=0.10)
     ik: IKSettings = IKSettings()
 
 
@@ -101,6 +118,7 @@ def plan_grasp(
     sampled: list[str] = []
     unreachable: list[str] = []
     tried = 0
+    fallback: GraspPlan | None = None  # the nearest reachable plan whose arm meets the cloud
     inner = 0.0
     while inner < max(config.max_contact_distance, step) - 1e-9:
         outer = min(inner + step, max(config.max_contact_distance, step))
@@ -110,19 +128,27 @@ def plan_grasp(
             )
         except GraspError as error:
             sampled.append(f"within {inner:.2f}-{outer:.2f} m: {error}")
-            inner = outer
-            continue
-        plan, shell_tried, failures = _first_reachable(
-            plant, candidates, q_current, preferred_approach_W, affordance.direction_W, config
-        )
-        tried += shell_tried
-        if plan is not None:
-            return replace(plan, candidates_tried=tried)
-        unreachable.append(
-            f"none of the {shell_tried} grasps tried within {inner:.2f}-{outer:.2f} m (of {len(candidates)} "
-            f"candidates, varied in approach) is reachable; first failure: {(failures or ['none'])[0]}"
-        )
+            candidates = []
+        if candidates:
+            plan, clear, shell_tried, failures = _first_reachable(
+                plant, candidates, q_current, preferred_approach_W, affordance.direction_W, cloud, config
+            )
+            tried += shell_tried
+            if plan is not None:
+                if clear:
+                    return replace(plan, candidates_tried=tried)
+                fallback = fallback or plan  # taken if no clear one turns up
+            else:
+                unreachable.append(
+                    f"none of the {shell_tried} grasps tried within {inner:.2f}-{outer:.2f} m (of "
+                    f"{len(candidates)} candidates, varied in approach) is reachable; first failure: "
+                    f"{(failures or ['none'])[0]}"
+                )
+        if fallback is not None and outer >= config.fallback_search_distance - 1e-9:
+            break
         inner = outer
+    if fallback is not None:
+        return replace(fallback, candidates_tried=tried)
     where = f"within {config.max_contact_distance:.2f} m of {np.round(affordance.p_WC, 3).tolist()}"
     if not unreachable:
         raise GraspPlanningError(f"no grasp candidate {where}: " + "; ".join(sampled))
@@ -135,11 +161,13 @@ def _first_reachable(
     q_current: np.ndarray,
     preferred_approach_W: np.ndarray,
     direction_W: np.ndarray,
+    cloud: GraspCloud,
     config: GraspPlannerConfig,
-) -> tuple[GraspPlan | None, int, list[str]]:
-    """The first candidate with IK solutions for pre-grasp and grasp and config.min_path_room along
-    direction_W, aligned approaches first (at most config.max_candidates tried, spread over
-    approaches), else the first reachable one; (plan or None, tried, failures)."""
+) -> tuple[GraspPlan | None, bool, int, list[str]]:
+    """The first candidate with IK solutions for pre-grasp and grasp that keep the arm clear of the
+    cloud and config.min_path_room along direction_W, aligned approaches first (at most
+    config.max_candidates tried, spread over approaches); else the first reachable clear one; else
+    the first reachable one. (plan or None, arm clear, tried, failures)."""
     preferred = np.asarray(preferred_approach_W, dtype=float) / np.linalg.norm(preferred_approach_W)
     aligned = [c for c in candidates if c.X_WG[:3, 2] @ preferred >= np.cos(config.max_approach_angle)]
     candidates = aligned + [
@@ -149,6 +177,7 @@ def _first_reachable(
     failed_poses: list[np.ndarray] = []
     best: tuple[float, GraspPlan] | None = None
     first: GraspPlan | None = None
+    blocked: GraspPlan | None = None  # the first reachable plan whose arm meets the cloud
     tried = 0
     for k, candidate in enumerate(candidates):
         if tried == config.max_candidates:
@@ -169,8 +198,13 @@ def _first_reachable(
             except IKError as error:
                 failures.append(f"candidate {k}: {error}")
                 continue
-            room = path_room(plant, X_WG, q_grasp, direction_W, config.path_distances, config.ik)
             plan = GraspPlan(X_WG_pregrasp, X_WG, q_pregrasp, q_grasp, candidate.width, candidate, tried)
+            postures = (q_pregrasp, 0.5 * (q_pregrasp + q_grasp), q_grasp)
+            if any(arm_meets(cloud.collision_points, q, config.arm_clearance) for q in postures):
+                failures.append(f"candidate {k}: the arm would meet the cloud")
+                blocked = blocked or plan
+                continue
+            room = path_room(plant, X_WG, q_grasp, direction_W, config.path_distances, config.ik)
             twins.append((room, plan))
         if not twins:
             continue
@@ -182,12 +216,22 @@ def _first_reachable(
         if best[0] >= config.min_path_room:
             break
     if best is None:
-        return None, tried, failures
+        return (None if blocked is None else replace(blocked, candidates_tried=tried)), False, tried, failures
     # Without a roomy grasp the first reachable one (the most aligned and closest) is held: a handle
     # grasped from an approach far from the preferred one slips (a drawer lost at once, its hand
     # tilted 45 deg for 0.047 of room where the level grasp had none and opened it).
     plan = best[1] if best[0] >= config.min_path_room else first
-    return replace(plan, candidates_tried=tried), tried, []
+    return replace(plan, candidates_tried=tried), True, tried, []
+
+
+def arm_meets(points_W: np.ndarray, q: np.ndarray, clearance: float) -> bool:
+    """Whether any point (N, 3) lies within clearance of the arm links' collision capsules at q."""
+    starts, ends, radii = panda.arm_capsules(q)
+    axes = ends - starts  # (L, 3)
+    offsets = points_W[:, None, :] - starts[None]  # (N, L, 3)
+    along = np.clip(np.einsum("nlk,lk->nl", offsets, axes) / np.einsum("lk,lk->l", axes, axes), 0.0, 1.0)
+    gaps = offsets - along[..., None] * axes[None]
+    return bool(np.any(np.einsum("nlk,nlk->nl", gaps, gaps) < (radii + clearance) ** 2))
 
 
 def path_room(

@@ -204,9 +204,17 @@ class RecordingJob:
     task_dir: str | Path | None = None
 
 
-def record_episode(job: RecordingJob, perception=None) -> dict:
+@dataclass(frozen=True)
+class RecordingResult:
+    """How a RecordingJob ended: success (its recording saved at job.path), else why not."""
+
+    success: bool
+    reason: str = ""
+
+
+def record_episode(job: RecordingJob, perception=None) -> RecordingResult:
     """Run a RecordingJob (perception: a RamPerception already built here, else the worker's own from
-    job.perception); {"success": bool, "reason": str}."""
+    job.perception)."""
     recorder = EpisodeRecorder(period=job.record_period)
     if perception is None and job.perception is not None:
         perception = worker_perception(job.perception)
@@ -221,11 +229,11 @@ def record_episode(job: RecordingJob, perception=None) -> dict:
         task_dir=job.task_dir,
     )
     if not result.success:
-        return {"success": False, "reason": result.simulation.reason or result.monitor.criterion}
+        return RecordingResult(False, result.simulation.reason or result.monitor.criterion)
     path = Path(job.path)
     path.parent.mkdir(parents=True, exist_ok=True)
     save_robot_episode(path, recorder.robot_episode())
-    return {"success": True, "reason": ""}
+    return RecordingResult(True)
 
 
 def collect_demonstrations(
@@ -285,7 +293,7 @@ def collect_demonstrations(
                     )
                 outcomes.append(outcome)
         driver = "the expert" if affordance == "oracle" else "RAM"
-        finished: dict[int, dict] = {}
+        finished: dict[int, RecordingResult] = {}
         reported = 0
 
         def report_ready() -> None:
@@ -327,15 +335,15 @@ def collect_demonstrations(
 def _finish_episode(
     store: MemoryStore | None,
     job: RecordingJob,
-    result: dict,
+    result: RecordingResult,
     episodes_dir: str | Path | None,
     name: str,
     driver: str,
     outcome: CollectionOutcome,
 ) -> str:
     """Turn a finished RecordingJob into the outcome (and a record); the progress text."""
-    if not result["success"]:
-        outcome.reason = f"{driver} failed ({result['reason']})"
+    if not result.success:
+        outcome.reason = f"{driver} failed ({result.reason})"
         return _outcome_text(outcome)
     if episodes_dir is not None:
         outcome.episode_file = job.path

@@ -36,7 +36,7 @@ from ram_drake.evaluation.diagnostics import (
     episode_diagnostics,
     write_diagnostics_panel,
 )
-from ram_drake.messages import contact_for_task_kind
+from ram_drake.messages import WorldAffordance, contact_for_task_kind
 from ram_drake.station.scenario import (
     JointFriction,
     Scenario,
@@ -252,7 +252,7 @@ class TaskEpisodeResult:
     episode: Episode  # the instance: objects and their poses
     diagnostics: EpisodeDiagnostics  # each stage against the ground truth (evaluation.diagnostics)
     simulation: EpisodeResult  # the sequencer's end, times and torques (systems.episode)
-    affordance_world: dict[str, Any] | None = None  # the affordance executed (world frame), if any
+    affordance_world: WorldAffordance | None = None  # the affordance executed (world frame), if any
     demonstration: dict[str, Any] | None = None  # one-shot imitation: the demonstration's source
     outputs: dict[str, str] = field(default_factory=dict)  # files written: name -> path
 
@@ -285,7 +285,8 @@ class TaskEpisodeResult:
             "outputs": self.outputs,
         }
         if self.affordance_world is not None:
-            data["affordance_world"] = self.affordance_world
+            used = self.affordance_world
+            data["affordance_world"] = {"contact": used.p_WC, "direction": used.direction_W, **used.info}
         if self.demonstration is not None:
             data["demonstration"] = self.demonstration
         data["diagnostics"] = self.diagnostics.to_dict()
@@ -339,13 +340,6 @@ def run_task_episode(
     )
     status = run.sequencer_status()
     affordance_used = status.affordance
-    affordance_world = None
-    if affordance_used is not None:
-        affordance_world = {
-            "contact": affordance_used.p_WC,
-            "direction": affordance_used.direction_W,
-            **affordance_used.info,
-        }
     monitor_summary = monitor.summary()
     result = TaskEpisodeResult(
         task=run.task.name,
@@ -358,7 +352,7 @@ def run_task_episode(
         episode=run.episode,
         simulation=simulation,
         diagnostics=episode_diagnostics(truth, status, bool(monitor.success), monitor_summary.dof_value),
-        affordance_world=affordance_world,
+        affordance_world=affordance_used,
         demonstration=perception.demonstration_info() if affordance == "oneshot" else None,
     )
     if out_dir is not None:

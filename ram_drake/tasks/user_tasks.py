@@ -169,8 +169,7 @@ def task_from_dict(data: Any, base_dir: Path, where: str) -> Task:
     if not isinstance(paraphrases, list):
         raise TaskSpecError(f"{where}: paraphrases must be a list of instructions, got {paraphrases!r}")
     pose = data["pose_range"]
-    if not isinstance(pose, dict) or set(pose) != {"x", "y", "yaw_deg"}:
-        raise TaskSpecError(f"{where}: pose_range must map x, y and yaw_deg to [low, high], got {pose!r}")
+    check_fields(pose, ("x", "y", "yaw_deg"), (), f"{where}: pose_range", TaskSpecError)
     pose_range = PoseRange(**{k: _pair(pose[k], f"{where}: pose_range.{k}") for k in ("x", "y", "yaw_deg")})
     _check_on_table(pose_range, description.footprint_radius, where)
     opened = _pair(data.get("initial_open_fraction", [0.0, 0.0]), f"{where}: initial_open_fraction")

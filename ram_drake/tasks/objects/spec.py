@@ -161,8 +161,7 @@ def _handle(data: Any, where: str) -> PartSpec:
 
 
 def _alternative(data: Any, main: JointSpec, where: str) -> Alternative:
-    if not isinstance(data, dict) or sorted(data) != ["handle", "joint"]:
-        raise ObjectSpecError(f"{where}: expected a mapping with exactly 'joint' and 'handle', got {data!r}")
+    check_fields(data, ("joint", "handle"), (), where, ObjectSpecError)
     joint = _joint(data["joint"], f"{where}.joint")
     if (joint.type, joint.lower, joint.upper) != (main.type, main.lower, main.upper):
         raise ObjectSpecError(
