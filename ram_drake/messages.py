@@ -76,6 +76,9 @@ class GraspPlan:
     candidate: GraspCandidate | None
     candidates_tried: int  # IK was tried on this many candidates
     contact: str = "grasp"
+    # A posture the arm passes through, at rest, on its way to q_pregrasp, where the straight joint
+    # line would meet the scene (control/clearance.py); None: straight to q_pregrasp.
+    q_via: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         if self.contact not in CONTACT_KINDS:

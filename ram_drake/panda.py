@@ -98,32 +98,33 @@ LINK_INERTIAS = {
 FINGER_MASS = 0.015  # kg, each finger
 
 
-def dh_transform(a: float, d: float, alpha: float, theta: float) -> np.ndarray:
-    """Homogeneous transform of one Craig DH step: RotX(alpha) TransX(a) RotZ(theta) TransZ(d)."""
+def dh_transform(a: float, d: float, alpha: float, theta: np.ndarray | float) -> np.ndarray:
+    """Homogeneous transform of one Craig DH step: RotX(alpha) TransX(a) RotZ(theta) TransZ(d);
+    (..., 4, 4) for angles theta of shape (...)."""
     ca, sa = np.cos(alpha), np.sin(alpha)
+    theta = np.asarray(theta, dtype=float)
     ct, st = np.cos(theta), np.sin(theta)
-    return np.array(
-        [
-            [ct, -st, 0.0, a],
-            [st * ca, ct * ca, -sa, -d * sa],
-            [st * sa, ct * sa, ca, d * ca],
-            [0.0, 0.0, 0.0, 1.0],
-        ]
-    )
+    X = np.zeros(theta.shape + (4, 4))
+    X[..., 0, 0], X[..., 0, 1], X[..., 0, 3] = ct, -st, a
+    X[..., 1, 0], X[..., 1, 1], X[..., 1, 2], X[..., 1, 3] = st * ca, ct * ca, -sa, -d * sa
+    X[..., 2, 0], X[..., 2, 1], X[..., 2, 2], X[..., 2, 3] = st * sa, ct * sa, ca, d * ca
+    X[..., 3, 3] = 1.0
+    return X
 
 
 def forward_kinematics_dh(q: np.ndarray) -> list[np.ndarray]:
-    """Poses X_0i of link frames 1..7, the flange and the TCP in the base frame (4x4 each).
+    """Poses X_0i of link frames 1..7, the flange and the TCP in the base frame (4x4 each; (S, 4, 4)
+    each for S postures q of shape (S, 7)).
 
     Returns nine transforms: link1..link7, flange, TCP.
     """
     q = np.asarray(q, dtype=float)
-    if q.shape != (NUM_JOINTS,):
-        raise ValueError(f"expected {NUM_JOINTS} joint angles, got shape {q.shape}")
-    X = np.eye(4)
+    if q.ndim not in (1, 2) or q.shape[-1] != NUM_JOINTS:
+        raise ValueError(f"expected {NUM_JOINTS} joint angles (or S x {NUM_JOINTS}), got shape {q.shape}")
+    X = np.broadcast_to(np.eye(4), q.shape[:-1] + (4, 4))
     poses = []
     for i in range(NUM_JOINTS):
-        X = X @ dh_transform(DH_A[i], DH_D[i], DH_ALPHA[i], q[i])
+        X = X @ dh_transform(DH_A[i], DH_D[i], DH_ALPHA[i], q[..., i])
         poses.append(X)
     X_flange = X @ dh_transform(0.0, FLANGE_D, 0.0, 0.0)
     poses.append(X_flange)
@@ -142,19 +143,17 @@ LINK0_SHELL_START_Z = 0.1  # m: link0's shell starts above the base box
 
 def arm_capsules(q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The arm links' collision capsules at q, in the base frame: starts (L, 3), ends (L, 3), radii
-    (L,), links 0..7 without the zero-length ones (link1 and link5)."""
+    (L,), links 0..7 without the zero-length ones (link1 and link5); starts and ends (S, L, 3) for S
+    postures q (S, 7)."""
     frames = forward_kinematics_dh(q)  # link1..link7, flange, TCP
-    origins = [np.array([0.0, 0.0, LINK0_SHELL_START_Z])] + [X[:3, 3] for X in frames[:8]]
-    starts, ends, radii = [], [], []
-    for link in range(8):
-        start, end = origins[link], origins[link + 1]
-        if link == 0:
-            end = frames[0][:3, 3]
-        if np.linalg.norm(end - start) > 1e-9:
-            starts.append(start)
-            ends.append(end)
-            radii.append(SHELL_COLLISION_SCALE * LINK_SHELL_RADII[link])
-    return np.array(starts), np.array(ends), np.array(radii)
+    base = np.broadcast_to([0.0, 0.0, LINK0_SHELL_START_Z], frames[0].shape[:-2] + (3,))
+    origins = [base] + [X[..., :3, 3] for X in frames[:8]]  # base, link1..link7, flange
+    # link0's shell runs from above the base box to link1's origin, link k's from its origin to the next
+    starts = np.stack(origins[:8], axis=-2)
+    ends = np.stack(origins[1:9], axis=-2)
+    keep = np.linalg.norm(ends - starts, axis=-1).reshape(-1, 8)[0] > 1e-9  # the same for every q
+    radii = SHELL_COLLISION_SCALE * np.array(LINK_SHELL_RADII)
+    return starts[..., keep, :], ends[..., keep, :], radii[keep]
 
 
 def inertia_is_physical(inertia: tuple[float, ...]) -> bool:

@@ -7,11 +7,11 @@ import numpy as np
 import pytest
 
 from ram_drake import panda
+from ram_drake.control.clearance import arm_meets
 from ram_drake.control.grasp_planner import (
     GraspPlannerConfig,
     GraspPlanningError,
     WorldAffordance,
-    arm_meets,
     joint_limit_room,
     path_room,
     plan_grasp,
@@ -97,15 +97,6 @@ def test_a_grasp_without_room_to_pull_gives_way_to_one_with_room(plant, cloud_W)
     none, _ = planned(1.0)
     assert none.candidates_tried > roomy.candidates_tried
     assert np.allclose(none.X_WG_grasp, first.X_WG_grasp)
-
-
-def test_the_arm_meets_points_on_its_links_only():
-    starts, ends, radii = panda.arm_capsules(panda.Q_HOME)
-    on_link4 = 0.5 * (starts[3] + ends[3])  # link0, link2, link3, link4, link6, link7
-    p_tcp = panda.forward_kinematics_dh(panda.Q_HOME)[-1][:3, 3]
-    assert arm_meets(np.array([on_link4 + [0.0, 0.0, radii[3]]]), panda.Q_HOME, 0.005)
-    assert not arm_meets(np.array([on_link4 + [0.0, 0.0, radii[3] + 0.01]]), panda.Q_HOME, 0.005)
-    assert not arm_meets(np.array([p_tcp, p_tcp + [0.3, 0.0, 0.0]]), panda.Q_HOME, 0.005)
 
 
 def test_a_grasp_whose_arm_would_meet_the_cloud_gives_way_to_a_clear_one(plant, cloud_W):

@@ -148,6 +148,23 @@ def test_pregrasp_then_approach_then_close():
     assert planner.calls == 1
 
 
+def test_a_plan_with_a_via_posture_passes_through_it_at_rest_on_its_way_to_the_pregrasp():
+    q_via = panda.Q_HOME + np.array([0.3, -0.2, 0.0, 0.2, 0.0, -0.1, 0.0])
+    planner = Planner((affordance(), replace(plan(), q_via=q_via)))
+    state, cmd = step(initial_state(0.0, panda.Q_HOME), measured(0.0), CONFIG, planner)
+    assert state.phase == Phase.PREGRASP
+    times = np.linspace(0.0, state.joint_motion.duration, 400)
+    samples = [cmd.arm.sample(t) for t in times]
+    q_path = np.array([q for q, _, _, _ in samples])
+    at_via = np.argmin(np.linalg.norm(q_path - q_via, axis=1))
+    assert np.allclose(q_path[at_via], q_via, atol=1e-3) and np.allclose(samples[at_via][1], 0.0, atol=0.02)
+    assert np.allclose(q_path[-1], Q_PRE) and 0 < at_via < len(times) - 1
+    # Each leg is the straight joint line the planner checked against the scene.
+    for start, end, legs in ((panda.Q_HOME, q_via, q_path[:at_via]), (q_via, Q_PRE, q_path[at_via:])):
+        along = (legs - start) @ (end - start) / ((end - start) @ (end - start))
+        assert np.abs(legs - (start + along[:, None] * (end - start))).max() < 1e-3
+
+
 def test_the_largest_torque_on_the_way_to_the_grasp_is_kept_and_contact_after_it_is_not():
     # The arm may sweep through the object on its way (the oracle's joint motions knocked drawers
     # open with 50-150 Nm): the status reports it; the post-contact motion's forces are not counted.

@@ -16,8 +16,10 @@ reachable one is taken (a grasp from an approach far off the preferred one holds
 
 The arm itself: the sampler keeps the hand out of the cloud, and the planner keeps the arm's links
 (their collision capsules, panda.arm_capsules) out of it at the pre-grasp, the grasp and halfway
-between. A shell whose reachable grasps all bring the arm into the cloud does not end the search:
-the next shells up to fallback_search_distance are tried for a clear grasp first.
+between, and the arm and hand on their way from where the arm waits to the pre-grasp (straight, or
+through a via posture: control/clearance.py). A shell whose reachable grasps all bring the arm into
+the cloud does not end the search: the next shells up to fallback_search_distance are tried for a
+clear grasp first.
 """
 
 from __future__ import annotations
@@ -26,8 +28,10 @@ from dataclasses import dataclass, replace
 from typing import TYPE_CHECKING
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 from ram_drake import panda
+from ram_drake.control.clearance import ClearanceConfig, arm_meets, clear_way, way_points
 from ram_drake.control.grasp import (
     HAND_REACH,
     GraspCandidate,
@@ -80,6 +84,7 @@ class GraspPlannerConfig:
     # (pregrasp_distance; the sampler's default 5 cm let a hand coming in at 60 deg meet a mug).
     sampler: GraspSamplerConfig = GraspSamplerConfig(approach_distance=0.10)
     ik: IKSettings = IKSettings()
+    way: ClearanceConfig = ClearanceConfig()  # the way from q_current to the pre-grasp
 
 
 def plan_grasp(
@@ -119,6 +124,8 @@ def plan_grasp(
     unreachable: list[str] = []
     tried = 0
     fallback: GraspPlan | None = None  # the nearest reachable plan whose arm meets the cloud
+    obstacles = cKDTree(cloud.collision_points)  # the arm's postures are checked on these
+    scene = way_points(cloud.collision_points, config.way)  # the ways to the pre-grasp on these
     inner = 0.0
     while inner < max(config.max_contact_distance, step) - 1e-9:
         outer = min(inner + step, max(config.max_contact_distance, step))
@@ -131,7 +138,14 @@ def plan_grasp(
             candidates = []
         if candidates:
             plan, clear, shell_tried, failures = _first_reachable(
-                plant, candidates, q_current, preferred_approach_W, affordance.direction_W, cloud, config
+                plant,
+                candidates,
+                q_current,
+                preferred_approach_W,
+                affordance.direction_W,
+                obstacles,
+                scene,
+                config,
             )
             tried += shell_tried
             if plan is not None:
@@ -161,7 +175,8 @@ def _first_reachable(
     q_current: np.ndarray,
     preferred_approach_W: np.ndarray,
     direction_W: np.ndarray,
-    cloud: GraspCloud,
+    obstacles: cKDTree,
+    scene: cKDTree,
     config: GraspPlannerConfig,
 ) -> tuple[GraspPlan | None, bool, int, list[str]]:
     """The first candidate with IK solutions for pre-grasp and grasp that keep the arm clear of the
@@ -200,15 +215,24 @@ def _first_reachable(
                 continue
             plan = GraspPlan(X_WG_pregrasp, X_WG, q_pregrasp, q_grasp, candidate.width, candidate, tried)
             postures = (q_pregrasp, 0.5 * (q_pregrasp + q_grasp), q_grasp)
-            if any(arm_meets(cloud.collision_points, q, config.arm_clearance) for q in postures):
+            if any(arm_meets(obstacles, q, config.arm_clearance) for q in postures):
                 failures.append(f"candidate {k}: the arm would meet the cloud")
                 blocked = blocked or plan
                 continue
             room = path_room(plant, X_WG, q_grasp, direction_W, config.path_distances, config.ik)
             twins.append((room, plan))
-        if not twins:
+        roomier = None  # the roomier twin with a clear way to its pre-grasp
+        for room, plan in sorted(twins, key=lambda twin: -twin[0]):
+            if best is not None and room <= best[0]:
+                break  # it could not be the plan: not the first, no roomier than the best (no way checked)
+            clear, q_via = clear_way(plant, scene, q_current, plan.q_pregrasp, plan.X_WG_pregrasp, config.way)
+            if clear:
+                roomier = (room, replace(plan, q_via=q_via))
+                break
+            failures.append(f"candidate {k}: no way to its pre-grasp keeps the arm clear of the cloud")
+            blocked = blocked or plan
+        if roomier is None:
             continue
-        roomier = max(twins, key=lambda twin: twin[0])
         if first is None:
             first = roomier[1]
         if best is None or roomier[0] > best[0]:
@@ -222,16 +246,6 @@ def _first_reachable(
     # tilted 45 deg for 0.047 of room where the level grasp had none and opened it).
     plan = best[1] if best[0] >= config.min_path_room else first
     return replace(plan, candidates_tried=tried), True, tried, []
-
-
-def arm_meets(points_W: np.ndarray, q: np.ndarray, clearance: float) -> bool:
-    """Whether any point (N, 3) lies within clearance of the arm links' collision capsules at q."""
-    starts, ends, radii = panda.arm_capsules(q)
-    axes = ends - starts  # (L, 3)
-    offsets = points_W[:, None, :] - starts[None]  # (N, L, 3)
-    along = np.clip(np.einsum("nlk,lk->nl", offsets, axes) / np.einsum("lk,lk->l", axes, axes), 0.0, 1.0)
-    gaps = offsets - along[..., None] * axes[None]
-    return bool(np.any(np.einsum("nlk,nlk->nl", gaps, gaps) < (radii + clearance) ** 2))
 
 
 def path_room(

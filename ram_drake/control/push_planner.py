@@ -15,7 +15,9 @@ fingers swept from the pre-push pose to the push pose. The first orientation who
 push poses both have IK solutions, with room to push on (grasp_planner.path_room: every joint
 `min_path_room` of its range from its limits along the first `path_distances` of the push), wins,
 else the reachable one with the most room; IK starts from the home posture (an elbow-up arm clear
-of the table), not from wherever the arm waits, and the push pose's from the pre-push one.
+of the table), not from wherever the arm waits, and the push pose's from the pre-push one. Told
+where the arm waits, a pose is taken only with a clear way there (straight, or through a via
+posture: control/clearance.py), unless no pose has one.
 """
 
 from __future__ import annotations
@@ -26,6 +28,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from ram_drake import panda
+from ram_drake.control.clearance import ClearanceConfig, clear_way, way_points
 from ram_drake.control.grasp import FINGERTIP_Z, HAND_BODY_SIZE, HAND_FRONT_Z
 from ram_drake.control.grasp_planner import path_room
 from ram_drake.control.ik import IKError, IKSettings, solve_tcp_ik
@@ -71,6 +74,7 @@ class PushPlannerConfig:
     path_distances: tuple[float, ...] = (0.1, 0.2)
     min_path_room: float = 0.05
     ik: IKSettings = IKSettings()
+    way: ClearanceConfig = ClearanceConfig()  # the way from q_current to the pre-push
 
 
 def hand_pose(
@@ -112,15 +116,20 @@ def plan_push(
     cloud_W: np.ndarray,
     affordance: WorldAffordance,
     config: PushPlannerConfig | None = None,
+    q_current: np.ndarray | None = None,
 ) -> GraspPlan:
     """A reachable push plan (GraspPlan with contact "push") for a push affordance; cloud_W (N, 3)
-    is the scene near the contact, for the path check."""
+    is the scene near the contact, for the path check. q_current: where the arm waits; given, the
+    way from it to the pre-push must keep the arm and hand clear of the scene (clearance.clear_way;
+    a pose without one is taken only when no pose has one)."""
     config = config or PushPlannerConfig()
     if affordance.contact != "push":
         raise PushPlanningError(f"plan_push needs a push affordance, got contact {affordance.contact!r}")
     failures: list[str] = []
     blocked = tried = 0
     best: tuple[float, GraspPlan] | None = None
+    unclear: GraspPlan | None = None  # the first reachable plan without a clear way to it
+    scene = way_points(cloud_W, config.way)
     points = push_points(cloud_W, affordance.p_WC, config)
     for p_WC in points:
         for pitch, roll in config.orientations:
@@ -139,13 +148,21 @@ def plan_push(
             except IKError as error:
                 failures.append(f"pitch {pitch:.0f} deg, roll {roll:.0f} deg: {error}")
                 continue
+            plan = GraspPlan(X_WG_pre, X_WG, q_pre, q_push, 0.0, None, tried, contact="push")
+            if q_current is not None:
+                clear, q_via = clear_way(plant, scene, q_current, q_pre, X_WG_pre, config.way)
+                if not clear:
+                    failures.append(f"pitch {pitch:.0f} deg, roll {roll:.0f} deg: no clear way to it")
+                    unclear = unclear or plan
+                    continue
+                plan = replace(plan, q_via=q_via)
             room = path_room(plant, X_WG, q_push, affordance.direction_W, config.path_distances, config.ik)
             if best is None or room > best[0]:
-                best = (room, GraspPlan(X_WG_pre, X_WG, q_pre, q_push, 0.0, None, tried, contact="push"))
+                best = (room, plan)
             if room >= config.min_path_room:
                 return best[1]
-    if best is not None:
-        return replace(best[1], candidates_tried=tried)
+    if best is not None or unclear is not None:
+        return replace(best[1] if best is not None else unclear, candidates_tried=tried)
     raise PushPlanningError(
         f"no push of {np.round(affordance.p_WC, 3).tolist()} along "
         f"{np.round(affordance.direction_W, 3).tolist()} (from {len(points)} points up the surface): "

@@ -15,8 +15,9 @@ What happens in each phase:
   arm is already there or no posture is configured, asks the planner at once.
 - PERCEIVE moves the arm out of the camera's view of the workspace, then asks the planner for the
   affordance and the grasp (or push) plan: the camera sees the object as a real setup would.
-- PREGRASP (joint motion to the pre-grasp posture), APPROACH (a Cartesian line to the grasp pose,
-  the hand open), CLOSE (a grasp must end holding something; a push only closes the fingers).
+- PREGRASP (joint motion to the pre-grasp posture, through the plan's via posture when it has one),
+  APPROACH (a Cartesian line to the grasp pose, the hand open), CLOSE (a grasp must end holding
+  something; a push only closes the fingers).
 - POST_CONTACT moves along a line in the affordance's direction with a setpoint leading the hand
   by `lead`: stiff along the line, soft across it (by default), so a drawer's slide or a door's
   hinge guides the hand. The direction is re-estimated (unless `reestimate_direction` is off: a
@@ -60,6 +61,7 @@ from ram_drake.control.trajectory import (
     TrajectoryError,
     plan_cartesian_line,
     plan_joint_motion,
+    plan_joint_waypoints,
 )
 from ram_drake.messages import GraspPlan, Phase, SequencerStatus, WorldAffordance
 
@@ -354,8 +356,9 @@ def _perceive_and_plan(s: SequencerState, t: float, c: SequencerConfig, planner:
         affordance, plan = planner()
     except PlanningError as failure:
         return _fail(replace(s, affordance=failure.affordance), t, failure.reason, None)
+    goals = ([plan.q_via] if plan.q_via is not None else []) + [plan.q_pregrasp]
     try:
-        motion = plan_joint_motion(JointState.at_rest(s.q_hold), plan.q_pregrasp, c.joint_limits())
+        motion = plan_joint_waypoints(JointState.at_rest(s.q_hold), goals, c.joint_limits())
     except (TrajectoryError, JointLimitError) as error:
         return _fail(replace(s, affordance=affordance, plan=plan), t, f"pre-grasp motion: {error}", None)
     return _enter(s, Phase.PREGRASP, t, affordance=affordance, plan=plan, joint_motion=motion)

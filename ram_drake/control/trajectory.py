@@ -21,7 +21,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
-from ruckig import InputParameter, Result, Ruckig, RuckigError, Trajectory
+from ruckig import InputParameter, Result, Ruckig, RuckigError, Synchronization, Trajectory
 from scipy.spatial.transform import Rotation
 
 from ram_drake.control.vectors import as_vector
@@ -272,7 +272,8 @@ def plan_joint_motion(
     limits: JointLimits,
     dq_goal: np.ndarray | None = None,
 ) -> JointTrajectory:
-    """The time-optimal jerk-limited motion from `start` to rest (or to dq_goal) at q_goal.
+    """The time-optimal jerk-limited motion from `start` to rest (or to dq_goal) at q_goal; from
+    rest to rest along the straight line from start.q to q_goal.
 
     Raises JointLimitError when the start lies outside [q_min, q_max], the goal outside the limits
     shrunk by the margin, or the planned motion's position extrema leave them (for example a start
@@ -299,6 +300,10 @@ def plan_joint_motion(
     inp.current_position, inp.current_velocity, inp.current_acceleration = q0, dq0, ddq0
     inp.target_position, inp.target_velocity, inp.target_acceleration = q1, dq1, np.zeros(n)
     inp.max_velocity, inp.max_acceleration, inp.max_jerk = limits.dq_max, limits.ddq_max, limits.dddq_max
+    # The joints in phase: from rest to rest the motion follows the straight line in joint space, the
+    # way the planners check against the scene (control/clearance.py), in the same time-optimal
+    # duration; where phases cannot be matched (a moving start) ruckig synchronises the time only.
+    inp.synchronization = Synchronization.Phase
     segment = Trajectory(n)
     try:
         result = Ruckig(n).calculate(inp, segment)

@@ -81,7 +81,7 @@ class GraspPlannerSystem(LeafSystem):
         affordance = self._affordance.Eval(context)
         cloud_W = self.cloud_near_contact(context, affordance)
         if affordance.contact == "push":
-            value.set_value(plan_push(self._plant, cloud_W, affordance))
+            value.set_value(plan_push(self._plant, cloud_W, affordance, q_current=self._q.Eval(context)))
             return
         rng = np.random.default_rng(int(context.get_numeric_parameter(self._seed_index).GetAtIndex(0)))
         plan = plan_grasp(
