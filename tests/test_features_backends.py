@@ -446,3 +446,14 @@ def test_the_text_encoder_loads_offline_without_touching_the_environment(monkeyp
     encoder = MiniLMTextEncoder()  # local files only: no download is tried either way
     assert "HF_HUB_OFFLINE" not in os.environ
     assert encoder.embed(["open the drawer"]).shape == (1, 384)
+
+
+def test_loading_the_text_encoder_draws_no_progress_bar_and_leaves_the_setting_as_it_was(capfd):
+    from transformers.utils import logging as transformers_logging
+
+    from ram_drake.perception.features.text import MiniLMTextEncoder
+
+    assert transformers_logging.is_progress_bar_enabled()
+    MiniLMTextEncoder()
+    assert "Loading weights" not in capfd.readouterr().err
+    assert transformers_logging.is_progress_bar_enabled()

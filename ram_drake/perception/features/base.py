@@ -12,7 +12,8 @@ import hashlib
 import json
 import warnings
 from abc import ABC, abstractmethod
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -22,6 +23,21 @@ import torch
 from torch.nn import functional
 
 from ram_drake.perception.errors import PerceptionError, WeightsFileError, WeightsNotFoundError
+
+
+@contextmanager
+def quiet_weight_loading() -> Iterator[None]:
+    """transformers' "Loading weights" progress bar off while a model loads (a bar per load on the
+    user's stderr, for a few ms of work), as it was again afterwards."""
+    from transformers.utils import logging as transformers_logging
+
+    enabled = transformers_logging.is_progress_bar_enabled()
+    transformers_logging.disable_progress_bar()
+    try:
+        yield
+    finally:
+        if enabled:
+            transformers_logging.enable_progress_bar()
 
 
 class LoadCounter:

@@ -15,7 +15,12 @@ import torch
 from torch.nn import functional
 
 from ram_drake.perception.errors import WeightsNotFoundError
-from ram_drake.perception.features.base import FeatureBackend, FeatureLevel, local_weights_id
+from ram_drake.perception.features.base import (
+    FeatureBackend,
+    FeatureLevel,
+    local_weights_id,
+    quiet_weight_loading,
+)
 from ram_drake.perception.features.semantic_companion import DenseWithSemanticCompanion
 
 
@@ -38,7 +43,8 @@ def load_stable_diffusion_parts(source: str) -> dict:
     parts = {}
     for subfolder, loader in loaders.items():
         try:
-            parts[subfolder] = loader.from_pretrained(source, subfolder=subfolder, local_files_only=True)
+            with quiet_weight_loading():
+                parts[subfolder] = loader.from_pretrained(source, subfolder=subfolder, local_files_only=True)
         except (OSError, ValueError) as error:
             raise WeightsNotFoundError(
                 f"Stable Diffusion part {subfolder!r} not found at {source!r} (local files only). Download "

@@ -14,7 +14,12 @@ import torch
 from torch.nn import functional
 
 from ram_drake.perception.errors import WeightsNotFoundError
-from ram_drake.perception.features.base import FeatureBackend, FeatureLevel, local_weights_id
+from ram_drake.perception.features.base import (
+    FeatureBackend,
+    FeatureLevel,
+    local_weights_id,
+    quiet_weight_loading,
+)
 from ram_drake.perception.features.semantic_companion import DenseWithSemanticCompanion, resized_input_size
 
 IMAGENET_MEAN = (0.485, 0.456, 0.406)
@@ -25,7 +30,8 @@ def load_dinov2(source: str):
     from transformers import Dinov2Model
 
     try:
-        model = Dinov2Model.from_pretrained(source, local_files_only=True)
+        with quiet_weight_loading():
+            model = Dinov2Model.from_pretrained(source, local_files_only=True)
     except OSError as error:
         raise WeightsNotFoundError(
             f"DINOv2 weights not found at {source!r} (local files only). Download them once, e.g. "
