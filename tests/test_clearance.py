@@ -19,8 +19,7 @@ from ram_drake.control.ik import tcp_pose
 from ram_drake.control.push_planner import PushPlannerConfig, plan_push
 from ram_drake.station.scenario import load_scenario
 from ram_drake.station.station import MakeArmControllerPlant
-from tests.test_grasp_planner import DEFAULT_FILE, R_WS, VIEWPOINT_W, p_WS
-from tests.test_grasp_sampling import single_view_handle
+from tests.test_grasp_planner import DEFAULT_FILE, VIEWPOINT_W, handle_cloud_W
 
 CONFIG = ClearanceConfig()
 
@@ -65,13 +64,12 @@ PLANNER = GraspPlannerConfig(min_path_room=0.0)
 
 
 @pytest.fixture(scope="module")
-def handle():
+def handle(plant):
     """The handle scene of the grasp planner's tests, and the plan there without anything else."""
-    cloud, _ = single_view_handle()
-    cloud_W = cloud @ R_WS.T + p_WS
+    cloud_W = handle_cloud_W()
     rng = np.random.default_rng(0)
     return cloud_W, plan_grasp(
-        MakeArmControllerPlant(load_scenario(DEFAULT_FILE)),
+        plant,
         cloud_W,
         ON_BAR,
         panda.Q_HOME,

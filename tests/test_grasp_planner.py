@@ -34,10 +34,15 @@ def plant():
     return MakeArmControllerPlant(load_scenario(DEFAULT_FILE))
 
 
-@pytest.fixture(scope="module")
-def cloud_W():
+def handle_cloud_W() -> np.ndarray:
+    """The single-view handle scene in the world frame (the bar at p_WS, facing the robot)."""
     cloud, _ = single_view_handle()
     return cloud @ R_WS.T + p_WS
+
+
+@pytest.fixture(scope="module")
+def cloud_W():
+    return handle_cloud_W()
 
 
 def test_a_contact_on_the_front_below_the_handle_grasps_the_handle(plant, cloud_W):

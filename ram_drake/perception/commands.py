@@ -241,16 +241,17 @@ def parse_numbers(
     return values
 
 
-def segment_for_transfer(args: argparse.Namespace, rgb, depth, intrinsics):
-    """The object's Segmentation by --segmenter, named by --click, --box or the instruction's object."""
+def segment_for_transfer(args: argparse.Namespace, rgb, depth, intrinsics, click, box):
+    """The object's Segmentation by --segmenter, named by the --click point, the --box (parsed, or
+    None) or the instruction's object."""
     from ram_drake.perception.features import parse_backend_options
     from ram_drake.perception.retrieval import parse_instruction
     from ram_drake.perception.segmentation import RgbdFrame, SegmentationPrompt, make_segmenter
 
     segmenter = make_segmenter(args.segmenter, **parse_backend_options(args.segmenter_option))
     prompt = SegmentationPrompt(
-        point_uv=parse_numbers(args.click, 2, "--click", "u,v"),
-        box_uv=parse_numbers(args.box, 4, "--box", "u0,v0,u1,v1"),
+        point_uv=click,
+        box_uv=box,
         object_name=parse_instruction(args.instruction).object_name,
     )
     return segmenter.segment(RgbdFrame(rgb, depth, intrinsics), prompt)
@@ -297,13 +298,13 @@ def run_transfer(args: argparse.Namespace) -> None:
         raise TransferArgumentError("--intrinsics is for lifting --depth: give --depth too, or drop it")
     if (args.click or args.box) and (args.mask or depth is None):
         raise TransferArgumentError("--click and --box name the object to segment: give --depth, not --mask")
-    parse_numbers(args.click, 2, "--click", "u,v", (width, height))
-    parse_numbers(args.box, 4, "--box", "u0,v0,u1,v1", (width, height))
+    click = parse_numbers(args.click, 2, "--click", "u,v", (width, height))
+    box = parse_numbers(args.box, 4, "--box", "u0,v0,u1,v1", (width, height))
     segmentation = None
     if args.mask:
         mask, segmenter = read_mask(args.mask, (height, width)), "mask_file"
     elif depth is not None:
-        segmentation = segment_for_transfer(args, rgb, depth, intrinsics)
+        segmentation = segment_for_transfer(args, rgb, depth, intrinsics, click, box)
         mask, segmenter = segmentation.mask, segmentation.segmenter
     else:
         mask, segmenter = None, "whole_image"
