@@ -10,8 +10,10 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
 os.environ.setdefault("TRANSFORMERS_OFFLINE", "1")
 
+import contextlib  # noqa: E402
 import shutil  # noqa: E402
 import signal  # noqa: E402
+import threading  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 import pytest  # noqa: E402
@@ -58,23 +60,52 @@ def browser():
 BROWSER_TEST_LIMIT_S = 600  # the browser tests take 5-60 s here; an episode is part of some
 
 
+def descendant_pids(pid: int) -> list[int]:
+    """The processes under pid (children, their children, ...), from /proc."""
+    children: dict[int, list[int]] = {}
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except OSError:  # the process ended while we looked
+            continue
+        children.setdefault(int(fields[1]), []).append(int(stat.parent.name))
+    found, frontier = [], [pid]
+    while frontier:
+        frontier = [child for parent in frontier for child in children.get(parent, [])]
+        found += frontier
+    return found
+
+
 @pytest.fixture(autouse=True)
 def browser_deadline(request):
     """A test that uses the browser fails, rather than hangs the suite, when the browser stops
-    answering: page.evaluate has no timeout, and once (one run in many) chromium's renderer and
-    Playwright's driver spun for 16 minutes with no Playwright timeout firing. SIGALRM interrupts
-    the wait in the main thread."""
+    answering: page.evaluate has no timeout, and once in many runs chromium's renderer and
+    Playwright's driver spun for 12-16 minutes with no Playwright timeout firing. A signal in the
+    main thread did not end it (the Python code it interrupts runs inside Playwright's event loop,
+    which catches and logs what a callback raises), so a timer thread kills the processes under
+    this one (Playwright's driver and the browser it started): the main thread's wait then ends
+    with Playwright's "connection closed" error."""
     if "browser" not in request.fixturenames:
         yield
         return
 
-    def expire(signum, frame):
-        raise TimeoutError(f"{request.node.name}: no answer from the browser within {BROWSER_TEST_LIMIT_S} s")
+    expired = threading.Event()
 
-    previous = signal.signal(signal.SIGALRM, expire)
-    signal.alarm(BROWSER_TEST_LIMIT_S)
+    def expire():
+        expired.set()
+        for pid in descendant_pids(os.getpid()):
+            with contextlib.suppress(ProcessLookupError):
+                os.kill(pid, signal.SIGKILL)
+
+    timer = threading.Timer(BROWSER_TEST_LIMIT_S, expire)
+    timer.daemon = True
+    timer.start()
     try:
         yield
     finally:
-        signal.alarm(0)
-        signal.signal(signal.SIGALRM, previous)
+        timer.cancel()
+    if expired.is_set():
+        pytest.fail(
+            f"{request.node.name}: no answer from the browser within {BROWSER_TEST_LIMIT_S} s; "
+            "its processes were killed"
+        )
