@@ -8,6 +8,7 @@ import torch
 
 from ram_drake.perception.errors import PerceptionError, WeightsNotFoundError
 from ram_drake.perception.features import make_backend, parse_backend_options
+from ram_drake.perception.features.base import bilinear_norms, touched_pixels
 from tests.doubles.perception import PatchBackend, default_backend, textured_image
 
 HEIGHT, WIDTH = 120, 160
@@ -113,6 +114,22 @@ def test_products_on_the_maps_pixels_equal_products_with_sampled_hypercolumns(de
     queries = torch.from_numpy(np.random.default_rng(1).normal(size=(300, 1752)).astype(np.float32))
     expected = torch.from_numpy(cells) @ queries.T
     torch.testing.assert_close(dense.masked_cell_products()(queries), expected, rtol=1e-4, atol=1e-4)
+
+
+def test_touched_pixels_and_both_ways_to_the_bilinear_norms():
+    rng = np.random.default_rng(2)
+    index = rng.integers(0, 50, size=(200, 4))
+    pixels, position = touched_pixels(index, 60)
+    expected_pixels, expected_position = np.unique(index, return_inverse=True)
+    np.testing.assert_array_equal(pixels, expected_pixels)
+    np.testing.assert_array_equal(position, expected_position.reshape(index.shape))
+    weight = rng.random((200, 4)).astype(np.float32)
+    for channels in (8, 400):  # more pixels than channels: from the samples; fewer: the Gram matrix
+        features = rng.normal(size=(len(pixels), channels)).astype(np.float32)
+        samples = np.einsum("nk,nkc->nc", weight, features[position])
+        np.testing.assert_allclose(
+            bilinear_norms(features, position, weight), np.linalg.norm(samples, axis=1), rtol=1e-5
+        )
 
 
 def test_bfloat16_autocast_keeps_the_features(default, image):

@@ -12,9 +12,12 @@ from ram_drake.perception.memory_features import (
     FEATURE_NAMES,
     IMD_GRID,
     IMD_NAMES,
+    IMD_PACK_ARRAYS,
+    IMD_REPRESENTATIVE_NAMES,
     MemoryFeatures,
     RowIds,
     ensure_memory_features,
+    imd_representatives,
 )
 from ram_drake.perception.retrieval import RetrievalConfig, retrieve
 from ram_drake.perception.scaled_memory import ScaledMemory
@@ -109,13 +112,13 @@ def test_retrieval_with_a_shortlist_picks_the_record_exhaustive_imd_picks(
 
 
 def test_coarse_to_fine_imd_picks_the_record_exact_imd_picks(patch_memory):
-    """With more candidates than imd_refined, IMD estimated from a subsample of each candidate's
-    cells chooses which get the exact IMD: every record's own view still retrieves itself, the
+    """With more candidates than imd_refined, IMD estimated from each candidate's representative
+    samples chooses which get the exact IMD: every record's own view still retrieves itself, the
     refined rows come first with the exact IMDs, and the others follow."""
     store, backend = patch_memory
     memory = MemoryFeatures(store, backend)
     exact = RetrievalConfig(use_semantic_filter=False, imd_refined=0)
-    coarse = RetrievalConfig(use_semantic_filter=False, imd_refined=2, imd_coarse_stride=4)
+    coarse = RetrievalConfig(use_semantic_filter=False, imd_refined=2)
     for record in store.records():
         everything = retrieve_own_view(store, backend, memory, record, exact)
         assert everything.refined == 8
@@ -126,8 +129,8 @@ def test_coarse_to_fine_imd_picks_the_record_exact_imd_picks(patch_memory):
         for record_id, imd, _, _ in fine.geometric[:2]:
             assert imd == pytest.approx(exact_imd[record_id], rel=1e-6)
         assert fine.geometric[0][3] <= fine.geometric[1][3]
-    with pytest.raises(PerceptionError, match="imd_coarse_stride"):
-        RetrievalConfig(imd_coarse_stride=0)
+    with pytest.raises(PerceptionError, match="imd_refined must be >= 0"):
+        RetrievalConfig(imd_refined=-1)
 
 
 def test_memory_fraction_applies_to_each_task_rows(patch_memory):
@@ -146,8 +149,9 @@ def test_memory_fraction_applies_to_each_task_rows(patch_memory):
 
 
 def test_dense_arrays_are_read_as_asked_for_and_kept(patch_memory, monkeypatch):
-    """Geometric retrieval's two IMD arrays come from the memory-mapped pack, equal to the record's
-    file; transfer reads the rest from the file later, and nothing is read twice."""
+    """Geometric retrieval's IMD arrays come from the memory-mapped pack, equal to the record's file
+    (the representatives to what imd_representatives makes of it); transfer reads the rest from the
+    file later, and nothing is read twice."""
     store, backend = patch_memory
     memory = MemoryFeatures(store, backend)
     asked = []
@@ -155,14 +159,18 @@ def test_dense_arrays_are_read_as_asked_for_and_kept(patch_memory, monkeypatch):
     monkeypatch.setattr(store, "read_features", lambda *args: asked.append(args[2]) or read_features(*args))
     record_id = store.records()[5].record_id
     packed = memory.dense(record_id, IMD_NAMES)
-    assert set(packed) == set(IMD_NAMES) and asked == []
-    assert set(memory.dense(record_id)) == set(FEATURE_NAMES)
-    assert set(memory.dense(record_id, IMD_NAMES)) == set(FEATURE_NAMES)  # kept: nothing read
+    assert set(packed) == {*IMD_NAMES, *IMD_REPRESENTATIVE_NAMES} and asked == []
+    everything = {*FEATURE_NAMES, *IMD_REPRESENTATIVE_NAMES}
+    assert set(memory.dense(record_id)) == everything
+    assert set(memory.dense(record_id, IMD_NAMES)) == everything  # kept: nothing read
     assert asked == [[name for name in FEATURE_NAMES if name not in IMD_NAMES]]
     from_file = read_features(memory.namespace, record_id, IMD_NAMES)
     for name in IMD_NAMES:
         assert packed[name].dtype == from_file[name].dtype
         np.testing.assert_array_equal(packed[name], from_file[name])
+    indices, weights = imd_representatives(from_file["imd_features"])
+    np.testing.assert_array_equal(packed["imd_representatives"], indices)
+    np.testing.assert_array_equal(packed["imd_weights"], weights)
 
 
 def test_the_imd_pack_follows_the_records_and_is_rebuilt_when_damaged(tmp_path):
@@ -182,9 +190,20 @@ def test_the_imd_pack_follows_the_records_and_is_rebuilt_when_damaged(tmp_path):
         np.testing.assert_array_equal(
             memory.dense(record_id, IMD_NAMES)["imd_features"], from_file["imd_features"]
         )
-    assert (
-        len(list((tmp_path / "store" / "features" / namespace).glob("pack-imd-*.npy"))) == 3
+    assert len(list((tmp_path / "store" / "features" / namespace).glob("pack-imd-*.npy"))) == len(
+        IMD_PACK_ARRAYS
     )  # one generation
+    # A pack written before the representatives were packed is written again, with them.
+    earlier_layout = {
+        "features": (arrays["features"].shape[1:], np.float16),
+        "count": ((), np.int32),
+        "silhouette": ((IMD_GRID, IMD_GRID), np.uint8),
+    }
+    earlier_rows = [{name: arrays[name][k] for name in earlier_layout} for k in range(len(ids))]
+    store.write_pack(namespace, "imd", ids, earlier_layout, earlier_rows)
+    assert MemoryFeatures(store, backend)._pack is None
+    ensure_memory_features(store, backend, progress=None)
+    np.testing.assert_array_equal(store.read_pack(namespace, "imd")[1]["weights"], arrays["weights"])
     # A damaged array: the pack is unreadable, queries read the files, ensure writes it again.
     features = next((tmp_path / "store" / "features" / namespace).glob("pack-imd-*.features.npy"))
     features.write_bytes(b"\x93NUMPY garbage")

@@ -16,6 +16,7 @@ from ram_drake.perception.memory_features import (
     compute_record_features,
     ensure_memory_features,
     feature_namespace,
+    imd_representatives,
 )
 from ram_drake.perception.retrieval import (
     RetrievalConfig,
@@ -126,17 +127,43 @@ def test_imd_with_products_on_the_maps_pixels_is_the_imd_with_hypercolumns(defau
     # Without the target features: their squared norms come from the products.
     products_only = instance_matching_distances(sources, None, target_products=target.masked_cell_products())
     np.testing.assert_allclose(products_only, exhaustive, rtol=1e-5)
-    # The coarse stage's estimate from every sample is the IMD; from every 4th, each one's own.
+    # The coarse stage's estimate with every sample its own representative is the IMD; with
+    # imd_representatives, the weighted IMD of those, within a few percent of the IMD.
     products = target.masked_cell_products()
-    estimated = estimated_instance_matching_distances(sources, products, 1)
+    everyone = [(np.arange(len(s)), np.full(len(s), 1 / len(s), np.float32)) for s in sources]
+    estimated = estimated_instance_matching_distances(sources, everyone, products)
     np.testing.assert_allclose(estimated, exhaustive, rtol=1e-5)
-    subsampled = instance_matching_distances([source[::4] for source in sources], target_features)
-    every_fourth = estimated_instance_matching_distances(sources, products, 4)
-    np.testing.assert_allclose(every_fourth, subsampled, rtol=1e-5)
+    representatives = [imd_representatives(source) for source in sources]
+    estimated = estimated_instance_matching_distances(sources, representatives, products)
+    for source, (indices, weights), imd in zip(sources, representatives, estimated, strict=True):
+        per_sample = [instance_matching_distance(source[[i]], target_features) for i in indices]
+        assert imd == pytest.approx(float(np.dot(weights, per_sample)), rel=1e-5)
+    np.testing.assert_allclose(estimated, exhaustive, rtol=0.1)
     with pytest.raises(PerceptionError, match="needs the target features"):
         instance_matching_distances(
             sources, None, bfloat16=True, target_products=target.masked_cell_products()
         )
+
+
+def test_imd_representatives_stand_for_all_samples_in_proportion():
+    rng = np.random.default_rng(4)
+    clusters = rng.normal(size=(4, 64)) * 3
+    sizes = [100, 80, 50, 26]
+    samples = np.concatenate(
+        [c + 0.1 * rng.normal(size=(n, 64)) for c, n in zip(clusters, sizes, strict=True)]
+    )
+    indices, weights = imd_representatives(samples.astype(np.float16), count=4)
+    assert indices.dtype == np.int16 and weights.dtype == np.float32
+    # One representative in each cluster, weighted by its size: the k-means clusters are found.
+    found = sorted(zip(np.searchsorted(np.cumsum(sizes), indices, side="right"), weights, strict=True))
+    assert [cluster for cluster, _ in found] == [0, 1, 2, 3]
+    np.testing.assert_allclose([w for _, w in found], np.array(sizes) / sum(sizes))
+    again = imd_representatives(samples.astype(np.float16), count=4)
+    np.testing.assert_array_equal(again[0], indices)  # the same every time
+    # Fewer samples than representatives: every sample, equally weighted, the rest unused.
+    indices, weights = imd_representatives(samples[:3], count=4)
+    np.testing.assert_array_equal(indices[:3], [0, 1, 2])
+    np.testing.assert_allclose(weights, [1 / 3, 1 / 3, 1 / 3, 0], rtol=1e-6)
 
 
 def query(backend, store, index, instruction, config):

@@ -12,6 +12,7 @@ REFERENCE section 7: a flat numpy search is fine to 1e4 rows (<= 2 ms), 75-340 m
 
 from __future__ import annotations
 
+import math
 import os
 import time
 from collections.abc import Callable
@@ -22,7 +23,9 @@ import numpy as np
 from ram_drake.perception.errors import PerceptionError
 
 EXACT_SEARCH_LIMIT = 50_000  # rows; more: the approximate (IVF) index with exact re-scoring
-RESCORE_FACTOR = 2  # approximate search: candidates re-scored exactly per row returned
+# Approximate search: candidates re-scored exactly per row returned. On 18 queries of a 1e6-record
+# memory 1.2 found as many of the exact top 500 as 2 (99.6%: what the IVF's probes reach).
+RESCORE_FACTOR = 1.2
 IVF_TRAINING_ROWS_PER_LIST = 40  # k-means training sample per inverted list (faiss warns below 39)
 IVF_PROBED_FRACTION = 1 / 32  # share of the inverted lists a query scans ...
 IVF_MIN_PROBED = 8  # ... and at least this many
@@ -116,7 +119,8 @@ class EmbeddingIndex:
             return self.positions[order], scores, self.embeddings[order]
         lists = self.faiss_index.nlist
         self.faiss_index.nprobe = min(lists, max(IVF_MIN_PROBED, round(lists * IVF_PROBED_FRACTION)))
-        _, found = self.faiss_index.search(query[None], min(RESCORE_FACTOR * k, len(self.positions)))
+        rescored = min(math.ceil(RESCORE_FACTOR * k), len(self.positions))
+        _, found = self.faiss_index.search(query[None], rescored)
         candidates = np.sort(self.positions[found[0][found[0] >= 0]])
         rows = self.rows(candidates)
         order, scores = top_k(np.arange(len(candidates)), rows @ query, k)
@@ -148,6 +152,7 @@ def build_ivf_index(positions: np.ndarray, rows: RowReader, dimension: int, seed
     sample = np.sort(rng.choice(count, min(count, IVF_TRAINING_ROWS_PER_LIST * lists), replace=False))
     index.cp.seed = seed
     index.cp.niter = IVF_TRAINING_ITERATIONS
+    index.parallel_mode = 1  # one query's probed lists scanned in parallel (mode 0: queries only)
     index.train(rows(positions[sample]))
     for start in range(0, count, ADD_BATCH_ROWS):
         index.add(rows(positions[start : start + ADD_BATCH_ROWS]))

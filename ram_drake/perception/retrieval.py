@@ -21,11 +21,13 @@ task's records (the data-amount curve), and the semantic score reduced to the im
 
 from __future__ import annotations
 
+import os
 import re
 import time
 from collections.abc import Sequence
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
-from functools import lru_cache
+from functools import cache, lru_cache
 
 import numpy as np
 import torch
@@ -35,8 +37,15 @@ from ram_drake.memory.object_names import object_name_from_task
 from ram_drake.memory.record import AffordanceRecord, RecordError
 from ram_drake.perception.errors import PerceptionError
 from ram_drake.perception.features.base import DenseFeatures, FeatureBackend, HypercolumnProducts
-from ram_drake.perception.memory_features import IMD_NAMES, MemoryRows, RowIds, fraction_of_rows
+from ram_drake.perception.memory_features import (
+    IMD_NAMES,
+    IMD_REPRESENTATIVE_NAMES,
+    MemoryRows,
+    RowIds,
+    fraction_of_rows,
+)
 
+ESTIMATE_GROUP_ROWS = 256  # IMD estimates: sample rows a product takes (larger ones outgrow the caches)
 _POLITE_PREFIX = re.compile(r"^(please|can you|could you|would you|kindly|robot|now|go and|go)\b[\s,]*")
 # A purpose or follow-up clause ends the task phrase: "open the drawer to find utensils".
 _CLAUSE_BREAK = re.compile(r"\s(?:to|so that|so|in order to|and then|then|because|for me|please)\s.*$")
@@ -92,11 +101,11 @@ class RetrievalConfig:
     shortlist_size: int = 500
     imd_bfloat16: bool | None = None  # bf16 IMD products; None: when the CPU has bf16 matrix units
     # Coarse to fine: with more candidates than imd_refined, each one's IMD is first estimated from
-    # every imd_coarse_stride-th of its sample cells (all candidates in one product), and only the
-    # imd_refined best by that estimate get the exact IMD (ranked first). 0: the exact IMD for all.
-    # On 30 synthetic 660-record queries the exact best was 1st or 2nd by the estimate (stride 8).
+    # its 16 representative samples (memory_features.imd_representatives; all candidates in a few
+    # products), and only the imd_refined best by that estimate get the exact IMD (ranked first).
+    # 0: the exact IMD for all. On 60 synthetic 660-record queries the exact best was 1st or 2nd by
+    # the estimate, and the exact best 5 (transfer's candidates) within its best 8.
     imd_refined: int = 8
-    imd_coarse_stride: int = 8
     silhouette_weight: float = 1.0  # 0: IMD alone; cost = IMD / max IMD + w (1 - silhouette IoU)
     # Ablations beyond the stage switches: False scores records by cos(v_S, v_T) alone (no image-text
     # term); memory_fraction keeps that share of each task's records (memory_subset), 1.0 all.
@@ -108,11 +117,8 @@ class RetrievalConfig:
             raise PerceptionError(f"memory_fraction must be in (0, 1], got {self.memory_fraction}")
         if self.shortlist_size < 1:
             raise PerceptionError(f"shortlist_size must be at least 1, got {self.shortlist_size}")
-        if self.imd_refined < 0 or self.imd_coarse_stride < 1:
-            raise PerceptionError(
-                f"imd_refined must be >= 0 and imd_coarse_stride >= 1, got {self.imd_refined} and "
-                f"{self.imd_coarse_stride}"
-            )
+        if self.imd_refined < 0:
+            raise PerceptionError(f"imd_refined must be >= 0 (0: exact IMD for all), got {self.imd_refined}")
 
 
 @dataclass
@@ -221,8 +227,8 @@ def instance_matching_distances(
         target = torch.from_numpy(np.asarray(target_features)).float()
         half_target_squared = 0.5 * (target * target).sum(1)[:, None]
     target_rounded = target.to(dtype) if target_products is None else None
-    distances = []
-    for samples in source_samples:
+
+    def distance(samples: np.ndarray) -> float:
         source = torch.from_numpy(np.asarray(samples)).float()
         if target_products is None:
             products = (target_rounded @ source.to(dtype).T).float()  # (M, P)
@@ -231,28 +237,67 @@ def instance_matching_distances(
         products.sub_(half_target_squared)
         if bfloat16:
             nearest = products.argmax(dim=0)
-            distances.append(float((source - target[nearest]).norm(dim=1).mean()))
-        else:  # amax: a twentieth of argmax's time over the (M, P) columns
-            squared = (source * source).sum(1) - 2.0 * products.amax(dim=0)
-            distances.append(float(squared.clamp_min_(0.0).sqrt_().mean()))
-    return distances
+            return float((source - target[nearest]).norm(dim=1).mean())
+        return float(nearest_distances(source, products).mean())
+
+    return in_parallel(distance, source_samples)
+
+
+def nearest_distances(source: torch.Tensor, products: torch.Tensor) -> torch.Tensor:
+    """(P,) each sample's distance to its nearest target, sqrt(|s|^2 - 2 max_t m), from the samples
+    (P, C) and m = s.t - |t|^2 / 2 (M, P) (overwritten). amax: a twentieth of argmax's time over the
+    (M, P) columns."""
+    squared = (source * source).sum(1) - 2.0 * products.amax(dim=0)
+    return squared.clamp_min_(0.0).sqrt_()
+
+
+def in_parallel(function, items: Sequence) -> list:
+    """[function(item) for item in items], on torch's thread count of threads at once, each running
+    torch on one thread: a candidate's products are too small for torch to share one among the
+    cores as well as candidates side by side do (torch releases the GIL in them)."""
+    workers = min(torch.get_num_threads(), len(items))
+    if workers <= 1:
+        return [function(item) for item in items]
+    return list(product_threads(torch.get_num_threads()).map(function, items))
+
+
+@cache
+def product_threads(count: int) -> ThreadPoolExecutor:
+    """The process's pool of `count` threads for IMD's products (starting threads for each query
+    cost ~1 ms): kept for the process's life, like torch's own thread pool; a forked child makes
+    its own (the parent's threads do not exist there)."""
+    return ThreadPoolExecutor(count, "imd-products", initializer=torch.set_num_threads, initargs=(1,))
+
+
+os.register_at_fork(after_in_child=product_threads.cache_clear)
 
 
 def estimated_instance_matching_distances(
-    source_samples: Sequence[np.ndarray], target_products: HypercolumnProducts, stride: int
+    source_samples: Sequence[np.ndarray],
+    representatives: Sequence[tuple[np.ndarray, np.ndarray]],
+    target_products: HypercolumnProducts,
 ) -> np.ndarray:
-    """Each candidate's IMD estimated from every stride-th of its samples (P, C): the mean distance
-    of those to their nearest target feature, all candidates' subsamples in one product (fp32).
-    A record's samples are its object cells in row-major order, so the stride keeps cells spread
-    over the whole object."""
-    subsamples = [np.asarray(samples[::stride]) for samples in source_samples]
-    source = torch.from_numpy(np.concatenate(subsamples)).float()
-    products = target_products(source)
-    products.sub_(0.5 * target_products.squared_norms[:, None])
-    squared = (source * source).sum(1) - 2.0 * products.amax(dim=0)
-    distances = squared.clamp_min_(0.0).sqrt_().numpy()
-    counts = np.array([len(subsample) for subsample in subsamples])
-    return np.add.reduceat(distances, np.concatenate([[0], np.cumsum(counts[:-1])])) / counts
+    """Each candidate's IMD estimated from its representative samples: (indices, weights) per
+    candidate (memory_features.imd_representatives), sum_j w_j d(s_j) with d a sample's distance to
+    its nearest target feature; the representatives of all candidates in a few products (fp32)."""
+    rows = np.concatenate(
+        [
+            np.asarray(samples)[indices]
+            for samples, (indices, _) in zip(source_samples, representatives, strict=True)
+        ]
+    )
+    half_target_squared = 0.5 * target_products.squared_norms[:, None]
+
+    def distances(group: np.ndarray) -> np.ndarray:
+        source = torch.from_numpy(group).float()
+        return nearest_distances(source, target_products(source).sub_(half_target_squared)).numpy()
+
+    groups = np.array_split(rows, max(1, round(len(rows) / ESTIMATE_GROUP_ROWS)))
+    weighted = np.concatenate(in_parallel(distances, groups)) * np.concatenate(
+        [w for _, w in representatives]
+    )
+    starts = np.cumsum([0] + [len(indices) for indices, _ in representatives[:-1]])
+    return np.add.reduceat(weighted, starts)
 
 
 def instance_matching_distance(
@@ -344,13 +389,15 @@ def retrieve(
         target_features = None  # products on the maps' pixels need only their norms, but for bf16
         if bfloat16:
             target_features = target_grid.features[target_grid.cell_mask]
-        cached = [memory.dense(record_id, IMD_NAMES) for record_id in result.semantic_candidates]
+        names = (*IMD_NAMES, *IMD_REPRESENTATIVE_NAMES)
+        cached = [memory.dense(record_id, names) for record_id in result.semantic_candidates]
         samples = [c["imd_features"] for c in cached]
         products = target_grid.masked_cell_products()
         ious = np.array([silhouette_iou(c["silhouette"], target_grid.cell_mask) for c in cached])
         refined = np.arange(len(samples))
         if 0 < config.imd_refined < len(samples):
-            imds = estimated_instance_matching_distances(samples, products, config.imd_coarse_stride)
+            representatives = [(c["imd_representatives"], c["imd_weights"]) for c in cached]
+            imds = estimated_instance_matching_distances(samples, representatives, products)
             estimated_costs = imds / max(imds.max(), 1e-12) + config.silhouette_weight * (1.0 - ious)
             refined = np.argsort(estimated_costs, kind="stable")[: config.imd_refined]
         else:

@@ -167,20 +167,21 @@ class FeatureLevel:
         )
         return out[0, :, 0, :].T.contiguous()  # (N, C), rows contiguous for the per-row norms after
 
-    def bilinear_corners(self, uv: np.ndarray) -> tuple[torch.Tensor, torch.Tensor]:
+    def bilinear_corners(self, uv: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The map pixels sample(uv) combines: flat indices y w + x (N, 4) and weights (N, 4)."""
         su, sv = self.stride_uv or (self.stride, self.stride)
         _, h, w = self.values.shape
-        uv_t = torch.as_tensor(np.asarray(uv, dtype=np.float32))
+        uv = np.asarray(uv, dtype=np.float32)
         # grid_sample's border padding clamps the map-pixel coordinates before interpolating.
-        x = ((uv_t[:, 0] + 0.5) / su - 0.5).clamp(0, w - 1)
-        y = ((uv_t[:, 1] + 0.5) / sv - 0.5).clamp(0, h - 1)
-        x0, y0 = x.floor(), y.floor()
-        wx, wy = x - x0, y - y0
-        x0, y0 = x0.long(), y0.long()
-        x1, y1 = (x0 + 1).clamp(max=w - 1), (y0 + 1).clamp(max=h - 1)
-        index = torch.stack([y0 * w + x0, y0 * w + x1, y1 * w + x0, y1 * w + x1], dim=1)
-        weight = torch.stack([(1 - wx) * (1 - wy), wx * (1 - wy), (1 - wx) * wy, wx * wy], dim=1)
+        xy = (uv + np.float32(0.5)) / np.array([su, sv], dtype=np.float32) - np.float32(0.5)
+        np.clip(xy, 0, np.array([w - 1, h - 1], dtype=np.float32), out=xy)
+        low = np.floor(xy)
+        fraction = xy - low
+        low = low.astype(np.int64)
+        high = np.minimum(low + 1, [w - 1, h - 1])
+        (x0, y0), (x1, y1), (wx, wy) = low.T, high.T, fraction.T
+        index = np.stack([y0 * w + x0, y0 * w + x1, y1 * w + x0, y1 * w + x1], axis=1)
+        weight = np.stack([(1 - wx) * (1 - wy), wx * (1 - wy), (1 - wx) * wy, wx * wy], axis=1)
         return index, weight
 
 
@@ -201,6 +202,30 @@ def sparse_rows(columns: torch.Tensor, weights: torch.Tensor, width: int) -> tor
         )
 
 
+def touched_pixels(index: np.ndarray, size: int) -> tuple[np.ndarray, np.ndarray]:
+    """np.unique(index, return_inverse=True) for indices in [0, size): the sorted distinct
+    indices and each entry's position among them, by marking instead of sorting."""
+    touched = np.zeros(size, dtype=bool)
+    touched[index] = True
+    pixels = np.flatnonzero(touched)
+    position = np.cumsum(touched) - 1
+    return pixels, position[index]
+
+
+def bilinear_norms(features: np.ndarray, corner: np.ndarray, weight: np.ndarray) -> np.ndarray:
+    """(N,) norms of the bilinear samples sum_k weight[i, k] features[corner[i, k]] (features (n, C),
+    corner and weight (N, K)). With fewer pixels than channels from their Gram matrix
+    (|sum_k w_k f_k|^2 = sum_kl w_k w_l f_k.f_l: n^2 C multiply-adds instead of N K C), else from
+    the samples themselves."""
+    if len(features) > features.shape[1]:
+        samples = np.einsum("nk,nkc->nc", weight, features[corner])
+        return np.sqrt(np.einsum("nc,nc->n", samples, samples))
+    gram = features @ features.T  # (n, n)
+    pairs = gram[corner[:, :, None], corner[:, None, :]]  # (N, K, K)
+    squared = np.einsum("nk,nkl,nl->n", weight, pairs, weight)
+    return np.sqrt(np.maximum(squared, 0.0))
+
+
 class HypercolumnProducts:
     """Dot products of an image's hypercolumns at N fixed pixels with query hypercolumns (P, C),
     computed on each level's own map pixels.
@@ -216,22 +241,24 @@ class HypercolumnProducts:
     def __init__(self, levels: tuple[FeatureLevel, ...], uv: np.ndarray):
         self.channels = [level.values.shape[0] for level in levels]
         self.pixel_features = []
-        self.squared_norms = torch.zeros(len(uv))  # (N,) of the hypercolumns: 1 per level but a zero one
+        squared_norms = np.zeros(len(uv), np.float32)  # (N,) of the hypercolumns: 1 per level but a zero one
         spread_columns, spread_weights = [], []
         offset = 0
         for level in levels:
             index, weight = level.bilinear_corners(uv)
-            pixels, corner = torch.unique(index, return_inverse=True)
-            features = level.values.reshape(level.values.shape[0], -1)[:, pixels].T.contiguous()  # (n, C_l)
-            sampled = sparse_rows(corner, weight, len(pixels)) @ features  # (N, C_l): level.sample(uv)
-            length = sampled.norm(dim=1)
-            norm = length.clamp_min(1e-12)  # functional.normalize's eps
-            self.squared_norms += (length / norm) ** 2
-            self.pixel_features.append(features)
+            channels, height, width = level.values.shape
+            pixels, corner = touched_pixels(index, height * width)
+            features = level.values.reshape(channels, -1).T.numpy()[pixels]  # (n, C_l)
+            length = bilinear_norms(features, corner, weight)  # |level.sample(uv)|
+            norm = np.maximum(length, np.float32(1e-12))  # functional.normalize's eps
+            squared_norms += (length / norm) ** 2
+            self.pixel_features.append(torch.from_numpy(features))
             spread_columns.append(corner + offset)
             spread_weights.append(weight / norm[:, None])
             offset += len(pixels)
-        self.spread = sparse_rows(torch.cat(spread_columns, 1), torch.cat(spread_weights, 1), offset)
+        self.squared_norms = torch.from_numpy(squared_norms)
+        columns, weights = (torch.from_numpy(np.concatenate(a, 1)) for a in (spread_columns, spread_weights))
+        self.spread = sparse_rows(columns, weights, offset)
 
     def __call__(self, queries: torch.Tensor, dtype: torch.dtype = torch.float32) -> torch.Tensor:
         """(N, P) products of the N pixels' hypercolumns with queries (P, C); dtype: the precision
