@@ -132,6 +132,12 @@ def test_touched_pixels_and_both_ways_to_the_bilinear_norms():
         )
 
 
+def test_level_channels_are_the_encodings_blocks_and_not_an_extraction():
+    backend = PatchBackend(patch=3)
+    assert backend.level_channels() == (27,) and backend.load_counts() == (0, 0)
+    assert backend.encode(np.zeros((20, 30, 3), np.uint8)).channels == sum(backend.level_channels())
+
+
 def test_bfloat16_autocast_keeps_the_features(default, image):
     from ram_drake.perception.features.default import DefaultBackend
 

@@ -10,6 +10,7 @@ from ram_drake.perception.errors import PerceptionError
 from ram_drake.perception.index import EmbeddingIndex, RowFile, top_k
 from ram_drake.perception.memory_features import (
     FEATURE_NAMES,
+    IMD_FACTORS,
     IMD_GRID,
     IMD_NAMES,
     IMD_PACK_ARRAYS,
@@ -159,8 +160,9 @@ def test_dense_arrays_are_read_as_asked_for_and_kept(patch_memory, monkeypatch):
     monkeypatch.setattr(store, "read_features", lambda *args: asked.append(args[2]) or read_features(*args))
     record_id = store.records()[5].record_id
     packed = memory.dense(record_id, IMD_NAMES)
-    assert set(packed) == {*IMD_NAMES, *IMD_REPRESENTATIVE_NAMES} and asked == []
-    everything = {*FEATURE_NAMES, *IMD_REPRESENTATIVE_NAMES}
+    assert set(packed) == {*IMD_NAMES, *IMD_REPRESENTATIVE_NAMES, IMD_FACTORS} and asked == []
+    assert packed[IMD_FACTORS] == {}  # the patch backend's one level is too narrow to factor
+    everything = {*FEATURE_NAMES, *IMD_REPRESENTATIVE_NAMES, IMD_FACTORS}
     assert set(memory.dense(record_id)) == everything
     assert set(memory.dense(record_id, IMD_NAMES)) == everything  # kept: nothing read
     assert asked == [[name for name in FEATURE_NAMES if name not in IMD_NAMES]]

@@ -4,6 +4,7 @@ import functools
 
 import numpy as np
 import pytest
+import torch
 
 from ram_drake.memory.store import MemoryStore
 from ram_drake.perception.errors import PerceptionError
@@ -11,11 +12,15 @@ from ram_drake.perception.memory_features import (
     CONTEXT_RADIUS_PX,
     CONTEXT_SAMPLES,
     FEATURES_VERSION,
+    IMD_FACTOR_RANK,
+    IMD_FACTORS,
     IMD_GRID,
+    IMD_NAMES,
     MemoryFeatures,
     compute_record_features,
     ensure_memory_features,
     feature_namespace,
+    imd_level_factors,
     imd_representatives,
 )
 from ram_drake.perception.retrieval import (
@@ -109,6 +114,8 @@ def test_imd_and_silhouette_known_answers():
     a, b = np.zeros((4, 4)), np.zeros((4, 4))
     a[:2], b[:, :2] = 1, 1
     assert silhouette_iou(a, a) == 1.0 and silhouette_iou(a, b) == pytest.approx(4 / 12)
+    np.testing.assert_allclose(silhouette_iou(np.stack([a, b, 0 * a]), a), [1.0, 4 / 12, 0.0])
+    assert silhouette_iou(0 * a, 0 * a) == 0.0
 
 
 def test_imd_with_products_on_the_maps_pixels_is_the_imd_with_hypercolumns(default, memory_store):
@@ -143,6 +150,42 @@ def test_imd_with_products_on_the_maps_pixels_is_the_imd_with_hypercolumns(defau
         instance_matching_distances(
             sources, None, bfloat16=True, target_products=target.masked_cell_products()
         )
+
+
+def test_wide_levels_are_packed_factored_and_give_the_same_imd(default, memory_store):
+    """The default backend's 320- and 1280-channel levels: the pack keeps their samples as
+    coefficients x basis (rank ~40 of 256 samples), whose products are the samples' to within their
+    float16 rounding, so IMD with them is the IMD; a level of full rank is not factored."""
+    assert default.level_channels() == (40, 112, 320, 1280)
+    ensure_memory_features(memory_store, default, progress=None)
+    memory = MemoryFeatures(memory_store, default)
+    records = memory_store.records()
+    target = default.encode(memory_store.load_image(records[0])).dense(memory_store.load_mask(records[0]), 32)
+    products = target.masked_cell_products()
+    sources, factors = [], []
+    for record in records[1:5]:
+        arrays = memory.dense(record.record_id, IMD_NAMES)
+        samples = arrays["imd_features"]
+        assert set(arrays[IMD_FACTORS]) == {2, 3}
+        for level, (coefficients, basis) in arrays[IMD_FACTORS].items():
+            start = sum(default.level_channels()[:level])
+            block = samples[:, start : start + basis.shape[1]].astype(np.float32)
+            assert basis.shape[0] <= IMD_FACTOR_RANK < len(samples) and coefficients.shape == (
+                len(samples),
+                basis.shape[0],
+            )
+            np.testing.assert_allclose(
+                coefficients.astype(np.float32) @ basis.astype(np.float32), block, atol=3e-3
+            )
+        sources.append(samples)
+        factors.append(arrays[IMD_FACTORS])
+    direct = instance_matching_distances(sources, None, target_products=products)
+    factored = instance_matching_distances(sources, None, target_products=products, source_factors=factors)
+    np.testing.assert_allclose(factored, direct, rtol=1e-3)
+    assert imd_level_factors(np.random.default_rng(0).normal(size=(256, 300)), (300,)) == {}  # rank 256
+    wrong = {3: (torch.zeros(256, 4), torch.zeros(4, 320))}
+    with pytest.raises(PerceptionError, match="factors of level 3"):
+        products(torch.from_numpy(sources[0]).float(), factors=wrong)
 
 
 def test_imd_representatives_stand_for_all_samples_in_proportion():
@@ -182,8 +225,10 @@ def query(backend, store, index, instruction, config):
     ), record
 
 
-# The identical record's IMD is the fp16 cache rounding (fp32 products) or at most a bf16 near-tie.
-IDENTICAL_IMD = {False: 0.01, True: 0.05}
+# The identical record's IMD is the rounding of the fp16 cache and of its levels' factors in the
+# pack (fp32 products; near 0 a distance is the square root of those ~1e-4 errors), or at most a
+# bf16 near-tie.
+IDENTICAL_IMD = {False: 0.02, True: 0.05}
 
 
 @pytest.mark.parametrize("bfloat16", [False, True])

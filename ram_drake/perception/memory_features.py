@@ -62,8 +62,16 @@ IMD_NAMES = ("imd_features", "silhouette")  # what geometric retrieval reads of 
 IMD_REPRESENTATIVE_NAMES = ("imd_representatives", "imd_weights")
 IMD_REPRESENTATIVES = 16
 REPRESENTATIVE_ITERATIONS = 10  # k-means steps choosing them
-IMD_PACK = "imd"  # the store pack of every record's IMD arrays (IMD_PACK_ARRAYS)
-IMD_PACK_ARRAYS = ("features", "count", "silhouette", "representatives", "weights")
+# A wide level's samples lie near a space of few dimensions (the map pixels they are interpolated
+# from: a 384-pixel record's stride-32 levels have about 72), so the pack keeps them factored,
+# coefficients (P, r) times a basis (r, C_l): IMD's products with them cost r (C_l + P) per target
+# pixel instead of P C_l (imd_level_factors).
+IMD_FACTORS = "imd_factors"  # what a record's dense arrays from the pack hold them as
+IMD_FACTOR_MIN_CHANNELS = 256  # levels this wide are factored ...
+IMD_FACTOR_RANK = 64  # ... when their samples have at most this rank (else: products with the samples)
+IMD_FACTOR_TOLERANCE = 1e-3  # singular values below this share of the largest (float16's rounding) dropped
+IMD_PACK = "imd"  # the store pack of every record's IMD arrays (IMD_PACK_ARRAYS, and the factors')
+IMD_PACK_ARRAYS = ("features", "count", "silhouette", "representatives", "weights", "level_channels")
 CACHE_BATCH_RECORDS = 32  # records encoded between progress reports (and per worker task)
 KEY_BATCH_ROWS = 4096  # semantic vectors reduced to keys at a time
 DENSE_CACHE_RECORDS = 4096  # records whose dense arrays a MemoryFeatures keeps in memory (~1 MB each)
@@ -180,6 +188,31 @@ def imd_representatives(
     return indices, weights
 
 
+def imd_level_factors(
+    samples: np.ndarray, level_channels: Sequence[int]
+) -> dict[int, tuple[np.ndarray, np.ndarray]]:
+    """{level index: (coefficients (P, r), basis (r, C_l)) float32} for the levels of at least
+    IMD_FACTOR_MIN_CHANNELS channels whose columns of the samples (P, sum C_l) have at most
+    IMD_FACTOR_RANK singular values above IMD_FACTOR_TOLERANCE of the largest: coefficients @ basis
+    is those columns to within the samples' float16 rounding. From the eigenvectors of the
+    samples' Gram matrix (float64), a fifth of an SVD's time."""
+    points = np.asarray(samples, dtype=np.float64)
+    factors = {}
+    starts = np.cumsum([0, *level_channels])
+    for level, channels in enumerate(level_channels):
+        if channels < IMD_FACTOR_MIN_CHANNELS or not len(points):
+            continue
+        block = points[:, starts[level] : starts[level] + channels]
+        eigenvalues, vectors = np.linalg.eigh(block @ block.T)  # ascending
+        singular = np.sqrt(np.maximum(eigenvalues[::-1], 0.0))
+        rank = int((singular > IMD_FACTOR_TOLERANCE * singular[0]).sum()) if singular[0] > 0 else 0
+        if 0 < rank <= IMD_FACTOR_RANK:
+            vectors = vectors[:, ::-1][:, :rank]
+            basis = (vectors.T @ block) / singular[:rank, None]
+            factors[level] = ((vectors * singular[:rank]).astype(np.float32), basis.astype(np.float32))
+    return factors
+
+
 def ensure_memory_features(
     store,
     backend: FeatureBackend,
@@ -234,7 +267,7 @@ def ensure_memory_features(
     pack = read_imd_pack(store, namespace)
     if ids and (pack is None or pack[0] != ids):
         try:
-            write_imd_pack(store, namespace, ids, pack)
+            write_imd_pack(store, namespace, ids, pack, backend.level_channels())
         except OSError as error:  # e.g. a read-only copy of a memory: queries read the records' files
             logger.warning(
                 "memory %s: IMD pack not written (%s); queries read each record's file", store.root, error
@@ -258,47 +291,95 @@ def read_imd_pack(store, namespace: str) -> tuple[list[str], dict[str, np.ndarra
         return None
     if pack is None or not set(IMD_PACK_ARRAYS) <= set(pack[1]):
         return None  # absent, or written before an array was added: written again
+    levels = factored_levels(pack[1]["level_channels"][0])
+    if not all(f"{name}{level}" in pack[1] for level in levels for name in ("coefficients", "basis", "rank")):
+        return None
     return pack
 
 
-def write_imd_pack(
-    store, namespace: str, ids: list[str], earlier: tuple[list[str], dict[str, np.ndarray]] | None
-) -> None:
-    """Pack the IMD arrays of records ids (in that order): rows of an earlier pack are copied, the
-    others read from the records' feature files."""
-    earlier_ids, earlier_arrays = earlier or ([], {})
-    earlier_position = {record_id: k for k, record_id in enumerate(earlier_ids)}
+def factored_levels(level_channels: Sequence[int]) -> list[int]:
+    """The levels whose samples the pack keeps factored when their rank allows (imd_level_factors)."""
+    return [level for level, channels in enumerate(level_channels) if channels >= IMD_FACTOR_MIN_CHANNELS]
 
-    def record_arrays(record_id: str) -> dict[str, np.ndarray]:
+
+def unpack_imd_row(arrays: dict[str, np.ndarray], k: int) -> dict:
+    """Row k of an IMD pack as a record's arrays: imd_features, silhouette, the representatives and
+    "imd_factors" ({level: (coefficients, basis)}, float16 views) of the levels factored."""
+    count = int(arrays["count"][k])
+    factors = {}
+    for level in factored_levels(arrays["level_channels"][k]):
+        rank = int(arrays[f"rank{level}"][k])
+        if rank:
+            factors[level] = (
+                arrays[f"coefficients{level}"][k, :count, :rank],
+                arrays[f"basis{level}"][k, :rank],
+            )
+    return {
+        "imd_features": arrays["features"][k, :count],
+        "silhouette": arrays["silhouette"][k].astype(np.float32),
+        "imd_representatives": arrays["representatives"][k],
+        "imd_weights": arrays["weights"][k],
+        IMD_FACTORS: factors,
+    }
+
+
+def write_imd_pack(
+    store,
+    namespace: str,
+    ids: list[str],
+    earlier: tuple[list[str], dict[str, np.ndarray]] | None,
+    level_channels: Sequence[int],
+) -> None:
+    """Pack the IMD arrays of records ids (in that order): rows of an earlier pack (of the same
+    levels) are copied, the others read from the records' feature files, their representatives and
+    factors computed. level_channels: the backend's (FeatureBackend.level_channels)."""
+    earlier_ids, earlier_arrays = earlier or ([], {})
+    if earlier_ids and list(earlier_arrays["level_channels"][0]) != list(level_channels):
+        earlier_ids = []
+    earlier_position = {record_id: k for k, record_id in enumerate(earlier_ids)}
+    levels = factored_levels(level_channels)
+
+    def record_arrays(record_id: str) -> dict:
         if record_id in earlier_position:
-            k = earlier_position[record_id]
-            count = int(earlier_arrays["count"][k])
-            return {
-                "imd_features": earlier_arrays["features"][k, :count],
-                "silhouette": earlier_arrays["silhouette"][k],
-                "imd_representatives": earlier_arrays["representatives"][k],
-                "imd_weights": earlier_arrays["weights"][k],
-            }
+            return unpack_imd_row(earlier_arrays, earlier_position[record_id])
         arrays = store.read_features(namespace, record_id, IMD_NAMES)
         if arrays is None or not set(IMD_NAMES) <= set(arrays):
             raise incomplete_cache(record_id, namespace)
-        return {**arrays, **representative_arrays(arrays["imd_features"])}
+        samples = arrays["imd_features"]
+        factors = imd_level_factors(samples, level_channels)
+        return {**arrays, **representative_arrays(samples), IMD_FACTORS: factors}
 
-    channels = record_arrays(ids[0])["imd_features"].shape[1]
+    channels = sum(level_channels)
 
     def rows() -> Iterator[dict[str, np.ndarray]]:
         for record_id in ids:
             arrays = record_arrays(record_id)
             samples = arrays["imd_features"]
-            padded = np.zeros((IMD_SAMPLES, channels), np.float16)
-            padded[: len(samples)] = samples
-            yield {
-                "features": padded,
+            if samples.shape[1] != channels:
+                raise PerceptionError(
+                    f"record {record_id}'s IMD features have {samples.shape[1]} channels, not the "
+                    f"backend's {channels}: rerun ensure_memory_features(store, backend)"
+                )
+            row = {
+                "features": np.zeros((IMD_SAMPLES, channels), np.float16),
                 "count": len(samples),
                 "silhouette": arrays["silhouette"],
                 "representatives": arrays["imd_representatives"],
                 "weights": arrays["imd_weights"],
+                "level_channels": np.asarray(level_channels, np.int32),
             }
+            row["features"][: len(samples)] = samples
+            for level in levels:
+                coefficients = np.zeros((IMD_SAMPLES, IMD_FACTOR_RANK), np.float16)
+                basis = np.zeros((IMD_FACTOR_RANK, level_channels[level]), np.float16)
+                rank = 0
+                if level in arrays[IMD_FACTORS]:
+                    factor_coefficients, factor_basis = arrays[IMD_FACTORS][level]
+                    rank = factor_basis.shape[0]
+                    coefficients[: len(samples), :rank] = factor_coefficients
+                    basis[:rank] = factor_basis
+                row |= {f"coefficients{level}": coefficients, f"basis{level}": basis, f"rank{level}": rank}
+            yield row
 
     layout = {
         "features": ((IMD_SAMPLES, channels), np.float16),
@@ -306,7 +387,12 @@ def write_imd_pack(
         "silhouette": ((IMD_GRID, IMD_GRID), np.uint8),
         "representatives": ((IMD_REPRESENTATIVES,), np.int16),
         "weights": ((IMD_REPRESENTATIVES,), np.float32),
+        "level_channels": ((len(level_channels),), np.int32),
     }
+    for level in levels:
+        layout[f"coefficients{level}"] = ((IMD_SAMPLES, IMD_FACTOR_RANK), np.float16)
+        layout[f"basis{level}"] = ((IMD_FACTOR_RANK, level_channels[level]), np.float16)
+        layout[f"rank{level}"] = ((), np.int16)
     store.write_pack(namespace, IMD_PACK, ids, layout, rows())
 
 
@@ -544,18 +630,12 @@ class MemoryFeatures(MemoryRows):
     def dense(self, record_id: str, names: Sequence[str] = FEATURE_NAMES) -> dict[str, np.ndarray]:
         """Only the arrays not read before are read: IMD's from the pack (geometric retrieval
         reads them for 30 records), the rest from the record's file (transfer reads them for 5).
-        IMD_REPRESENTATIVE_NAMES come from the pack, or without one are computed from imd_features."""
+        IMD_REPRESENTATIVE_NAMES come from the pack, or without one are computed from imd_features;
+        IMD_FACTORS ({level: (coefficients, basis)}) come along from the pack only."""
         arrays = self._dense.pop(record_id, {})
         imd_names = (*IMD_NAMES, *IMD_REPRESENTATIVE_NAMES)
         if self._pack is not None and any(name in imd_names and name not in arrays for name in names):
-            k = self._position[record_id]
-            arrays = {
-                **arrays,
-                "imd_features": self._pack["features"][k, : int(self._pack["count"][k])],
-                "silhouette": self._pack["silhouette"][k].astype(np.float32),
-                "imd_representatives": self._pack["representatives"][k],
-                "imd_weights": self._pack["weights"][k],
-            }
+            arrays = {**arrays, **unpack_imd_row(self._pack, self._position[record_id])}
         derived = any(name in IMD_REPRESENTATIVE_NAMES and name not in arrays for name in names)
         wanted = [*names, "imd_features"] if derived else names
         missing = [name for name in wanted if name not in arrays and name not in IMD_REPRESENTATIVE_NAMES]

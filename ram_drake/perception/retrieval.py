@@ -21,13 +21,11 @@ task's records (the data-amount curve), and the semantic score reduced to the im
 
 from __future__ import annotations
 
-import os
 import re
 import time
 from collections.abc import Sequence
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
-from functools import cache, lru_cache
+from functools import lru_cache
 
 import numpy as np
 import torch
@@ -38,6 +36,7 @@ from ram_drake.memory.record import AffordanceRecord, RecordError
 from ram_drake.perception.errors import PerceptionError
 from ram_drake.perception.features.base import DenseFeatures, FeatureBackend, HypercolumnProducts
 from ram_drake.perception.memory_features import (
+    IMD_FACTORS,
     IMD_NAMES,
     IMD_REPRESENTATIVE_NAMES,
     MemoryRows,
@@ -45,7 +44,6 @@ from ram_drake.perception.memory_features import (
     fraction_of_rows,
 )
 
-ESTIMATE_GROUP_ROWS = 256  # IMD estimates: sample rows a product takes (larger ones outgrow the caches)
 _POLITE_PREFIX = re.compile(r"^(please|can you|could you|would you|kindly|robot|now|go and|go)\b[\s,]*")
 # A purpose or follow-up clause ends the task phrase: "open the drawer to find utensils".
 _CLAUSE_BREAK = re.compile(r"\s(?:to|so that|so|in order to|and then|then|because|for me|please)\s.*$")
@@ -202,6 +200,7 @@ def instance_matching_distances(
     target_features: np.ndarray | None,
     bfloat16: bool = False,
     target_products: HypercolumnProducts | None = None,
+    source_factors: Sequence[dict[int, tuple[np.ndarray, np.ndarray]]] | None = None,
 ) -> list[float]:
     """IMD of each candidate: mean over its samples (P, C) of the L2 distance to the nearest target
     feature (M, C).
@@ -214,7 +213,10 @@ def instance_matching_distances(
     target_products (their squared norms come from it) unless bfloat16: the products in bf16 (4x
     faster on CPUs with bf16 matrix units, slower elsewhere) then only pick the nearest target, whose
     distance is computed exactly in fp32 from target_features: the rounding (~1e-2 on the products)
-    can only pick a near-tie neighbour, so an IMD can only grow by about that.
+    can only pick a near-tie neighbour, so an IMD can only grow by about that. source_factors: per
+    candidate, its samples' level factors (memory_features.imd_level_factors, from the IMD pack)
+    for target_products to use in those levels' products (fp32; the same to within the samples'
+    float16 rounding, 1e-3 on the products, at a third of the multiply-adds).
     """
     dtype = torch.bfloat16 if bfloat16 else torch.float32
     if target_features is None:
@@ -228,48 +230,32 @@ def instance_matching_distances(
         half_target_squared = 0.5 * (target * target).sum(1)[:, None]
     target_rounded = target.to(dtype) if target_products is None else None
 
-    def distance(samples: np.ndarray) -> float:
-        source = torch.from_numpy(np.asarray(samples)).float()
+    def distance(candidate: int) -> float:
+        source = torch.from_numpy(np.asarray(source_samples[candidate])).float()
         if target_products is None:
             products = (target_rounded @ source.to(dtype).T).float()  # (M, P)
         else:
-            products = target_products(source, dtype)
+            factors = source_factors[candidate] if source_factors is not None else {}
+            as_tensors = {
+                level: (torch.from_numpy(coefficients).float(), torch.from_numpy(basis).float())
+                for level, (coefficients, basis) in factors.items()
+            }
+            products = target_products(source, dtype, as_tensors)
         products.sub_(half_target_squared)
         if bfloat16:
             nearest = products.argmax(dim=0)
             return float((source - target[nearest]).norm(dim=1).mean())
         return float(nearest_distances(source, products).mean())
 
-    return in_parallel(distance, source_samples)
+    return [distance(candidate) for candidate in range(len(source_samples))]
 
 
 def nearest_distances(source: torch.Tensor, products: torch.Tensor) -> torch.Tensor:
     """(P,) each sample's distance to its nearest target, sqrt(|s|^2 - 2 max_t m), from the samples
     (P, C) and m = s.t - |t|^2 / 2 (M, P) (overwritten). amax: a twentieth of argmax's time over the
     (M, P) columns."""
-    squared = (source * source).sum(1) - 2.0 * products.amax(dim=0)
+    squared = torch.linalg.vector_norm(source, dim=1).square_() - 2.0 * products.amax(dim=0)
     return squared.clamp_min_(0.0).sqrt_()
-
-
-def in_parallel(function, items: Sequence) -> list:
-    """[function(item) for item in items], on torch's thread count of threads at once, each running
-    torch on one thread: a candidate's products are too small for torch to share one among the
-    cores as well as candidates side by side do (torch releases the GIL in them)."""
-    workers = min(torch.get_num_threads(), len(items))
-    if workers <= 1:
-        return [function(item) for item in items]
-    return list(product_threads(torch.get_num_threads()).map(function, items))
-
-
-@cache
-def product_threads(count: int) -> ThreadPoolExecutor:
-    """The process's pool of `count` threads for IMD's products (starting threads for each query
-    cost ~1 ms): kept for the process's life, like torch's own thread pool; a forked child makes
-    its own (the parent's threads do not exist there)."""
-    return ThreadPoolExecutor(count, "imd-products", initializer=torch.set_num_threads, initargs=(1,))
-
-
-os.register_at_fork(after_in_child=product_threads.cache_clear)
 
 
 def estimated_instance_matching_distances(
@@ -279,23 +265,16 @@ def estimated_instance_matching_distances(
 ) -> np.ndarray:
     """Each candidate's IMD estimated from its representative samples: (indices, weights) per
     candidate (memory_features.imd_representatives), sum_j w_j d(s_j) with d a sample's distance to
-    its nearest target feature; the representatives of all candidates in a few products (fp32)."""
+    its nearest target feature; the representatives of all candidates in one product (fp32)."""
     rows = np.concatenate(
         [
             np.asarray(samples)[indices]
             for samples, (indices, _) in zip(source_samples, representatives, strict=True)
         ]
     )
-    half_target_squared = 0.5 * target_products.squared_norms[:, None]
-
-    def distances(group: np.ndarray) -> np.ndarray:
-        source = torch.from_numpy(group).float()
-        return nearest_distances(source, target_products(source).sub_(half_target_squared)).numpy()
-
-    groups = np.array_split(rows, max(1, round(len(rows) / ESTIMATE_GROUP_ROWS)))
-    weighted = np.concatenate(in_parallel(distances, groups)) * np.concatenate(
-        [w for _, w in representatives]
-    )
+    source = torch.from_numpy(rows).float()
+    products = target_products(source).sub_(0.5 * target_products.squared_norms[:, None])
+    weighted = nearest_distances(source, products).numpy() * np.concatenate([w for _, w in representatives])
     starts = np.cumsum([0] + [len(indices) for indices, _ in representatives[:-1]])
     return np.add.reduceat(weighted, starts)
 
@@ -307,11 +286,13 @@ def instance_matching_distance(
     return instance_matching_distances([source_samples], target_features, bfloat16)[0]
 
 
-def silhouette_iou(a: np.ndarray, b: np.ndarray) -> float:
-    """Intersection over union of two box-normalised silhouettes (same grid shape)."""
-    a, b = a > 0.5, b > 0.5
-    union = np.logical_or(a, b).sum()
-    return float(np.logical_and(a, b).sum() / union) if union else 0.0
+def silhouette_iou(a: np.ndarray, b: np.ndarray) -> float | np.ndarray:
+    """Intersection over union of two box-normalised silhouettes (same grid shape (H, W)), or of
+    each of a stack a (N, H, W) with b: (N,). No pixel in either: 0."""
+    a, b = np.asarray(a) > 0.5, np.asarray(b) > 0.5
+    union = np.logical_or(a, b).sum((-2, -1))
+    iou = np.logical_and(a, b).sum((-2, -1)) / np.maximum(union, 1)
+    return float(iou) if iou.ndim == 0 else iou
 
 
 def memory_subset(records: Sequence[AffordanceRecord], fraction: float) -> list[int]:
@@ -393,7 +374,7 @@ def retrieve(
         cached = [memory.dense(record_id, names) for record_id in result.semantic_candidates]
         samples = [c["imd_features"] for c in cached]
         products = target_grid.masked_cell_products()
-        ious = np.array([silhouette_iou(c["silhouette"], target_grid.cell_mask) for c in cached])
+        ious = silhouette_iou(np.stack([c["silhouette"] for c in cached]), target_grid.cell_mask)
         refined = np.arange(len(samples))
         if 0 < config.imd_refined < len(samples):
             representatives = [(c["imd_representatives"], c["imd_weights"]) for c in cached]
@@ -402,8 +383,9 @@ def retrieve(
             refined = np.argsort(estimated_costs, kind="stable")[: config.imd_refined]
         else:
             imds = np.zeros(len(samples))
+        factors = [cached[i].get(IMD_FACTORS, {}) for i in refined]  # from the pack
         imds[refined] = instance_matching_distances(
-            [samples[i] for i in refined], target_features, bfloat16, products
+            [samples[i] for i in refined], target_features, bfloat16, products, factors
         )
         costs = imds / max(imds.max(), 1e-12) + config.silhouette_weight * (1.0 - ious)
         exact = np.zeros(len(samples), dtype=bool)

@@ -260,17 +260,34 @@ class HypercolumnProducts:
         columns, weights = (torch.from_numpy(np.concatenate(a, 1)) for a in (spread_columns, spread_weights))
         self.spread = sparse_rows(columns, weights, offset)
 
-    def __call__(self, queries: torch.Tensor, dtype: torch.dtype = torch.float32) -> torch.Tensor:
+    def __call__(
+        self,
+        queries: torch.Tensor,
+        dtype: torch.dtype = torch.float32,
+        factors: dict[int, tuple[torch.Tensor, torch.Tensor]] | None = None,
+    ) -> torch.Tensor:
         """(N, P) products of the N pixels' hypercolumns with queries (P, C); dtype: the precision
-        of the per-level products."""
+        of the per-level products. factors: {level: (coefficients (P, r), basis (r, C_l))} whose
+        product stands for those queries' columns of the level (memory_features.imd_level_factors):
+        that level's products as (pixels @ basis.T) @ coefficients.T, in float32."""
+        factors = factors or {}
         pixel_products = torch.empty(sum(len(f) for f in self.pixel_features), len(queries))
         start, row = 0, 0
-        for channels, features in zip(self.channels, self.pixel_features, strict=True):
-            level_queries = queries[:, start : start + channels]
+        for level, (channels, features) in enumerate(zip(self.channels, self.pixel_features, strict=True)):
             rows = pixel_products[row : row + len(features)]
-            if dtype == torch.float32:
-                torch.matmul(features, level_queries.T, out=rows)
+            if level in factors:
+                coefficients, basis = factors[level]
+                if basis.shape[1] != channels or len(coefficients) != len(queries):
+                    raise PerceptionError(
+                        f"factors of level {level} are {tuple(coefficients.shape)} x {tuple(basis.shape)} "
+                        f"for {len(queries)} queries of {channels} channels: they must come from the "
+                        "same backend's samples (rerun ensure_memory_features)"
+                    )
+                torch.matmul(features @ basis.T, coefficients.T, out=rows)
+            elif dtype == torch.float32:
+                torch.matmul(features, queries[:, start : start + channels].T, out=rows)
             else:
+                level_queries = queries[:, start : start + channels]
                 rows.copy_(features.to(dtype) @ level_queries.to(dtype).T)
             start, row = start + channels, row + len(features)
         return self.spread @ pixel_products
@@ -456,6 +473,16 @@ class FeatureBackend(ABC):
 
     @abstractmethod
     def _encode(self, image: np.ndarray) -> EncodedImage: ...
+
+    def level_channels(self) -> tuple[int, ...]:
+        """The channel count of each level of this backend's encodings (the blocks of its
+        hypercolumns), from one pass over a small blank image the first time (not counted as a
+        feature extraction)."""
+        if "_level_channels" not in self.__dict__:
+            with torch.inference_mode():
+                encoded = self._encode(np.zeros((64, 64, 3), np.uint8))
+            self._level_channels = tuple(level.values.shape[0] for level in encoded.levels)
+        return self._level_channels
 
     @abstractmethod
     def embed_encoded(self, encoded: EncodedImage, mask: np.ndarray | None) -> np.ndarray:
