@@ -179,6 +179,14 @@ def test_wide_levels_are_packed_factored_and_give_the_same_imd(default, memory_s
             )
         sources.append(samples)
         factors.append(arrays[IMD_FACTORS])
+    as_tensors = {
+        level: tuple(torch.from_numpy(a).float() for a in pair) for level, pair in factors[0].items()
+    }
+    np.testing.assert_allclose(  # a factored level's squared norm is its coefficients'
+        products.query_squared_norms(sources[0], as_tensors).numpy(),
+        (sources[0].astype(np.float32) ** 2).sum(1),
+        rtol=2e-3,
+    )
     direct = instance_matching_distances(sources, None, target_products=products)
     factored = instance_matching_distances(sources, None, target_products=products, source_factors=factors)
     np.testing.assert_allclose(factored, direct, rtol=1e-3)

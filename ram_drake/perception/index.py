@@ -24,8 +24,8 @@ from ram_drake.perception.errors import PerceptionError
 
 EXACT_SEARCH_LIMIT = 50_000  # rows; more: the approximate (IVF) index with exact re-scoring
 # Approximate search: candidates re-scored exactly per row returned. On 18 queries of a 1e6-record
-# memory 1.2 found as many of the exact top 500 as 2 (99.6%: what the IVF's probes reach).
-RESCORE_FACTOR = 1.2
+# memory 1.1 found as many of the exact top 500 as 2 (99.6%: what the IVF's probes reach; 1: 98.4%).
+RESCORE_FACTOR = 1.1
 IVF_TRAINING_ROWS_PER_LIST = 40  # k-means training sample per inverted list (faiss warns below 39)
 IVF_PROBED_FRACTION = 1 / 32  # share of the inverted lists a query scans ...
 IVF_MIN_PROBED = 8  # ... and at least this many

@@ -147,8 +147,8 @@ def imd_representatives(
     size. As a sample's distance to its nearest target feature moves by at most the sample's own
     move (the triangle inequality), sum_j w_j d(representative_j) estimates IMD = mean_p d(s_p) to
     within the mean distance of the samples to their representatives: on 60 synthetic queries of 30
-    candidates each, 16 representatives ranked the candidates closer to exact IMD than every 8th
-    sample did (the exact best 5 within the estimate's best 8 in 60 queries, not 59). Fewer samples
+    candidates each, 16 representatives ranked the candidates as close to exact IMD as every 8th
+    sample (32) did (the exact best 5 within the estimate's best 8 in 59 queries both). Fewer samples
     than count: every sample, equally weighted; the unused entries have weight 0."""
     points = np.asarray(samples, dtype=np.float32)
     indices = np.zeros(count, np.int16)

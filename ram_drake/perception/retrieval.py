@@ -99,10 +99,11 @@ class RetrievalConfig:
     shortlist_size: int = 500
     imd_bfloat16: bool | None = None  # bf16 IMD products; None: when the CPU has bf16 matrix units
     # Coarse to fine: with more candidates than imd_refined, each one's IMD is first estimated from
-    # its 16 representative samples (memory_features.imd_representatives; all candidates in a few
-    # products), and only the imd_refined best by that estimate get the exact IMD (ranked first).
-    # 0: the exact IMD for all. On 60 synthetic 660-record queries the exact best was 1st or 2nd by
-    # the estimate, and the exact best 5 (transfer's candidates) within its best 8.
+    # its 16 representative samples (memory_features.imd_representatives; all candidates in one
+    # product), and only the imd_refined best by that estimate get the exact IMD (ranked first).
+    # 0: the exact IMD for all. On 60 synthetic 660-record validation queries the exact best was
+    # 1st or 2nd by the estimate, the exact best 5 (transfer's candidates) within its best 8 in 59,
+    # and the transferred affordance the one exact IMD for all gives in 60.
     imd_refined: int = 8
     silhouette_weight: float = 1.0  # 0: IMD alone; cost = IMD / max IMD + w (1 - silhouette IoU)
     # Ablations beyond the stage switches: False scores records by cos(v_S, v_T) alone (no image-text
@@ -230,32 +231,38 @@ def instance_matching_distances(
         half_target_squared = 0.5 * (target * target).sum(1)[:, None]
     target_rounded = target.to(dtype) if target_products is None else None
 
-    def distance(candidate: int) -> float:
-        source = torch.from_numpy(np.asarray(source_samples[candidate])).float()
-        if target_products is None:
-            products = (target_rounded @ source.to(dtype).T).float()  # (M, P)
-        else:
-            factors = source_factors[candidate] if source_factors is not None else {}
+    distances = []
+    for samples, factors in zip(source_samples, source_factors or [{}] * len(source_samples), strict=True):
+        if target_products is not None and not bfloat16:  # only the unfactored levels' columns read
             as_tensors = {
                 level: (torch.from_numpy(coefficients).float(), torch.from_numpy(basis).float())
                 for level, (coefficients, basis) in factors.items()
             }
-            products = target_products(source, dtype, as_tensors)
+            products = target_products(np.asarray(samples), dtype, as_tensors).sub_(half_target_squared)
+            squared = target_products.query_squared_norms(np.asarray(samples), as_tensors)
+            distances.append(float(nearest_distances(squared, products).mean()))
+            continue
+        source = torch.from_numpy(np.asarray(samples)).float()
+        if target_products is None:
+            products = (target_rounded @ source.to(dtype).T).float()  # (M, P)
+        else:
+            products = target_products(source, dtype)
         products.sub_(half_target_squared)
         if bfloat16:
             nearest = products.argmax(dim=0)
-            return float((source - target[nearest]).norm(dim=1).mean())
-        return float(nearest_distances(source, products).mean())
+            distances.append(float((source - target[nearest]).norm(dim=1).mean()))
+        else:
+            distances.append(
+                float(nearest_distances(torch.linalg.vector_norm(source, dim=1).square_(), products).mean())
+            )
+    return distances
 
-    return [distance(candidate) for candidate in range(len(source_samples))]
 
-
-def nearest_distances(source: torch.Tensor, products: torch.Tensor) -> torch.Tensor:
-    """(P,) each sample's distance to its nearest target, sqrt(|s|^2 - 2 max_t m), from the samples
-    (P, C) and m = s.t - |t|^2 / 2 (M, P) (overwritten). amax: a twentieth of argmax's time over the
+def nearest_distances(squared_norms: torch.Tensor, products: torch.Tensor) -> torch.Tensor:
+    """(P,) each sample's distance to its nearest target, sqrt(|s|^2 - 2 max_t m), from the samples'
+    squared norms (P,) and m = s.t - |t|^2 / 2 (M, P). amax: a twentieth of argmax's time over the
     (M, P) columns."""
-    squared = torch.linalg.vector_norm(source, dim=1).square_() - 2.0 * products.amax(dim=0)
-    return squared.clamp_min_(0.0).sqrt_()
+    return (squared_norms - 2.0 * products.amax(dim=0)).clamp_min_(0.0).sqrt_()
 
 
 def estimated_instance_matching_distances(
@@ -274,7 +281,8 @@ def estimated_instance_matching_distances(
     )
     source = torch.from_numpy(rows).float()
     products = target_products(source).sub_(0.5 * target_products.squared_norms[:, None])
-    weighted = nearest_distances(source, products).numpy() * np.concatenate([w for _, w in representatives])
+    squared = torch.linalg.vector_norm(source, dim=1).square_()
+    weighted = nearest_distances(squared, products).numpy() * np.concatenate([w for _, w in representatives])
     starts = np.cumsum([0] + [len(indices) for indices, _ in representatives[:-1]])
     return np.add.reduceat(weighted, starts)
 

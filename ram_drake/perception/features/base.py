@@ -244,10 +244,14 @@ class HypercolumnProducts:
         squared_norms = np.zeros(len(uv), np.float32)  # (N,) of the hypercolumns: 1 per level but a zero one
         spread_columns, spread_weights = [], []
         offset = 0
+        corners = {}  # levels of one map size and stride (default backend: the last two) share them
         for level in levels:
-            index, weight = level.bilinear_corners(uv)
             channels, height, width = level.values.shape
-            pixels, corner = touched_pixels(index, height * width)
+            geometry = (height, width, level.stride, level.stride_uv)
+            if geometry not in corners:
+                index, weight = level.bilinear_corners(uv)
+                corners[geometry] = (weight, *touched_pixels(index, height * width))
+            weight, pixels, corner = corners[geometry]
             features = level.values.reshape(channels, -1).T.numpy()[pixels]  # (n, C_l)
             length = bilinear_norms(features, corner, weight)  # |level.sample(uv)|
             norm = np.maximum(length, np.float32(1e-12))  # functional.normalize's eps
@@ -262,19 +266,53 @@ class HypercolumnProducts:
 
     def __call__(
         self,
-        queries: torch.Tensor,
+        queries: torch.Tensor | np.ndarray,
         dtype: torch.dtype = torch.float32,
         factors: dict[int, tuple[torch.Tensor, torch.Tensor]] | None = None,
     ) -> torch.Tensor:
-        """(N, P) products of the N pixels' hypercolumns with queries (P, C); dtype: the precision
-        of the per-level products. factors: {level: (coefficients (P, r), basis (r, C_l))} whose
+        """(N, P) products of the N pixels' hypercolumns with queries (P, C) (a tensor, or an array
+        whose levels' columns are converted to float32 as they are needed); dtype: the precision of
+        the per-level products. factors: {level: (coefficients (P, r), basis (r, C_l))} whose
         product stands for those queries' columns of the level (memory_features.imd_level_factors):
-        that level's products as (pixels @ basis.T) @ coefficients.T, in float32."""
+        that level's products as (pixels @ basis.T) @ coefficients.T, in float32, and its columns
+        of queries are not read."""
         factors = factors or {}
         pixel_products = torch.empty(sum(len(f) for f in self.pixel_features), len(queries))
-        start, row = 0, 0
-        for level, (channels, features) in enumerate(zip(self.channels, self.pixel_features, strict=True)):
+        row = 0
+        for level, (block, features) in enumerate(
+            zip(self.level_queries(queries, factors), self.pixel_features, strict=True)
+        ):
             rows = pixel_products[row : row + len(features)]
+            if level in factors:
+                torch.matmul(features @ factors[level][1].T, factors[level][0].T, out=rows)
+            elif dtype == torch.float32:
+                torch.matmul(features, block.T, out=rows)
+            else:
+                rows.copy_(features.to(dtype) @ block.to(dtype).T)
+            row += len(features)
+        return self.spread @ pixel_products
+
+    def query_squared_norms(
+        self,
+        queries: torch.Tensor | np.ndarray,
+        factors: dict[int, tuple[torch.Tensor, torch.Tensor]] | None = None,
+    ) -> torch.Tensor:
+        """(P,) |q|^2 of the queries as __call__ reads them: a factored level's part is its
+        coefficients' (the basis rows are orthonormal)."""
+        factors = factors or {}
+        squared = torch.zeros(len(queries))
+        for level, block in enumerate(self.level_queries(queries, factors)):
+            part = factors[level][0] if level in factors else block
+            squared += torch.linalg.vector_norm(part, dim=1).square_()
+        return squared
+
+    def level_queries(
+        self, queries: torch.Tensor | np.ndarray, factors: dict[int, tuple[torch.Tensor, torch.Tensor]]
+    ) -> list[torch.Tensor | None]:
+        """Each level's columns of queries as float32 (None for a factored level), checking the
+        factors' shapes."""
+        blocks, start = [], 0
+        for level, channels in enumerate(self.channels):
             if level in factors:
                 coefficients, basis = factors[level]
                 if basis.shape[1] != channels or len(coefficients) != len(queries):
@@ -283,14 +321,14 @@ class HypercolumnProducts:
                         f"for {len(queries)} queries of {channels} channels: they must come from the "
                         "same backend's samples (rerun ensure_memory_features)"
                     )
-                torch.matmul(features @ basis.T, coefficients.T, out=rows)
-            elif dtype == torch.float32:
-                torch.matmul(features, queries[:, start : start + channels].T, out=rows)
+                blocks.append(None)
             else:
-                level_queries = queries[:, start : start + channels]
-                rows.copy_(features.to(dtype) @ level_queries.to(dtype).T)
-            start, row = start + channels, row + len(features)
-        return self.spread @ pixel_products
+                block = queries[:, start : start + channels]
+                blocks.append(
+                    block.float() if isinstance(block, torch.Tensor) else torch.from_numpy(block).float()
+                )
+            start += channels
+        return blocks
 
 
 class EncodedImage:
