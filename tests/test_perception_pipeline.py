@@ -115,6 +115,15 @@ def test_perf_reports_zero_model_loads_and_one_extraction_per_query(default, vie
     assert report["peak_resident_mb"] > 0 and report["retrieval_ms"] > 0 and len(report["retrieved"]) == 2
 
 
+def test_perf_checks_its_answers_against_exact_imd_when_asked(default):
+    report = run_perception_perf(
+        records=4, queries=2, width=WIDTH, height=HEIGHT, backend=default, check_exact=True
+    )
+    same = report["exact_imd_agreement"]
+    assert same == {"queries": 2, "best_record": 2, "transferred_record": 2, "affordance": 2}
+    assert report["model_loads_per_query"] == 0.0 and report["feature_extractions_per_query"] == 1.0
+
+
 def test_perf_scales_a_memory_beyond_its_images_and_keeps_it_in_memory_dir(default, tmp_path):
     def measure():
         return run_perception_perf(

@@ -116,6 +116,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "whole width x height image against whole-image records",
     )
     perception.add_argument(
+        "--check-exact",
+        action="store_true",
+        help="also perceive each query again (untimed) with exact IMD on every candidate's cached "
+        "samples, and report how often the best record, the transferred record and the affordance "
+        "are the same",
+    )
+    perception.add_argument(
         "--json",
         action="store_true",
         help="print one JSON object (default: a readable summary)",
@@ -425,6 +432,7 @@ def run_perf_perception(args: argparse.Namespace) -> None:
         memory_dir=args.memory_dir,
         view=args.view,
         progress=stderr_progress,
+        check_exact=args.check_exact,
     )
     if args.json:
         print(json.dumps(report))
@@ -443,3 +451,9 @@ def run_perf_perception(args: argparse.Namespace) -> None:
         f"peak resident memory {report['peak_resident_mb']:.0f} MB, "
         f"index build {report['setup_s']['index_build']:.1f} s"
     )
+    if "exact_imd_agreement" in report:
+        same = report["exact_imd_agreement"]
+        print(
+            f"the same as exact IMD in {same['queries']} queries: best record {same['best_record']}, "
+            f"transferred record {same['transferred_record']}, affordance {same['affordance']}"
+        )

@@ -62,6 +62,7 @@ def run_perception_perf(
     memory_dir: str | Path | None = None,
     base_records: int = SCALED_ABOVE,
     view: str = "object-centric",
+    check_exact: bool = False,
 ) -> dict:
     """Build a synthetic memory of `records` records, cache its features, run `queries` queries on
     new synthetic views and report median stage times (ms), and per query the model loads and
@@ -75,7 +76,10 @@ def run_perception_perf(
     cache_workers: processes caching the memory's features. memory_dir: where the memory is built
     and kept for the next run (None: a temporary directory, removed at the end). base_records: the
     most records built as images; a larger memory is scaled from that many. view: one of VIEWS
-    (module docstring)."""
+    (module docstring). check_exact: also perceive each query again, untimed, with exact IMD for
+    every candidate on the cached samples (imd_refined=0, imd_factors=False) and report under
+    "exact_imd_agreement" in how many queries the best record, the transferred record and the
+    affordance (2D and 3D contact and direction) are the same."""
     import torch
 
     from ram_drake.memory.store import MemoryStore
@@ -85,6 +89,7 @@ def run_perception_perf(
         ensure_memory_features,
     )
     from ram_drake.perception.pipeline import RamPerception, perceive_object_centric
+    from ram_drake.perception.retrieval import RetrievalConfig
     from ram_drake.perception.scaled_memory import ScaledMemory
 
     if view not in VIEWS:
@@ -129,20 +134,27 @@ def run_perception_perf(
         index_s = time.perf_counter() - start
 
         intrinsics = synthetic_intrinsics(width, height)
+
+        def perceive(with_perception, target, instruction):
+            if object_centric:
+                return perceive_object_centric(
+                    with_perception, target.image, target.depth(), intrinsics, instruction, target.mask
+                )[1]
+            return with_perception(target.image, target.depth(), intrinsics, instruction, target.mask)
+
+        exact = None
+        if check_exact:
+            exact_config = RetrievalConfig(imd_refined=0, imd_factors=False)
+            exact = RamPerception(store, backend, retrieval=exact_config, seed=seed, memory=memory)
         kinds = tuple(KINDS)
-        stage_rows, totals, loads, extractions, retrieved = [], [], [], [], []
+        stage_rows, totals, loads, extractions, retrieved, agreement = [], [], [], [], [], []
         for index in range(queries):
             kind = kinds[index % len(kinds)]
             target = draw_synthetic_object(kind, 10_000_019 + seed * 7919 + index, width, height)
             loads_before, extractions_before = backend.load_counts()
             instruction = f"please {KINDS[kind]}"
             start = time.perf_counter()
-            if object_centric:
-                _, result = perceive_object_centric(
-                    perception, target.image, target.depth(), intrinsics, instruction, target.mask
-                )
-            else:
-                result = perception(target.image, target.depth(), intrinsics, instruction, target.mask)
+            result = perceive(perception, target, instruction)
             totals.append(1e3 * (time.perf_counter() - start))
             loads_after, extractions_after = backend.load_counts()
             loads.append(loads_after - loads_before)
@@ -152,11 +164,13 @@ def run_perception_perf(
             stages.update(result.retrieval.stage_ms)
             stage_rows.append(stages)
             retrieved.append(result.retrieval.ranked_ids[0])
+            if exact is not None:
+                agreement.append(same_answers(result, perceive(exact, target, instruction)))
             if progress is not None:
                 progress("queries", index + 1, queries)
     stage_ms = {name: float(np.median([row[name] for row in stage_rows])) for name in STAGE_NAMES}
     retrieval_stages = ("task_retrieval", "shortlist", "semantic_filter", "geometric_retrieval")
-    return {
+    report = {
         "records": records,
         "image_size": [width, height],
         "view": view,
@@ -178,4 +192,32 @@ def run_perception_perf(
             "scaled_embeddings": scale_s,
             "index_build": index_s,
         },
+    }
+    if check_exact:
+        report["exact_imd_agreement"] = {"queries": queries} | {
+            name: sum(row[name] for row in agreement) for name in ANSWERS
+        }
+    return report
+
+
+ANSWERS = ("best_record", "transferred_record", "affordance")
+
+
+def same_answers(result, exact) -> dict[str, bool]:
+    """Whether two PerceptionResults of one view give the same ANSWERS."""
+    affordances = [
+        np.concatenate(
+            [
+                r.affordance_2d.contact_uv,
+                r.affordance_2d.direction_uv,
+                r.affordance_3d.contact_C,
+                r.affordance_3d.direction_C,
+            ]
+        )
+        for r in (result, exact)
+    ]
+    return {
+        "best_record": result.retrieval.ranked_ids[0] == exact.retrieval.ranked_ids[0],
+        "transferred_record": result.record.record_id == exact.record.record_id,
+        "affordance": bool(np.allclose(*affordances, atol=1e-6)),
     }

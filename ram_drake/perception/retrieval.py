@@ -105,6 +105,9 @@ class RetrievalConfig:
     # 1st or 2nd by the estimate, the exact best 5 (transfer's candidates) within its best 8 in 59,
     # and the transferred affordance the one exact IMD for all gives in 60.
     imd_refined: int = 8
+    # Exact IMD on the pack's factored levels (memory_features.imd_level_factors: the products to
+    # within the cache's float16 rounding, at a third of the cost); False: with the samples.
+    imd_factors: bool = True
     silhouette_weight: float = 1.0  # 0: IMD alone; cost = IMD / max IMD + w (1 - silhouette IoU)
     # Ablations beyond the stage switches: False scores records by cos(v_S, v_T) alone (no image-text
     # term); memory_fraction keeps that share of each task's records (memory_subset), 1.0 all.
@@ -391,7 +394,7 @@ def retrieve(
             refined = np.argsort(estimated_costs, kind="stable")[: config.imd_refined]
         else:
             imds = np.zeros(len(samples))
-        factors = [cached[i].get(IMD_FACTORS, {}) for i in refined]  # from the pack
+        factors = [cached[i].get(IMD_FACTORS, {}) if config.imd_factors else {} for i in refined]
         imds[refined] = instance_matching_distances(
             [samples[i] for i in refined], target_features, bfloat16, products, factors
         )
