@@ -13,9 +13,10 @@ never re-encodes the memory:
   CONTEXT_SAMPLES mask pixels around the contact (a CONTEXT_STEP_PX grid within CONTEXT_RADIUS_PX):
   the correspondences a local map around the contact is fitted to (2D transfer).
 The "global" and "semantic" rows of every record are also kept as store indexes, and every record's
-"imd_features" (zero-padded to IMD_SAMPLES rows, with their count), "silhouette" and IMD
-representatives (imd_representatives: the samples IMD's coarse stage measures, and their weights) in
-one store pack (IMD_PACK), memory-mapped by a query: geometric retrieval reads 30 records' arrays as
+"imd_features" (zero-padded to IMD_SAMPLES rows, with their count), "silhouette", IMD
+representatives (imd_representatives: the samples IMD's coarse stage measures, and their weights)
+and the wide levels' samples factored (imd_level_factors: what the exact stage multiplies) in one
+store pack (IMD_PACK), memory-mapped by a query: geometric retrieval reads 30 records' arrays as
 rows of one file instead of opening 30 .npz files. The namespace carries FEATURES_VERSION, so a store
 cached before a feature was added is cached again; a pack missing an array is written again.
 """
