@@ -124,7 +124,8 @@ def test_touched_pixels_and_both_ways_to_the_bilinear_norms():
     np.testing.assert_array_equal(pixels, expected_pixels)
     np.testing.assert_array_equal(position, expected_position.reshape(index.shape))
     weight = rng.random((200, 4)).astype(np.float32)
-    for channels in (8, 400):  # more pixels than channels: from the samples; fewer: the Gram matrix
+    for channels, touched in ((8, 50), (400, 50), (400, 12)):  # from the samples, twice; the Gram matrix
+        pixels, position = touched_pixels(index % touched, 60)
         features = rng.normal(size=(len(pixels), channels)).astype(np.float32)
         samples = np.einsum("nk,nkc->nc", weight, features[position])
         np.testing.assert_allclose(

@@ -214,12 +214,12 @@ def touched_pixels(index: np.ndarray, size: int) -> tuple[np.ndarray, np.ndarray
 
 def bilinear_norms(features: np.ndarray, corner: np.ndarray, weight: np.ndarray) -> np.ndarray:
     """(N,) norms of the bilinear samples sum_k weight[i, k] features[corner[i, k]] (features (n, C),
-    corner and weight (N, K)). With fewer pixels than channels from their Gram matrix
-    (|sum_k w_k f_k|^2 = sum_kl w_k w_l f_k.f_l: n^2 C multiply-adds instead of N K C), else from
-    the samples themselves."""
-    if len(features) > features.shape[1]:
-        samples = np.einsum("nk,nkc->nc", weight, features[corner])
-        return np.sqrt(np.einsum("nc,nc->n", samples, samples))
+    corner and weight (N, K)). From the pixels' Gram matrix (|sum_k w_k f_k|^2 = sum_kl w_k w_l
+    f_k.f_l) where that is fewer multiply-adds (n^2 C < N K C: few pixels, e.g. a stride-32 level
+    under a 32x32 grid), else from the samples (a sparse product)."""
+    if len(features) ** 2 > corner.size:
+        rows = sparse_rows(torch.from_numpy(corner), torch.from_numpy(weight), len(features))
+        return (rows @ torch.from_numpy(features)).norm(dim=1).numpy()
     gram = features @ features.T  # (n, n)
     pairs = gram[corner[:, :, None], corner[:, None, :]]  # (N, K, K)
     squared = np.einsum("nk,nkl,nl->n", weight, pairs, weight)
