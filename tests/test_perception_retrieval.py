@@ -183,7 +183,7 @@ def test_wide_levels_are_packed_factored_and_give_the_same_imd(default, memory_s
         level: tuple(torch.from_numpy(a).float() for a in pair) for level, pair in factors[0].items()
     }
     np.testing.assert_allclose(  # a factored level's squared norm is its coefficients'
-        products.query_squared_norms(sources[0], as_tensors).numpy(),
+        products.products_and_norms(sources[0], factors=as_tensors)[1].numpy(),
         (sources[0].astype(np.float32) ** 2).sum(1),
         rtol=2e-3,
     )

@@ -241,9 +241,8 @@ def instance_matching_distances(
                 level: (torch.from_numpy(coefficients).float(), torch.from_numpy(basis).float())
                 for level, (coefficients, basis) in factors.items()
             }
-            products = target_products(np.asarray(samples), dtype, as_tensors).sub_(half_target_squared)
-            squared = target_products.query_squared_norms(np.asarray(samples), as_tensors)
-            distances.append(float(nearest_distances(squared, products).mean()))
+            products, squared = target_products.products_and_norms(np.asarray(samples), dtype, as_tensors)
+            distances.append(float(nearest_distances(squared, products.sub_(half_target_squared)).mean()))
             continue
         source = torch.from_numpy(np.asarray(samples)).float()
         if target_products is None:
@@ -282,9 +281,8 @@ def estimated_instance_matching_distances(
             for samples, (indices, _) in zip(source_samples, representatives, strict=True)
         ]
     )
-    source = torch.from_numpy(rows).float()
-    products = target_products(source).sub_(0.5 * target_products.squared_norms[:, None])
-    squared = torch.linalg.vector_norm(source, dim=1).square_()
+    products, squared = target_products.products_and_norms(rows)
+    products.sub_(0.5 * target_products.squared_norms[:, None])
     weighted = nearest_distances(squared, products).numpy() * np.concatenate([w for _, w in representatives])
     starts = np.cumsum([0] + [len(indices) for indices, _ in representatives[:-1]])
     return np.add.reduceat(weighted, starts)

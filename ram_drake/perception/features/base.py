@@ -270,41 +270,43 @@ class HypercolumnProducts:
         dtype: torch.dtype = torch.float32,
         factors: dict[int, tuple[torch.Tensor, torch.Tensor]] | None = None,
     ) -> torch.Tensor:
-        """(N, P) products of the N pixels' hypercolumns with queries (P, C) (a tensor, or an array
-        whose levels' columns are converted to float32 as they are needed); dtype: the precision of
-        the per-level products. factors: {level: (coefficients (P, r), basis (r, C_l))} whose
-        product stands for those queries' columns of the level (memory_features.imd_level_factors):
-        that level's products as (pixels @ basis.T) @ coefficients.T, in float32, and its columns
-        of queries are not read."""
+        """(N, P) products of the N pixels' hypercolumns with queries (P, C): products_and_norms'
+        first."""
+        return self.products_and_norms(queries, dtype, factors)[0]
+
+    def products_and_norms(
+        self,
+        queries: torch.Tensor | np.ndarray,
+        dtype: torch.dtype = torch.float32,
+        factors: dict[int, tuple[torch.Tensor, torch.Tensor]] | None = None,
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """((N, P) products of the N pixels' hypercolumns with queries (P, C), (P,) the queries'
+        squared norms), in one pass over the queries (a tensor, or an array whose levels' columns
+        are converted to float32 as they are needed); dtype: the precision of the per-level
+        products. factors: {level: (coefficients (P, r), basis (r, C_l))} whose product stands for
+        those queries' columns of the level (memory_features.imd_level_factors): that level's
+        products as (pixels @ basis.T) @ coefficients.T, in float32, its squared norms the
+        coefficients' (the basis rows are orthonormal), and its columns of queries are not read."""
         factors = factors or {}
         pixel_products = torch.empty(sum(len(f) for f in self.pixel_features), len(queries))
+        squared = torch.zeros(len(queries))
         row = 0
         for level, (block, features) in enumerate(
             zip(self.level_queries(queries, factors), self.pixel_features, strict=True)
         ):
             rows = pixel_products[row : row + len(features)]
             if level in factors:
-                torch.matmul(features @ factors[level][1].T, factors[level][0].T, out=rows)
-            elif dtype == torch.float32:
-                torch.matmul(features, block.T, out=rows)
+                coefficients, basis = factors[level]
+                torch.matmul(features @ basis.T, coefficients.T, out=rows)
+                squared += torch.linalg.vector_norm(coefficients, dim=1).square_()
             else:
-                rows.copy_(features.to(dtype) @ block.to(dtype).T)
+                if dtype == torch.float32:
+                    torch.matmul(features, block.T, out=rows)
+                else:
+                    rows.copy_(features.to(dtype) @ block.to(dtype).T)
+                squared += torch.linalg.vector_norm(block, dim=1).square_()
             row += len(features)
-        return self.spread @ pixel_products
-
-    def query_squared_norms(
-        self,
-        queries: torch.Tensor | np.ndarray,
-        factors: dict[int, tuple[torch.Tensor, torch.Tensor]] | None = None,
-    ) -> torch.Tensor:
-        """(P,) |q|^2 of the queries as __call__ reads them: a factored level's part is its
-        coefficients' (the basis rows are orthonormal)."""
-        factors = factors or {}
-        squared = torch.zeros(len(queries))
-        for level, block in enumerate(self.level_queries(queries, factors)):
-            part = factors[level][0] if level in factors else block
-            squared += torch.linalg.vector_norm(part, dim=1).square_()
-        return squared
+        return self.spread @ pixel_products, squared
 
     def level_queries(
         self, queries: torch.Tensor | np.ndarray, factors: dict[int, tuple[torch.Tensor, torch.Tensor]]
