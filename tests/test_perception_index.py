@@ -50,7 +50,7 @@ def test_embedding_index_finds_the_exact_top_k(monkeypatch, approximate):
     assert index.exact is not approximate and len(index) == 4000 and index.build_s >= 0
     for query in embeddings[:40:4]:
         found, similarity, rows = index.search(query, 10)
-        expected = np.argsort(-(embeddings @ query), kind="stable")[:10]
+        expected = np.sort(np.argsort(-(embeddings @ query), kind="stable")[:10])  # by position
         assert found.tolist() == (2 * expected).tolist()
         np.testing.assert_allclose(similarity, embeddings[expected] @ query, rtol=1e-6)
         np.testing.assert_array_equal(rows, embeddings[expected])

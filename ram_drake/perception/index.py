@@ -111,20 +111,22 @@ class EmbeddingIndex:
 
     def search(self, query: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(memory positions (n,), similarities (n,), embeddings (n, D)) of the n = min(k, N) most
-        similar rows, most similar first (ties: the lower position first)."""
+        similar rows (ties: the lower position first), in ascending position."""
         query = np.asarray(query, dtype=np.float32)
         k = min(k, len(self.positions))
         if self.exact:
-            order, scores = top_k(np.arange(len(self.positions)), self.embeddings @ query, k)
-            return self.positions[order], scores, self.embeddings[order]
+            scores = self.embeddings @ query
+            kept = np.sort(top_k(np.arange(len(self.positions)), scores, k)[0])
+            return self.positions[kept], scores[kept], self.embeddings[kept]
         lists = self.faiss_index.nlist
         self.faiss_index.nprobe = min(lists, max(IVF_MIN_PROBED, round(lists * IVF_PROBED_FRACTION)))
         rescored = min(math.ceil(RESCORE_FACTOR * k), len(self.positions))
         _, found = self.faiss_index.search(query[None], rescored)
         candidates = np.sort(self.positions[found[0][found[0] >= 0]])
         rows = self.rows(candidates)
-        order, scores = top_k(np.arange(len(candidates)), rows @ query, k)
-        return candidates[order], scores, rows[order]
+        scores = rows @ query
+        kept = np.sort(top_k(np.arange(len(candidates)), scores, k)[0])
+        return candidates[kept], scores[kept], rows[kept]
 
 
 def top_k(positions: np.ndarray, scores: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
