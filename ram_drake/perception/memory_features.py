@@ -564,8 +564,9 @@ class MemoryRows(ABC):
             positions = merge_ascending(rows)
             return positions, self.global_rows(positions)
         found = [self.task_index(task, fraction).search(query, size) for task in tasks]
-        if len(found) == 1:
-            return found[0][0], found[0][2]
+        if len(found) == 1:  # already the task's best rows in ascending position
+            positions, _, embeddings = found[0]
+            return positions, embeddings
         positions, scores, embeddings = (np.concatenate(parts) for parts in zip(*found, strict=True))
         kept = top_k(np.arange(len(positions)), scores, size)[0]
         kept = kept[np.argsort(positions[kept], kind="stable")]

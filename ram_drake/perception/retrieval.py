@@ -384,19 +384,22 @@ def retrieve(
         samples = [c["imd_features"] for c in cached]
         products = target_grid.masked_cell_products()
         ious = silhouette_iou(np.stack([c["silhouette"] for c in cached]), target_grid.cell_mask)
+
+        def costs_of(imds: np.ndarray) -> np.ndarray:
+            return imds / max(imds.max(), 1e-12) + config.silhouette_weight * (1.0 - ious)
+
         refined = np.arange(len(samples))
         if 0 < config.imd_refined < len(samples):
             representatives = [(c["imd_representatives"], c["imd_weights"]) for c in cached]
             imds = estimated_instance_matching_distances(samples, representatives, products)
-            estimated_costs = imds / max(imds.max(), 1e-12) + config.silhouette_weight * (1.0 - ious)
-            refined = np.argsort(estimated_costs, kind="stable")[: config.imd_refined]
+            refined = np.argsort(costs_of(imds), kind="stable")[: config.imd_refined]
         else:
             imds = np.zeros(len(samples))
         factors = [cached[i].get(IMD_FACTORS, {}) if config.imd_factors else {} for i in refined]
         imds[refined] = instance_matching_distances(
             [samples[i] for i in refined], target_features, bfloat16, products, factors
         )
-        costs = imds / max(imds.max(), 1e-12) + config.silhouette_weight * (1.0 - ious)
+        costs = costs_of(imds)
         exact = np.zeros(len(samples), dtype=bool)
         exact[refined] = True
         order = np.lexsort((costs, ~exact))  # the exact ones first, each group by cost (stable)
