@@ -10,11 +10,11 @@ from ram_drake.perception.errors import PerceptionError
 from ram_drake.perception.index import EmbeddingIndex, RowFile, top_k
 from ram_drake.perception.memory_features import (
     FEATURE_NAMES,
+    IMD_DERIVED_NAMES,
     IMD_FACTORS,
     IMD_GRID,
     IMD_NAMES,
     IMD_PACK_ARRAYS,
-    IMD_REPRESENTATIVE_NAMES,
     MemoryFeatures,
     RowIds,
     ensure_memory_features,
@@ -151,7 +151,8 @@ def test_memory_fraction_applies_to_each_task_rows(patch_memory):
 
 def test_dense_arrays_are_read_as_asked_for_and_kept(patch_memory, monkeypatch):
     """Geometric retrieval's IMD arrays come from the memory-mapped pack, equal to the record's file
-    (the representatives to what imd_representatives makes of it); transfer reads the rest from the
+    (the representatives to what imd_representatives makes of it, the squared norms the samples');
+    transfer reads the rest from the
     file later, and nothing is read twice."""
     store, backend = patch_memory
     memory = MemoryFeatures(store, backend)
@@ -160,9 +161,9 @@ def test_dense_arrays_are_read_as_asked_for_and_kept(patch_memory, monkeypatch):
     monkeypatch.setattr(store, "read_features", lambda *args: asked.append(args[2]) or read_features(*args))
     record_id = store.records()[5].record_id
     packed = memory.dense(record_id, IMD_NAMES)
-    assert set(packed) == {*IMD_NAMES, *IMD_REPRESENTATIVE_NAMES, IMD_FACTORS} and asked == []
+    assert set(packed) == {*IMD_NAMES, *IMD_DERIVED_NAMES, IMD_FACTORS} and asked == []
     assert packed[IMD_FACTORS] == {}  # the patch backend's one level is too narrow to factor
-    everything = {*FEATURE_NAMES, *IMD_REPRESENTATIVE_NAMES, IMD_FACTORS}
+    everything = {*FEATURE_NAMES, *IMD_DERIVED_NAMES, IMD_FACTORS}
     assert set(memory.dense(record_id)) == everything
     assert set(memory.dense(record_id, IMD_NAMES)) == everything  # kept: nothing read
     assert asked == [[name for name in FEATURE_NAMES if name not in IMD_NAMES]]
@@ -173,6 +174,8 @@ def test_dense_arrays_are_read_as_asked_for_and_kept(patch_memory, monkeypatch):
     indices, weights = imd_representatives(from_file["imd_features"])
     np.testing.assert_array_equal(packed["imd_representatives"], indices)
     np.testing.assert_array_equal(packed["imd_weights"], weights)
+    samples = from_file["imd_features"].astype(np.float32)
+    np.testing.assert_allclose(packed["imd_squared_norms"], (samples**2).sum(1), rtol=1e-6)
 
 
 def test_the_imd_pack_follows_the_records_and_is_rebuilt_when_damaged(tmp_path):

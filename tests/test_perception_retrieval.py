@@ -12,6 +12,7 @@ from ram_drake.perception.memory_features import (
     CONTEXT_RADIUS_PX,
     CONTEXT_SAMPLES,
     FEATURES_VERSION,
+    IMD_DERIVED_NAMES,
     IMD_FACTOR_RANK,
     IMD_FACTORS,
     IMD_GRID,
@@ -134,11 +135,19 @@ def test_imd_with_products_on_the_maps_pixels_is_the_imd_with_hypercolumns(defau
     # Without the target features: their squared norms come from the products.
     products_only = instance_matching_distances(sources, None, target_products=target.masked_cell_products())
     np.testing.assert_allclose(products_only, exhaustive, rtol=1e-5)
+    # The samples' squared norms given (the pack's) instead of computed: the same IMD.
+    norms = [(s.astype(np.float32) ** 2).sum(1) for s in sources]
+    given_norms = instance_matching_distances(
+        sources, None, target_products=target.masked_cell_products(), source_squared_norms=norms
+    )
+    np.testing.assert_allclose(given_norms, exhaustive, rtol=1e-5)
     # The coarse stage's estimate with every sample its own representative is the IMD; with
     # imd_representatives, the weighted IMD of those, within a few percent of the IMD.
     products = target.masked_cell_products()
     everyone = [(np.arange(len(s)), np.full(len(s), 1 / len(s), np.float32)) for s in sources]
     estimated = estimated_instance_matching_distances(sources, everyone, products)
+    np.testing.assert_allclose(estimated, exhaustive, rtol=1e-5)
+    estimated = estimated_instance_matching_distances(sources, everyone, products, norms)
     np.testing.assert_allclose(estimated, exhaustive, rtol=1e-5)
     representatives = [imd_representatives(source) for source in sources]
     estimated = estimated_instance_matching_distances(sources, representatives, products)
@@ -190,6 +199,11 @@ def test_wide_levels_are_packed_factored_and_give_the_same_imd(default, memory_s
     direct = instance_matching_distances(sources, None, target_products=products)
     factored = instance_matching_distances(sources, None, target_products=products, source_factors=factors)
     np.testing.assert_allclose(factored, direct, rtol=1e-3)
+    norms = [memory.dense(r.record_id, IMD_DERIVED_NAMES)["imd_squared_norms"] for r in records[1:5]]
+    with_norms = instance_matching_distances(
+        sources, None, target_products=products, source_factors=factors, source_squared_norms=norms
+    )
+    np.testing.assert_allclose(with_norms, direct, rtol=1e-3)
     assert imd_level_factors(np.random.default_rng(0).normal(size=(256, 300)), (300,)) == {}  # rank 256
     wrong = {3: (torch.zeros(256, 4), torch.zeros(4, 320))}
     with pytest.raises(PerceptionError, match="factors of level 3"):

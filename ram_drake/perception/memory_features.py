@@ -14,11 +14,12 @@ never re-encodes the memory:
   the correspondences a local map around the contact is fitted to (2D transfer).
 The "global" and "semantic" rows of every record are also kept as store indexes, and every record's
 "imd_features" (zero-padded to IMD_SAMPLES rows, with their count), "silhouette", IMD
-representatives (imd_representatives: the samples IMD's coarse stage measures, and their weights)
-and the wide levels' samples factored (imd_level_factors: what the exact stage multiplies) in one
-store pack (IMD_PACK), memory-mapped by a query: geometric retrieval reads 30 records' arrays as
-rows of one file instead of opening 30 .npz files. The namespace carries FEATURES_VERSION, so a store
-cached before a feature was added is cached again; a pack missing an array is written again.
+representatives (imd_representatives: the samples IMD's coarse stage measures, and their weights),
+the samples' squared norms and the wide levels' samples factored (imd_level_factors: what the exact
+stage multiplies) in one store pack (IMD_PACK), memory-mapped by a query: geometric retrieval reads
+30 records' arrays as rows of one file instead of opening 30 .npz files. The namespace carries
+FEATURES_VERSION, so a store cached before a feature was added is cached again; a pack missing an
+array is written again.
 """
 
 from __future__ import annotations
@@ -59,8 +60,9 @@ FEATURE_NAMES = (
 INDEX_NAMES = ("global", "semantic")
 IMD_NAMES = ("imd_features", "silhouette")  # what geometric retrieval reads of a record's file
 # Derived from a record's imd_features (kept in the pack, else computed when read): the samples that
-# stand for the others in IMD's coarse stage and the share of the samples each stands for.
-IMD_REPRESENTATIVE_NAMES = ("imd_representatives", "imd_weights")
+# stand for the others in IMD's coarse stage, the share of the samples each stands for, and each
+# sample's squared norm (what IMD's distances need besides the products).
+IMD_DERIVED_NAMES = ("imd_representatives", "imd_weights", "imd_squared_norms")
 IMD_REPRESENTATIVES = 16
 REPRESENTATIVE_ITERATIONS = 10  # k-means steps choosing them
 # A wide level's samples lie near a space of few dimensions (the map pixels they are interpolated
@@ -72,7 +74,15 @@ IMD_FACTOR_MIN_CHANNELS = 256  # levels this wide are factored ...
 IMD_FACTOR_RANK = 64  # ... when their samples have at most this rank (else: products with the samples)
 IMD_FACTOR_TOLERANCE = 1e-3  # singular values below this share of the largest (float16's rounding) dropped
 IMD_PACK = "imd"  # the store pack of every record's IMD arrays (IMD_PACK_ARRAYS, and the factors')
-IMD_PACK_ARRAYS = ("features", "count", "silhouette", "representatives", "weights", "level_channels")
+IMD_PACK_ARRAYS = (
+    "features",
+    "count",
+    "silhouette",
+    "representatives",
+    "weights",
+    "squared_norms",
+    "level_channels",
+)
 CACHE_BATCH_RECORDS = 32  # records encoded between progress reports (and per worker task)
 KEY_BATCH_ROWS = 4096  # semantic vectors reduced to keys at a time
 DENSE_CACHE_RECORDS = 4096  # records whose dense arrays a MemoryFeatures keeps in memory (~1 MB each)
@@ -320,6 +330,7 @@ def unpack_imd_row(arrays: dict[str, np.ndarray], k: int) -> dict:
         "silhouette": arrays["silhouette"][k].astype(np.float32),
         "imd_representatives": arrays["representatives"][k],
         "imd_weights": arrays["weights"][k],
+        "imd_squared_norms": arrays["squared_norms"][k, :count],
         IMD_FACTORS: factors,
     }
 
@@ -348,7 +359,7 @@ def write_imd_pack(
             raise incomplete_cache(record_id, namespace)
         samples = arrays["imd_features"]
         factors = imd_level_factors(samples, level_channels)
-        return {**arrays, **representative_arrays(samples), IMD_FACTORS: factors}
+        return {**arrays, **derived_imd_arrays(samples), IMD_FACTORS: factors}
 
     channels = sum(level_channels)
 
@@ -367,9 +378,11 @@ def write_imd_pack(
                 "silhouette": arrays["silhouette"],
                 "representatives": arrays["imd_representatives"],
                 "weights": arrays["imd_weights"],
+                "squared_norms": np.zeros(IMD_SAMPLES, np.float32),
                 "level_channels": np.asarray(level_channels, np.int32),
             }
             row["features"][: len(samples)] = samples
+            row["squared_norms"][: len(samples)] = arrays["imd_squared_norms"]
             for level in levels:
                 coefficients = np.zeros((IMD_SAMPLES, IMD_FACTOR_RANK), np.float16)
                 basis = np.zeros((IMD_FACTOR_RANK, level_channels[level]), np.float16)
@@ -388,6 +401,7 @@ def write_imd_pack(
         "silhouette": ((IMD_GRID, IMD_GRID), np.uint8),
         "representatives": ((IMD_REPRESENTATIVES,), np.int16),
         "weights": ((IMD_REPRESENTATIVES,), np.float32),
+        "squared_norms": ((IMD_SAMPLES,), np.float32),
         "level_channels": ((len(level_channels),), np.int32),
     }
     for level in levels:
@@ -397,9 +411,13 @@ def write_imd_pack(
     store.write_pack(namespace, IMD_PACK, ids, layout, rows())
 
 
-def representative_arrays(samples: np.ndarray) -> dict[str, np.ndarray]:
-    """The IMD_REPRESENTATIVE_NAMES arrays of a record's imd_features (imd_representatives)."""
-    return dict(zip(IMD_REPRESENTATIVE_NAMES, imd_representatives(samples), strict=True))
+def derived_imd_arrays(samples: np.ndarray) -> dict[str, np.ndarray]:
+    """The IMD_DERIVED_NAMES arrays of a record's imd_features (P, C): imd_representatives', and
+    (P,) float32 the samples' squared norms."""
+    points = np.asarray(samples, dtype=np.float32)
+    indices, weights = imd_representatives(points)
+    squared_norms = np.einsum("pc,pc->p", points, points)
+    return dict(zip(IMD_DERIVED_NAMES, (indices, weights, squared_norms), strict=True))
 
 
 def cache_record_features(store, backend: FeatureBackend, record_ids: list[str]) -> dict[str, dict]:
@@ -634,22 +652,22 @@ class MemoryFeatures(MemoryRows):
     def dense(self, record_id: str, names: Sequence[str] = FEATURE_NAMES) -> dict[str, np.ndarray]:
         """Only the arrays not read before are read: IMD's from the pack (geometric retrieval
         reads them for 30 records), the rest from the record's file (transfer reads them for 5).
-        IMD_REPRESENTATIVE_NAMES come from the pack, or without one are computed from imd_features;
+        IMD_DERIVED_NAMES come from the pack, or without one are computed from imd_features;
         IMD_FACTORS ({level: (coefficients, basis)}) come along from the pack only."""
         arrays = self._dense.pop(record_id, {})
-        imd_names = (*IMD_NAMES, *IMD_REPRESENTATIVE_NAMES)
+        imd_names = (*IMD_NAMES, *IMD_DERIVED_NAMES)
         if self._pack is not None and any(name in imd_names and name not in arrays for name in names):
             arrays = {**arrays, **unpack_imd_row(self._pack, self._position[record_id])}
-        derived = any(name in IMD_REPRESENTATIVE_NAMES and name not in arrays for name in names)
+        derived = any(name in IMD_DERIVED_NAMES and name not in arrays for name in names)
         wanted = [*names, "imd_features"] if derived else names
-        missing = [name for name in wanted if name not in arrays and name not in IMD_REPRESENTATIVE_NAMES]
+        missing = [name for name in wanted if name not in arrays and name not in IMD_DERIVED_NAMES]
         if missing:
             read = self.store.read_features(self.namespace, record_id, missing)
             if read is None or not set(missing) <= set(read):
                 raise incomplete_cache(record_id, self.namespace)
             arrays = {**arrays, **read}
         if derived:
-            arrays = {**arrays, **representative_arrays(arrays["imd_features"])}
+            arrays = {**arrays, **derived_imd_arrays(arrays["imd_features"])}
         self._dense[record_id] = arrays
         if len(self._dense) > DENSE_CACHE_RECORDS:
             self._dense.popitem(last=False)

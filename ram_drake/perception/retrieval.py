@@ -36,9 +36,9 @@ from ram_drake.memory.record import AffordanceRecord, RecordError
 from ram_drake.perception.errors import PerceptionError
 from ram_drake.perception.features.base import DenseFeatures, FeatureBackend, HypercolumnProducts
 from ram_drake.perception.memory_features import (
+    IMD_DERIVED_NAMES,
     IMD_FACTORS,
     IMD_NAMES,
-    IMD_REPRESENTATIVE_NAMES,
     MemoryRows,
     RowIds,
     fraction_of_rows,
@@ -205,6 +205,7 @@ def instance_matching_distances(
     bfloat16: bool = False,
     target_products: HypercolumnProducts | None = None,
     source_factors: Sequence[dict[int, tuple[np.ndarray, np.ndarray]]] | None = None,
+    source_squared_norms: Sequence[np.ndarray] | None = None,
 ) -> list[float]:
     """IMD of each candidate: mean over its samples (P, C) of the L2 distance to the nearest target
     feature (M, C).
@@ -220,7 +221,10 @@ def instance_matching_distances(
     can only pick a near-tie neighbour, so an IMD can only grow by about that. source_factors: per
     candidate, its samples' level factors (memory_features.imd_level_factors, from the IMD pack)
     for target_products to use in those levels' products (fp32; the same to within the samples'
-    float16 rounding, 1e-3 on the products, at a third of the multiply-adds).
+    float16 rounding, 1e-3 on the products, at a third of the multiply-adds). source_squared_norms:
+    per candidate, its samples' squared norms (P,) (the pack's imd_squared_norms), not computed
+    again with target_products (with factors: the samples' own, which the factors' product misses
+    by the dropped singular values, each below 1e-3 of the largest).
     """
     dtype = torch.bfloat16 if bfloat16 else torch.float32
     if target_features is None:
@@ -235,13 +239,20 @@ def instance_matching_distances(
     target_rounded = target.to(dtype) if target_products is None else None
 
     distances = []
-    for samples, factors in zip(source_samples, source_factors or [{}] * len(source_samples), strict=True):
+    count = len(source_samples)
+    for samples, factors, squared in zip(
+        source_samples, source_factors or [{}] * count, source_squared_norms or [None] * count, strict=True
+    ):
         if target_products is not None and not bfloat16:  # only the unfactored levels' columns read
             as_tensors = {
                 level: (torch.from_numpy(coefficients).float(), torch.from_numpy(basis).float())
                 for level, (coefficients, basis) in factors.items()
             }
-            products, squared = target_products.products_and_norms(np.asarray(samples), dtype, as_tensors)
+            if squared is None:
+                products, squared = target_products.products_and_norms(np.asarray(samples), dtype, as_tensors)
+            else:
+                products = target_products(np.asarray(samples), dtype, as_tensors)
+                squared = torch.from_numpy(np.asarray(squared, dtype=np.float32))
             distances.append(float(nearest_distances(squared, products.sub_(half_target_squared)).mean()))
             continue
         source = torch.from_numpy(np.asarray(samples)).float()
@@ -271,17 +282,29 @@ def estimated_instance_matching_distances(
     source_samples: Sequence[np.ndarray],
     representatives: Sequence[tuple[np.ndarray, np.ndarray]],
     target_products: HypercolumnProducts,
+    source_squared_norms: Sequence[np.ndarray] | None = None,
 ) -> np.ndarray:
     """Each candidate's IMD estimated from its representative samples: (indices, weights) per
     candidate (memory_features.imd_representatives), sum_j w_j d(s_j) with d a sample's distance to
-    its nearest target feature; the representatives of all candidates in one product (fp32)."""
+    its nearest target feature; the representatives of all candidates in one product (fp32).
+    source_squared_norms: per candidate, its samples' squared norms (P,), else computed."""
     rows = np.concatenate(
         [
             np.asarray(samples)[indices]
             for samples, (indices, _) in zip(source_samples, representatives, strict=True)
         ]
     )
-    products, squared = target_products.products_and_norms(rows)
+    if source_squared_norms is None:
+        products, squared = target_products.products_and_norms(rows)
+    else:
+        products = target_products(rows)
+        squared = np.concatenate(
+            [
+                np.asarray(norms)[indices]
+                for norms, (indices, _) in zip(source_squared_norms, representatives, strict=True)
+            ]
+        )
+        squared = torch.from_numpy(squared.astype(np.float32, copy=False))
     products.sub_(0.5 * target_products.squared_norms[:, None])
     weighted = nearest_distances(squared, products).numpy() * np.concatenate([w for _, w in representatives])
     starts = np.cumsum([0] + [len(indices) for indices, _ in representatives[:-1]])
@@ -379,9 +402,10 @@ def retrieve(
         target_features = None  # products on the maps' pixels need only their norms, but for bf16
         if bfloat16:
             target_features = target_grid.features[target_grid.cell_mask]
-        names = (*IMD_NAMES, *IMD_REPRESENTATIVE_NAMES)
+        names = (*IMD_NAMES, *IMD_DERIVED_NAMES)
         cached = [memory.dense(record_id, names) for record_id in result.semantic_candidates]
         samples = [c["imd_features"] for c in cached]
+        squared_norms = [c["imd_squared_norms"] for c in cached]
         products = target_grid.masked_cell_products()
         ious = silhouette_iou(np.stack([c["silhouette"] for c in cached]), target_grid.cell_mask)
 
@@ -391,13 +415,18 @@ def retrieve(
         refined = np.arange(len(samples))
         if 0 < config.imd_refined < len(samples):
             representatives = [(c["imd_representatives"], c["imd_weights"]) for c in cached]
-            imds = estimated_instance_matching_distances(samples, representatives, products)
+            imds = estimated_instance_matching_distances(samples, representatives, products, squared_norms)
             refined = np.argsort(costs_of(imds), kind="stable")[: config.imd_refined]
         else:
             imds = np.zeros(len(samples))
         factors = [cached[i].get(IMD_FACTORS, {}) if config.imd_factors else {} for i in refined]
         imds[refined] = instance_matching_distances(
-            [samples[i] for i in refined], target_features, bfloat16, products, factors
+            [samples[i] for i in refined],
+            target_features,
+            bfloat16,
+            products,
+            factors,
+            [squared_norms[i] for i in refined],
         )
         costs = costs_of(imds)
         exact = np.zeros(len(samples), dtype=bool)

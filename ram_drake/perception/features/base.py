@@ -270,9 +270,9 @@ class HypercolumnProducts:
         dtype: torch.dtype = torch.float32,
         factors: dict[int, tuple[torch.Tensor, torch.Tensor]] | None = None,
     ) -> torch.Tensor:
-        """(N, P) products of the N pixels' hypercolumns with queries (P, C): products_and_norms'
-        first."""
-        return self.products_and_norms(queries, dtype, factors)[0]
+        """(N, P) products of the N pixels' hypercolumns with queries (P, C) (products_and_norms
+        without the norms)."""
+        return self._products(queries, dtype, factors or {}, None)
 
     def products_and_norms(
         self,
@@ -287,9 +287,18 @@ class HypercolumnProducts:
         those queries' columns of the level (memory_features.imd_level_factors): that level's
         products as (pixels @ basis.T) @ coefficients.T, in float32, its squared norms the
         coefficients' (the basis rows are orthonormal), and its columns of queries are not read."""
-        factors = factors or {}
-        pixel_products = torch.empty(sum(len(f) for f in self.pixel_features), len(queries))
         squared = torch.zeros(len(queries))
+        return self._products(queries, dtype, factors or {}, squared), squared
+
+    def _products(
+        self,
+        queries: torch.Tensor | np.ndarray,
+        dtype: torch.dtype,
+        factors: dict[int, tuple[torch.Tensor, torch.Tensor]],
+        squared: torch.Tensor | None,
+    ) -> torch.Tensor:
+        """The products; each level's squared norms of the queries added to squared unless None."""
+        pixel_products = torch.empty(sum(len(f) for f in self.pixel_features), len(queries))
         row = 0
         for level, (block, features) in enumerate(
             zip(self.level_queries(queries, factors), self.pixel_features, strict=True)
@@ -298,15 +307,15 @@ class HypercolumnProducts:
             if level in factors:
                 coefficients, basis = factors[level]
                 torch.matmul(features @ basis.T, coefficients.T, out=rows)
-                squared += torch.linalg.vector_norm(coefficients, dim=1).square_()
+                block = coefficients
+            elif dtype == torch.float32:
+                torch.matmul(features, block.T, out=rows)
             else:
-                if dtype == torch.float32:
-                    torch.matmul(features, block.T, out=rows)
-                else:
-                    rows.copy_(features.to(dtype) @ block.to(dtype).T)
+                rows.copy_(features.to(dtype) @ block.to(dtype).T)
+            if squared is not None:
                 squared += torch.linalg.vector_norm(block, dim=1).square_()
             row += len(features)
-        return self.spread @ pixel_products, squared
+        return self.spread @ pixel_products
 
     def level_queries(
         self, queries: torch.Tensor | np.ndarray, factors: dict[int, tuple[torch.Tensor, torch.Tensor]]
