@@ -152,8 +152,7 @@ def test_memory_fraction_applies_to_each_task_rows(patch_memory):
 def test_dense_arrays_are_read_as_asked_for_and_kept(patch_memory, monkeypatch):
     """Geometric retrieval's IMD arrays come from the memory-mapped pack, equal to the record's file
     (the representatives to what imd_representatives makes of it, the squared norms the samples');
-    transfer reads the rest from the
-    file later, and nothing is read twice."""
+    transfer reads the rest from the file later, and nothing is read twice."""
     store, backend = patch_memory
     memory = MemoryFeatures(store, backend)
     asked = []

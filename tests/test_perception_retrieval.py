@@ -135,12 +135,21 @@ def test_imd_with_products_on_the_maps_pixels_is_the_imd_with_hypercolumns(defau
     # Without the target features: their squared norms come from the products.
     products_only = instance_matching_distances(sources, None, target_products=target.masked_cell_products())
     np.testing.assert_allclose(products_only, exhaustive, rtol=1e-5)
-    # The samples' squared norms given (the pack's) instead of computed: the same IMD.
+    # The samples' squared norms given (the pack's) instead of computed: the same IMD; and they are
+    # what the distances use (norms 0.5 too large: each squared distance 0.5 larger).
     norms = [(s.astype(np.float32) ** 2).sum(1) for s in sources]
     given_norms = instance_matching_distances(
         sources, None, target_products=target.masked_cell_products(), source_squared_norms=norms
     )
     np.testing.assert_allclose(given_norms, exhaustive, rtol=1e-5)
+    nearest = [
+        np.linalg.norm(s.astype(np.float32)[:, None] - target_features[None], axis=2).min(1) for s in sources
+    ]
+    larger_norms = [n + 0.5 for n in norms]
+    larger = instance_matching_distances(
+        sources, None, target_products=target.masked_cell_products(), source_squared_norms=larger_norms
+    )
+    np.testing.assert_allclose(larger, [np.sqrt(d**2 + 0.5).mean() for d in nearest], rtol=1e-4)
     # The coarse stage's estimate with every sample its own representative is the IMD; with
     # imd_representatives, the weighted IMD of those, within a few percent of the IMD.
     products = target.masked_cell_products()
@@ -149,6 +158,8 @@ def test_imd_with_products_on_the_maps_pixels_is_the_imd_with_hypercolumns(defau
     np.testing.assert_allclose(estimated, exhaustive, rtol=1e-5)
     estimated = estimated_instance_matching_distances(sources, everyone, products, norms)
     np.testing.assert_allclose(estimated, exhaustive, rtol=1e-5)
+    estimated = estimated_instance_matching_distances(sources, everyone, products, larger_norms)
+    np.testing.assert_allclose(estimated, larger, rtol=1e-5)
     representatives = [imd_representatives(source) for source in sources]
     estimated = estimated_instance_matching_distances(sources, representatives, products)
     for source, (indices, weights), imd in zip(sources, representatives, estimated, strict=True):
