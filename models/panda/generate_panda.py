@@ -128,7 +128,11 @@ def arm_link(i: int) -> str:
         body += cylinder_between(f"{name}_shell", start, target, panda.LINK_SHELL_RADII[i], WHITE)
     else:
         body += cylinder_between(
-            f"{name}_shell", np.zeros(3), np.array([0.0, 0.0, panda.FLANGE_D]), panda.LINK_SHELL_RADII[7], WHITE
+            f"{name}_shell",
+            np.zeros(3),
+            np.array([0.0, 0.0, panda.FLANGE_D]),
+            panda.LINK_SHELL_RADII[7],
+            WHITE,
         )
     if i == 0:
         pose = '<pose relative_to="__model__">0 0 0 0 0 0</pose>'
