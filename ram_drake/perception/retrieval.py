@@ -288,23 +288,18 @@ def estimated_instance_matching_distances(
     candidate (memory_features.imd_representatives), sum_j w_j d(s_j) with d a sample's distance to
     its nearest target feature; the representatives of all candidates in one product (fp32).
     source_squared_norms: per candidate, its samples' squared norms (P,), else computed."""
-    rows = np.concatenate(
-        [
-            np.asarray(samples)[indices]
-            for samples, (indices, _) in zip(source_samples, representatives, strict=True)
-        ]
-    )
+
+    def representative_rows(per_candidate: Sequence[np.ndarray]) -> np.ndarray:
+        return np.concatenate(
+            [np.asarray(a)[i] for a, (i, _) in zip(per_candidate, representatives, strict=True)]
+        )
+
+    rows = representative_rows(source_samples)
     if source_squared_norms is None:
         products, squared = target_products.products_and_norms(rows)
     else:
         products = target_products(rows)
-        squared = np.concatenate(
-            [
-                np.asarray(norms)[indices]
-                for norms, (indices, _) in zip(source_squared_norms, representatives, strict=True)
-            ]
-        )
-        squared = torch.from_numpy(squared.astype(np.float32, copy=False))
+        squared = torch.from_numpy(representative_rows(source_squared_norms).astype(np.float32, copy=False))
     products.sub_(0.5 * target_products.squared_norms[:, None])
     weighted = nearest_distances(squared, products).numpy() * np.concatenate([w for _, w in representatives])
     starts = np.cumsum([0] + [len(indices) for indices, _ in representatives[:-1]])
