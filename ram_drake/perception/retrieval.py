@@ -25,7 +25,6 @@ import re
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from functools import lru_cache
 
 import numpy as np
 import torch
@@ -97,7 +96,10 @@ class RetrievalConfig:
     # global embedding (an EmbeddingIndex per task): a 1e6-record memory costs a query what a
     # 500-record one does. A task with no more records is not cut.
     shortlist_size: int = 500
-    imd_bfloat16: bool | None = None  # bf16 IMD products; None: when the CPU has bf16 matrix units
+    # bf16 IMD products (instance_matching_distances): on the samples themselves, not the pack's
+    # factors. On a 2-core AMD Zen 5 with avx512_bf16 (no AMX) geometric retrieval took 2-2.5x as
+    # long as with the fp32 products on the factored levels; worth measuring only on a CPU with AMX.
+    imd_bfloat16: bool = False
     # Coarse to fine: with more candidates than imd_refined, each one's IMD is first estimated from
     # its 16 representative samples (memory_features.imd_representatives; all candidates in one
     # product), and only the imd_refined best by that estimate get the exact IMD (ranked first).
@@ -188,17 +190,6 @@ def semantic_filter(
     return kept
 
 
-@lru_cache(maxsize=1)
-def cpu_has_fast_bfloat16() -> bool:
-    """Whether this CPU multiplies bf16 matrices in hardware (AMX or AVX512-BF16; Linux flags)."""
-    try:
-        with open("/proc/cpuinfo") as cpuinfo:
-            flags = cpuinfo.read(200_000)
-    except OSError:
-        return False
-    return "amx_bf16" in flags or "avx512_bf16" in flags
-
-
 def instance_matching_distances(
     source_samples: Sequence[np.ndarray],
     target_features: np.ndarray | None,
@@ -215,8 +206,8 @@ def instance_matching_distances(
     sqrt(|s|^2 - 2 m). target_products: the target features' HypercolumnProducts (the same products
     on the feature maps' own pixels, several times faster for hypercolumns over a grid); None: one
     matrix multiply with target_features per candidate. target_features may be None with
-    target_products (their squared norms come from it) unless bfloat16: the products in bf16 (4x
-    faster on CPUs with bf16 matrix units, slower elsewhere) then only pick the nearest target, whose
+    target_products (their squared norms come from it) unless bfloat16: the products in bf16 (without
+    factors: RetrievalConfig.imd_bfloat16 says when that pays) then only pick the nearest target, whose
     distance is computed exactly in fp32 from target_features: the rounding (~1e-2 on the products)
     can only pick a near-tie neighbour, so an IMD can only grow by about that. source_factors: per
     candidate, its samples' level factors (memory_features.imd_level_factors, from the IMD pack)
@@ -393,9 +384,8 @@ def retrieve(
     clock = time.perf_counter()
 
     if config.use_geometric_retrieval:
-        bfloat16 = cpu_has_fast_bfloat16() if config.imd_bfloat16 is None else config.imd_bfloat16
         target_features = None  # products on the maps' pixels need only their norms, but for bf16
-        if bfloat16:
+        if config.imd_bfloat16:
             target_features = target_grid.features[target_grid.cell_mask]
         names = (*IMD_NAMES, *IMD_DERIVED_NAMES)
         cached = [memory.dense(record_id, names) for record_id in result.semantic_candidates]
@@ -418,7 +408,7 @@ def retrieve(
         imds[refined] = instance_matching_distances(
             [samples[i] for i in refined],
             target_features,
-            bfloat16,
+            config.imd_bfloat16,
             products,
             factors,
             [squared_norms[i] for i in refined],
