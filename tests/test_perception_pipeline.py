@@ -9,7 +9,7 @@ from PIL import Image
 from ram_drake import cli
 from ram_drake.memory.store import MemoryStore
 from ram_drake.perception.errors import PerceptionError
-from ram_drake.perception.perf import STAGE_NAMES, run_perception_perf
+from ram_drake.perception.perf import STAGE_NAMES, cpu_description, cpu_line, run_perception_perf
 from ram_drake.perception.pipeline import RamPerception
 from ram_drake.perception.synthetic import (
     build_synthetic_memory,
@@ -113,6 +113,30 @@ def test_perf_reports_zero_model_loads_and_one_extraction_per_query(default, vie
     assert report["feature_extractions_per_query"] == 1.0
     assert set(report["stage_ms"]) == set(STAGE_NAMES) and report["total_ms"] > 0
     assert report["peak_resident_mb"] > 0 and report["retrieval_ms"] > 0 and len(report["retrieved"]) == 2
+    per_query = report["retrieval_ms_per_query"]
+    assert len(per_query) == 2 and report["retrieval_ms"] == pytest.approx(sum(per_query) / 2)
+    assert len(report["total_ms_per_query"]) == 2 and report["cpu"]["cores"] >= 1
+
+
+CPUINFO = """processor\t: 0
+vendor_id\t: AuthenticAMD
+cpu family\t: 26
+model\t\t: 2
+model name\t: AMD EPYC
+flags\t\t: fpu sse avx2 avx512f avx512bw avx512_bf16 hypervisor
+
+processor\t: 1
+model name\t: Another CPU
+flags\t\t: amx_bf16
+"""
+
+
+def test_perf_names_the_cpu_its_figures_come_from():
+    cpu = cpu_description(CPUINFO)
+    assert cpu["model_name"] == "AMD EPYC" and (cpu["family"], cpu["model"]) == ("26", "2")
+    assert cpu["flags"] == ["avx2", "avx512f", "avx512_bf16"]  # the first processor's, in CPU_FLAGS order
+    assert cpu_line(cpu) == f"AMD EPYC (family 26, model 2), {cpu['cores']} cores, avx2 avx512f avx512_bf16"
+    assert cpu_line({"cores": 2}) == "2 cores, none of avx2 avx512f avx512_bf16 amx_bf16"
 
 
 def test_perf_checks_its_answers_against_exact_imd_when_asked(default):

@@ -412,7 +412,7 @@ def write_transfer_outputs(args, out, perception, result, rgb, segmenter, segmen
 def run_perf_perception(args: argparse.Namespace) -> None:
     import json
 
-    from ram_drake.perception.perf import run_perception_perf
+    from ram_drake.perception.perf import cpu_line, run_perception_perf
     from ram_drake.progress import stderr_progress
 
     if min(args.records, args.queries, args.cache_workers, args.threads or 1) < 1:
@@ -437,6 +437,7 @@ def run_perf_perception(args: argparse.Namespace) -> None:
     if args.json:
         print(json.dumps(report))
         return
+    print(f"CPU: {cpu_line(report['cpu'])}")
     print(
         f"{report['records']} records, {args.width}x{args.height} camera images ({args.view}), backend "
         f"{report['backend_settings_key']}, {report['queries']} queries (median ms):"
@@ -444,7 +445,11 @@ def run_perf_perception(args: argparse.Namespace) -> None:
     for stage, ms in report["stage_ms"].items():
         print(f"  {stage:<20} {ms:8.1f}")
     print(f"  {'total':<20} {report['total_ms']:8.1f}")
-    print(f"  {'retrieval stages':<20} {report['retrieval_ms']:8.1f}")
+    per_query = report["retrieval_ms_per_query"]
+    print(
+        f"  {'retrieval stages':<20} {report['retrieval_ms']:8.1f}"
+        f"   (queries {min(per_query):.1f} to {max(per_query):.1f})"
+    )
     print(
         f"model loads per query {report['model_loads_per_query']:g}, "
         f"feature extractions per query {report['feature_extractions_per_query']:g}, "

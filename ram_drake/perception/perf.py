@@ -14,6 +14,7 @@ perceives the whole width x height image against whole-image records.
 from __future__ import annotations
 
 import functools
+import os
 import resource
 import tempfile
 import time
@@ -42,6 +43,46 @@ SCALED_ABOVE = 660  # records; a larger memory is scaled from a store of this ma
 VIEWS = ("object-centric", "full-frame")
 
 
+# Instruction sets that change what perception costs (bf16 products, the encoder's and faiss's kernels).
+CPU_FLAGS = ("avx2", "avx512f", "avx512_bf16", "amx_bf16")
+
+
+def cpu_description(cpuinfo: str | None = None) -> dict:
+    """The CPU the figures come from, read off Linux's /proc/cpuinfo (or the text given): its model
+    name, family and model number, the cores this process may use, and which of CPU_FLAGS it has.
+    Timings from different CPUs do not compare: the machine behind a session can change. {"cores": n}
+    alone where /proc/cpuinfo cannot be read."""
+    description = {"cores": len(os.sched_getaffinity(0))}
+    if cpuinfo is None:
+        try:
+            with open("/proc/cpuinfo") as file:
+                cpuinfo = file.read(200_000)
+        except OSError:
+            return description
+    fields = {}
+    for line in cpuinfo.splitlines():
+        if not line.strip():
+            break  # the first processor's block describes them all
+        key, _, value = line.partition(":")
+        fields[key.strip()] = value.strip()
+    flags = set(fields.get("flags", "").split())
+    return description | {
+        "model_name": fields.get("model name", "unknown"),
+        "family": fields.get("cpu family", "unknown"),
+        "model": fields.get("model", "unknown"),
+        "flags": [flag for flag in CPU_FLAGS if flag in flags],
+    }
+
+
+def cpu_line(cpu: dict) -> str:
+    """A cpu_description as one line, e.g. "AMD EPYC (family 26, model 2), 2 cores, avx2 avx512f"."""
+    named = ""
+    if "model_name" in cpu:
+        named = f"{cpu['model_name']} (family {cpu['family']}, model {cpu['model']}), "
+    flags = " ".join(cpu.get("flags", [])) or f"none of {' '.join(CPU_FLAGS)}"
+    return f"{named}{cpu['cores']} cores, {flags}"
+
+
 def peak_resident_mb() -> float:
     """This process's peak resident memory (Linux reports ru_maxrss in KiB)."""
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
@@ -65,9 +106,10 @@ def run_perception_perf(
     check_exact: bool = False,
 ) -> dict:
     """Build a synthetic memory of `records` records, cache its features, run `queries` queries on
-    new synthetic views and report median stage times (ms), and per query the model loads and
-    feature extractions (a warm system does 0 and 1), the peak resident memory and the setup times
-    (the shortlist indexes' build included).
+    new synthetic views and report median stage times (ms), each query's retrieval and total ms,
+    and per query the model loads and feature extractions (a warm system does 0 and 1), the peak
+    resident memory, the setup times (the shortlist indexes' build included) and the CPU
+    (cpu_description).
 
     progress(what, done, total): the long steps (caching the features, generating a scaled memory's
     embeddings, the queries) as they go; None: silent.
@@ -170,6 +212,7 @@ def run_perception_perf(
                 progress("queries", index + 1, queries)
     stage_ms = {name: float(np.median([row[name] for row in stage_rows])) for name in STAGE_NAMES}
     retrieval_stages = ("task_retrieval", "shortlist", "semantic_filter", "geometric_retrieval")
+    retrieval_ms = [sum(row[name] for name in retrieval_stages) for row in stage_rows]
     report = {
         "records": records,
         "image_size": [width, height],
@@ -178,9 +221,12 @@ def run_perception_perf(
         "backend_settings_key": backend.settings_key,
         "queries": queries,
         "threads": torch.get_num_threads(),
+        "cpu": cpu_description(),
         "stage_ms": stage_ms,
-        "retrieval_ms": float(np.median([sum(row[name] for name in retrieval_stages) for row in stage_rows])),
+        "retrieval_ms": float(np.median(retrieval_ms)),
         "total_ms": float(np.median(totals)),
+        "retrieval_ms_per_query": retrieval_ms,
+        "total_ms_per_query": totals,
         "model_loads_per_query": float(np.mean(loads)),
         "feature_extractions_per_query": float(np.mean(extractions)),
         "peak_resident_mb": peak_resident_mb(),
