@@ -52,7 +52,8 @@ def cpu_description(cpuinfo: str | None = None) -> dict:
     name, family and model number, the cores this process may use, and which of CPU_FLAGS it has.
     Timings from different CPUs do not compare: the machine behind a session can change. {"cores": n}
     alone where /proc/cpuinfo cannot be read."""
-    description = {"cores": len(os.sched_getaffinity(0))}
+    affinity = getattr(os, "sched_getaffinity", None)  # Linux; elsewhere the machine's count
+    description = {"cores": len(affinity(0)) if affinity else os.cpu_count() or 1}
     if cpuinfo is None:
         try:
             with open("/proc/cpuinfo") as file:
