@@ -14,6 +14,7 @@ from ram_drake.perception.memory_features import (
     IMD_FACTORS,
     IMD_GRID,
     IMD_NAMES,
+    IMD_NARROW,
     IMD_PACK_ARRAYS,
     MemoryFeatures,
     RowIds,
@@ -151,8 +152,9 @@ def test_memory_fraction_applies_to_each_task_rows(patch_memory):
 
 def test_dense_arrays_are_read_as_asked_for_and_kept(patch_memory, monkeypatch):
     """Geometric retrieval's IMD arrays come from the memory-mapped pack, equal to the record's file
-    (the representatives to what imd_representatives makes of it, the squared norms the samples');
-    transfer reads the rest from the file later, and nothing is read twice."""
+    (the representatives to what imd_representatives makes of it, their rows and the narrow levels'
+    columns to the samples', the squared norms the samples'); transfer reads the rest from the file
+    later, and nothing is read twice."""
     store, backend = patch_memory
     memory = MemoryFeatures(store, backend)
     asked = []
@@ -160,9 +162,9 @@ def test_dense_arrays_are_read_as_asked_for_and_kept(patch_memory, monkeypatch):
     monkeypatch.setattr(store, "read_features", lambda *args: asked.append(args[2]) or read_features(*args))
     record_id = store.records()[5].record_id
     packed = memory.dense(record_id, IMD_NAMES)
-    assert set(packed) == {*IMD_NAMES, *IMD_DERIVED_NAMES, IMD_FACTORS} and asked == []
+    assert set(packed) == {*IMD_NAMES, *IMD_DERIVED_NAMES, IMD_FACTORS, IMD_NARROW} and asked == []
     assert packed[IMD_FACTORS] == {}  # the patch backend's one level is too narrow to factor
-    everything = {*FEATURE_NAMES, *IMD_DERIVED_NAMES, IMD_FACTORS}
+    everything = {*FEATURE_NAMES, *IMD_DERIVED_NAMES, IMD_FACTORS, IMD_NARROW}
     assert set(memory.dense(record_id)) == everything
     assert set(memory.dense(record_id, IMD_NAMES)) == everything  # kept: nothing read
     assert asked == [[name for name in FEATURE_NAMES if name not in IMD_NAMES]]
@@ -173,6 +175,9 @@ def test_dense_arrays_are_read_as_asked_for_and_kept(patch_memory, monkeypatch):
     indices, weights = imd_representatives(from_file["imd_features"])
     np.testing.assert_array_equal(packed["imd_representatives"], indices)
     np.testing.assert_array_equal(packed["imd_weights"], weights)
+    np.testing.assert_array_equal(packed["imd_representative_samples"], from_file["imd_features"][indices])
+    assert list(packed[IMD_NARROW]) == [0]  # the one level, all its columns
+    np.testing.assert_array_equal(packed[IMD_NARROW][0], from_file["imd_features"])
     samples = from_file["imd_features"].astype(np.float32)
     np.testing.assert_allclose(packed["imd_squared_norms"], (samples**2).sum(1), rtol=1e-6)
 
@@ -194,9 +199,8 @@ def test_the_imd_pack_follows_the_records_and_is_rebuilt_when_damaged(tmp_path):
         np.testing.assert_array_equal(
             memory.dense(record_id, IMD_NAMES)["imd_features"], from_file["imd_features"]
         )
-    assert len(list((tmp_path / "store" / "features" / namespace).glob("pack-imd-*.npy"))) == len(
-        IMD_PACK_ARRAYS
-    )  # one generation
+    packed = (tmp_path / "store" / "features" / namespace).glob("pack-imd-*.npy")
+    assert len(list(packed)) == len(IMD_PACK_ARRAYS) + 1  # one generation: and the narrow columns
     # A pack written before the representatives were packed is written again, with them.
     earlier_layout = {
         "features": (arrays["features"].shape[1:], np.float16),
@@ -214,6 +218,17 @@ def test_the_imd_pack_follows_the_records_and_is_rebuilt_when_damaged(tmp_path):
     assert MemoryFeatures(store, backend)._pack is None
     ensure_memory_features(store, backend, progress=None)
     assert MemoryFeatures(store, backend)._pack is not None and store.orphan_files() == []
+    # A pack written before the narrow levels' columns were packed is written again, with them.
+    ids, arrays = store.read_pack(namespace, "imd")
+    without = {name: (a.shape[1:], a.dtype) for name, a in arrays.items() if name != "narrow_samples"}
+    store.write_pack(
+        namespace, "imd", ids, without, [{n: arrays[n][k] for n in without} for k in range(len(ids))]
+    )
+    assert MemoryFeatures(store, backend)._pack is None
+    ensure_memory_features(store, backend, progress=None)
+    np.testing.assert_array_equal(
+        store.read_pack(namespace, "imd")[1]["narrow_samples"], arrays["narrow_samples"]
+    )
 
 
 def test_a_memory_that_cannot_be_written_is_queried_from_its_files(patch_memory, monkeypatch, caplog):

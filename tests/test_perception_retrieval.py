@@ -17,6 +17,7 @@ from ram_drake.perception.memory_features import (
     IMD_FACTORS,
     IMD_GRID,
     IMD_NAMES,
+    IMD_NARROW,
     MemoryFeatures,
     compute_record_features,
     ensure_memory_features,
@@ -166,6 +167,18 @@ def test_imd_with_products_on_the_maps_pixels_is_the_imd_with_hypercolumns(defau
         per_sample = [instance_matching_distance(source[[i]], target_features) for i in indices]
         assert imd == pytest.approx(float(np.dot(weights, per_sample)), rel=1e-5)
     np.testing.assert_allclose(estimated, exhaustive, rtol=0.1)
+    rows = [source[indices] for source, (indices, _) in zip(sources, representatives, strict=True)]
+    given_rows = estimated_instance_matching_distances(
+        sources, representatives, products, representative_samples=rows
+    )
+    np.testing.assert_array_equal(given_rows, estimated)  # the rows given are the rows gathered
+    wrong_rows = [np.zeros_like(r) for r in rows]  # ... and are the ones measured
+    assert not np.allclose(
+        estimated_instance_matching_distances(
+            sources, representatives, products, representative_samples=wrong_rows
+        ),
+        estimated,
+    )
     with pytest.raises(PerceptionError, match="needs the target features"):
         instance_matching_distances(
             sources, None, bfloat16=True, target_products=target.masked_cell_products()
@@ -175,18 +188,22 @@ def test_imd_with_products_on_the_maps_pixels_is_the_imd_with_hypercolumns(defau
 def test_wide_levels_are_packed_factored_and_give_the_same_imd(default, memory_store):
     """The default backend's 320- and 1280-channel levels: the pack keeps their samples as
     coefficients x basis (rank ~40 of 256 samples), whose products are the samples' to within their
-    float16 rounding, so IMD with them is the IMD; a level of full rank is not factored."""
+    float16 rounding, so IMD with them is the IMD; a level of full rank is not factored. The narrow
+    levels' columns come from the pack's contiguous copy, the same values as the samples'."""
     assert default.level_channels() == (40, 112, 320, 1280)
     ensure_memory_features(memory_store, default, progress=None)
     memory = MemoryFeatures(memory_store, default)
     records = memory_store.records()
     target = default.encode(memory_store.load_image(records[0])).dense(memory_store.load_mask(records[0]), 32)
     products = target.masked_cell_products()
-    sources, factors = [], []
+    sources, factors, narrow = [], [], []
     for record in records[1:5]:
         arrays = memory.dense(record.record_id, IMD_NAMES)
         samples = arrays["imd_features"]
         assert set(arrays[IMD_FACTORS]) == {2, 3}
+        np.testing.assert_array_equal(arrays[IMD_NARROW][0], samples[:, :40])
+        np.testing.assert_array_equal(arrays[IMD_NARROW][1], samples[:, 40:152])
+        narrow.append(arrays[IMD_NARROW])
         for level, (coefficients, basis) in arrays[IMD_FACTORS].items():
             start = sum(default.level_channels()[:level])
             block = samples[:, start : start + basis.shape[1]].astype(np.float32)
@@ -215,6 +232,17 @@ def test_wide_levels_are_packed_factored_and_give_the_same_imd(default, memory_s
         sources, None, target_products=products, source_factors=factors, source_squared_norms=norms
     )
     np.testing.assert_allclose(with_norms, direct, rtol=1e-3)
+    with_columns = instance_matching_distances(
+        sources,
+        None,
+        target_products=products,
+        source_factors=factors,
+        source_squared_norms=norms,
+        source_columns=narrow,
+    )
+    np.testing.assert_array_equal(with_columns, with_norms)
+    with pytest.raises(PerceptionError, match="columns of level 0"):
+        products(sources[0], columns={0: np.zeros((256, 39), np.float16)})
     assert imd_level_factors(np.random.default_rng(0).normal(size=(256, 300)), (300,)) == {}  # rank 256
     wrong = {3: (torch.zeros(256, 4), torch.zeros(4, 320))}
     with pytest.raises(PerceptionError, match="factors of level 3"):

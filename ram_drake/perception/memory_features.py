@@ -14,12 +14,14 @@ never re-encodes the memory:
   the correspondences a local map around the contact is fitted to (2D transfer).
 The "global" and "semantic" rows of every record are also kept as store indexes, and every record's
 "imd_features" (zero-padded to IMD_SAMPLES rows, with their count), "silhouette", IMD
-representatives (imd_representatives: the samples IMD's coarse stage measures, and their weights),
-the samples' squared norms and the wide levels' samples factored (imd_level_factors: what the exact
-stage multiplies) in one store pack (IMD_PACK), memory-mapped by a query: geometric retrieval reads
-30 records' arrays as rows of one file instead of opening 30 .npz files. The namespace carries
-FEATURES_VERSION, so a store cached before a feature was added is cached again; a pack missing an
-array is written again.
+representatives (imd_representatives: the samples IMD's coarse stage measures, their weights and a
+contiguous copy of their rows), the samples' squared norms, the wide levels' samples factored
+(imd_level_factors) and a contiguous copy of the narrow levels' columns (with the factors, what the
+exact stage multiplies) in one store pack (IMD_PACK), memory-mapped by a query: geometric retrieval
+reads 30 records' arrays as rows of a few files instead of opening 30 .npz files, and where the wide
+levels are factored never the whole (P, C) samples (so a read from disk brings in what IMD
+multiplies, not 0.9 MB a record). The namespace carries FEATURES_VERSION, so a store cached before a
+feature was added is cached again; a pack missing an array is written again.
 """
 
 from __future__ import annotations
@@ -60,9 +62,10 @@ FEATURE_NAMES = (
 INDEX_NAMES = ("global", "semantic")
 IMD_NAMES = ("imd_features", "silhouette")  # what geometric retrieval reads of a record's file
 # Derived from a record's imd_features (kept in the pack, else computed when read): the samples that
-# stand for the others in IMD's coarse stage, the share of the samples each stands for, and each
-# sample's squared norm (what IMD's distances need besides the products).
-IMD_DERIVED_NAMES = ("imd_representatives", "imd_weights", "imd_squared_norms")
+# stand for the others in IMD's coarse stage, the share of the samples each stands for, each
+# sample's squared norm (what IMD's distances need besides the products) and the representatives'
+# rows of imd_features (IMD_REPRESENTATIVES, C), which the pack keeps contiguous.
+IMD_DERIVED_NAMES = ("imd_representatives", "imd_weights", "imd_squared_norms", "imd_representative_samples")
 IMD_REPRESENTATIVES = 16
 REPRESENTATIVE_ITERATIONS = 10  # k-means steps choosing them
 # A wide level's samples lie near a space of few dimensions (the map pixels they are interpolated
@@ -70,6 +73,9 @@ REPRESENTATIVE_ITERATIONS = 10  # k-means steps choosing them
 # coefficients (P, r) times a basis (r, C_l): IMD's products with them cost r (C_l + P) per target
 # pixel instead of P C_l (imd_level_factors).
 IMD_FACTORS = "imd_factors"  # what a record's dense arrays from the pack hold them as
+# {level: (P, C_l)} the samples' columns of the levels too narrow to factor, from the pack's contiguous
+# copy of them: the exact stage reads those and the factors, never the whole (P, C) samples.
+IMD_NARROW = "imd_narrow_samples"
 IMD_FACTOR_MIN_CHANNELS = 256  # levels this wide are factored ...
 IMD_FACTOR_RANK = 64  # ... when their samples have at most this rank (else: products with the samples)
 IMD_FACTOR_TOLERANCE = 1e-3  # singular values below this share of the largest (float16's rounding) dropped
@@ -81,6 +87,7 @@ IMD_PACK_ARRAYS = (
     "representatives",
     "weights",
     "squared_norms",
+    "representative_samples",
     "level_channels",
 )
 CACHE_BATCH_RECORDS = 32  # records encoded between progress reports (and per worker task)
@@ -302,8 +309,11 @@ def read_imd_pack(store, namespace: str) -> tuple[list[str], dict[str, np.ndarra
         return None
     if pack is None or not set(IMD_PACK_ARRAYS) <= set(pack[1]):
         return None  # absent, or written before an array was added: written again
-    levels = factored_levels(pack[1]["level_channels"][0])
+    level_channels = pack[1]["level_channels"][0]
+    levels = factored_levels(level_channels)
     if not all(f"{name}{level}" in pack[1] for level in levels for name in ("coefficients", "basis", "rank")):
+        return None
+    if narrow_levels(level_channels) and "narrow_samples" not in pack[1]:
         return None
     return pack
 
@@ -313,12 +323,36 @@ def factored_levels(level_channels: Sequence[int]) -> list[int]:
     return [level for level, channels in enumerate(level_channels) if channels >= IMD_FACTOR_MIN_CHANNELS]
 
 
+def narrow_levels(level_channels: Sequence[int]) -> list[tuple[int, int, int]]:
+    """(level, first column, end column) of the levels too narrow to factor, in the samples' columns."""
+    starts = np.cumsum([0, *level_channels]).tolist()
+    return [
+        (level, starts[level], starts[level + 1])
+        for level, channels in enumerate(level_channels)
+        if channels < IMD_FACTOR_MIN_CHANNELS
+    ]
+
+
+def narrow_columns(level_channels: Sequence[int]) -> np.ndarray:
+    """The samples' columns of the narrow levels, in order: the pack's "narrow_samples" columns."""
+    return np.concatenate(
+        [np.arange(start, end) for _, start, end in narrow_levels(level_channels)] or [np.zeros(0, np.int64)]
+    )
+
+
 def unpack_imd_row(arrays: dict[str, np.ndarray], k: int) -> dict:
-    """Row k of an IMD pack as a record's arrays: imd_features, silhouette, the representatives and
-    "imd_factors" ({level: (coefficients, basis)}, float16 views) of the levels factored."""
+    """Row k of an IMD pack as a record's arrays: imd_features, silhouette, the representatives (their
+    indices, weights and rows), the squared norms, "imd_factors" ({level: (coefficients, basis)}) of
+    the levels factored and "imd_narrow_samples" ({level: (P, C_l)}) of the narrow ones: float16
+    views, read from disk only as they are used."""
     count = int(arrays["count"][k])
+    level_channels = arrays["level_channels"][k]
+    narrow, offset = {}, 0
+    for level, start, end in narrow_levels(level_channels):
+        narrow[level] = arrays["narrow_samples"][k, :count, offset : offset + end - start]
+        offset += end - start
     factors = {}
-    for level in factored_levels(arrays["level_channels"][k]):
+    for level in factored_levels(level_channels):
         rank = int(arrays[f"rank{level}"][k])
         if rank:
             factors[level] = (
@@ -331,7 +365,9 @@ def unpack_imd_row(arrays: dict[str, np.ndarray], k: int) -> dict:
         "imd_representatives": arrays["representatives"][k],
         "imd_weights": arrays["weights"][k],
         "imd_squared_norms": arrays["squared_norms"][k, :count],
+        "imd_representative_samples": arrays["representative_samples"][k],
         IMD_FACTORS: factors,
+        IMD_NARROW: narrow,
     }
 
 
@@ -362,6 +398,7 @@ def write_imd_pack(
         return {**arrays, **derived_imd_arrays(samples), IMD_FACTORS: factors}
 
     channels = sum(level_channels)
+    narrow = narrow_columns(level_channels)
 
     def rows() -> Iterator[dict[str, np.ndarray]]:
         for record_id in ids:
@@ -379,10 +416,14 @@ def write_imd_pack(
                 "representatives": arrays["imd_representatives"],
                 "weights": arrays["imd_weights"],
                 "squared_norms": np.zeros(IMD_SAMPLES, np.float32),
+                "representative_samples": arrays["imd_representative_samples"],
                 "level_channels": np.asarray(level_channels, np.int32),
             }
             row["features"][: len(samples)] = samples
             row["squared_norms"][: len(samples)] = arrays["imd_squared_norms"]
+            if len(narrow):
+                row["narrow_samples"] = np.zeros((IMD_SAMPLES, len(narrow)), np.float16)
+                row["narrow_samples"][: len(samples)] = np.asarray(samples)[:, narrow]
             for level in levels:
                 coefficients = np.zeros((IMD_SAMPLES, IMD_FACTOR_RANK), np.float16)
                 basis = np.zeros((IMD_FACTOR_RANK, level_channels[level]), np.float16)
@@ -402,8 +443,11 @@ def write_imd_pack(
         "representatives": ((IMD_REPRESENTATIVES,), np.int16),
         "weights": ((IMD_REPRESENTATIVES,), np.float32),
         "squared_norms": ((IMD_SAMPLES,), np.float32),
+        "representative_samples": ((IMD_REPRESENTATIVES, channels), np.float16),
         "level_channels": ((len(level_channels),), np.int32),
     }
+    if len(narrow):
+        layout["narrow_samples"] = ((IMD_SAMPLES, len(narrow)), np.float16)
     for level in levels:
         layout[f"coefficients{level}"] = ((IMD_SAMPLES, IMD_FACTOR_RANK), np.float16)
         layout[f"basis{level}"] = ((IMD_FACTOR_RANK, level_channels[level]), np.float16)
@@ -412,12 +456,13 @@ def write_imd_pack(
 
 
 def derived_imd_arrays(samples: np.ndarray) -> dict[str, np.ndarray]:
-    """The IMD_DERIVED_NAMES arrays of a record's imd_features (P, C): imd_representatives', and
-    (P,) float32 the samples' squared norms."""
+    """The IMD_DERIVED_NAMES arrays of a record's imd_features (P, C): imd_representatives', (P,)
+    float32 the samples' squared norms, and the representatives' rows of samples."""
     points = np.asarray(samples, dtype=np.float32)
     indices, weights = imd_representatives(points)
     squared_norms = np.einsum("pc,pc->p", points, points)
-    return dict(zip(IMD_DERIVED_NAMES, (indices, weights, squared_norms), strict=True))
+    rows = np.asarray(samples)[indices]
+    return dict(zip(IMD_DERIVED_NAMES, (indices, weights, squared_norms, rows), strict=True))
 
 
 def cache_record_features(store, backend: FeatureBackend, record_ids: list[str]) -> dict[str, dict]:
@@ -653,7 +698,7 @@ class MemoryFeatures(MemoryRows):
         """Only the arrays not read before are read: IMD's from the pack (geometric retrieval
         reads them for 30 records), the rest from the record's file (transfer reads them for 5).
         IMD_DERIVED_NAMES come from the pack, or without one are computed from imd_features;
-        IMD_FACTORS ({level: (coefficients, basis)}) come along from the pack only."""
+        IMD_FACTORS ({level: (coefficients, basis)}) and IMD_NARROW come along from the pack only."""
         arrays = self._dense.pop(record_id, {})
         imd_names = (*IMD_NAMES, *IMD_DERIVED_NAMES)
         if self._pack is not None and any(name in imd_names and name not in arrays for name in names):

@@ -38,6 +38,7 @@ from ram_drake.perception.memory_features import (
     IMD_DERIVED_NAMES,
     IMD_FACTORS,
     IMD_NAMES,
+    IMD_NARROW,
     MemoryRows,
     RowIds,
     fraction_of_rows,
@@ -197,6 +198,7 @@ def instance_matching_distances(
     target_products: HypercolumnProducts | None = None,
     source_factors: Sequence[dict[int, tuple[np.ndarray, np.ndarray]]] | None = None,
     source_squared_norms: Sequence[np.ndarray] | None = None,
+    source_columns: Sequence[dict[int, np.ndarray]] | None = None,
 ) -> list[float]:
     """IMD of each candidate: mean over its samples (P, C) of the L2 distance to the nearest target
     feature (M, C).
@@ -215,7 +217,9 @@ def instance_matching_distances(
     float16 rounding, 1e-3 on the products, at a third of the multiply-adds). source_squared_norms:
     per candidate, its samples' squared norms (P,) (the pack's imd_squared_norms), not computed
     again with target_products (with factors: the samples' own, which the factors' product misses
-    by the dropped singular values, each below 1e-3 of the largest).
+    by the dropped singular values, each below 1e-3 of the largest). source_columns: per candidate,
+    {level: (P, C_l)} its samples' columns of unfactored levels given apart (the pack's contiguous
+    copy, memory_features.IMD_NARROW), read instead of the samples' own with target_products.
     """
     dtype = torch.bfloat16 if bfloat16 else torch.float32
     if target_features is None:
@@ -231,8 +235,12 @@ def instance_matching_distances(
 
     distances = []
     count = len(source_samples)
-    for samples, factors, squared in zip(
-        source_samples, source_factors or [{}] * count, source_squared_norms or [None] * count, strict=True
+    for samples, factors, squared, columns in zip(
+        source_samples,
+        source_factors or [{}] * count,
+        source_squared_norms or [None] * count,
+        source_columns or [{}] * count,
+        strict=True,
     ):
         if target_products is not None and not bfloat16:  # only the unfactored levels' columns read
             as_tensors = {
@@ -242,7 +250,7 @@ def instance_matching_distances(
             if squared is None:
                 products, squared = target_products.products_and_norms(np.asarray(samples), dtype, as_tensors)
             else:
-                products = target_products(np.asarray(samples), dtype, as_tensors)
+                products = target_products(np.asarray(samples), dtype, as_tensors, columns)
                 squared = torch.from_numpy(np.asarray(squared, dtype=np.float32))
             distances.append(float(nearest_distances(squared, products.sub_(half_target_squared)).mean()))
             continue
@@ -274,18 +282,24 @@ def estimated_instance_matching_distances(
     representatives: Sequence[tuple[np.ndarray, np.ndarray]],
     target_products: HypercolumnProducts,
     source_squared_norms: Sequence[np.ndarray] | None = None,
+    representative_samples: Sequence[np.ndarray] | None = None,
 ) -> np.ndarray:
     """Each candidate's IMD estimated from its representative samples: (indices, weights) per
     candidate (memory_features.imd_representatives), sum_j w_j d(s_j) with d a sample's distance to
     its nearest target feature; the representatives of all candidates in one product (fp32).
-    source_squared_norms: per candidate, its samples' squared norms (P,), else computed."""
+    source_squared_norms: per candidate, its samples' squared norms (P,), else computed.
+    representative_samples: per candidate, the rows of its samples at its representatives' indices
+    (the pack's contiguous copy), else gathered from source_samples."""
 
     def representative_rows(per_candidate: Sequence[np.ndarray]) -> np.ndarray:
         return np.concatenate(
             [np.asarray(a)[i] for a, (i, _) in zip(per_candidate, representatives, strict=True)]
         )
 
-    rows = representative_rows(source_samples)
+    if representative_samples is None:
+        rows = representative_rows(source_samples)
+    else:
+        rows = np.concatenate([np.asarray(r) for r in representative_samples])
     if source_squared_norms is None:
         products, squared = target_products.products_and_norms(rows)
     else:
@@ -400,7 +414,10 @@ def retrieve(
         refined = np.arange(len(samples))
         if 0 < config.imd_refined < len(samples):
             representatives = [(c["imd_representatives"], c["imd_weights"]) for c in cached]
-            imds = estimated_instance_matching_distances(samples, representatives, products, squared_norms)
+            representative_samples = [c["imd_representative_samples"] for c in cached]
+            imds = estimated_instance_matching_distances(
+                samples, representatives, products, squared_norms, representative_samples
+            )
             refined = np.argsort(costs_of(imds), kind="stable")[: config.imd_refined]
         else:
             imds = np.zeros(len(samples))
@@ -412,6 +429,7 @@ def retrieve(
             products,
             factors,
             [squared_norms[i] for i in refined],
+            [cached[i].get(IMD_NARROW, {}) for i in refined],
         )
         costs = costs_of(imds)
         exact = np.zeros(len(samples), dtype=bool)

@@ -269,10 +269,12 @@ class HypercolumnProducts:
         queries: torch.Tensor | np.ndarray,
         dtype: torch.dtype = torch.float32,
         factors: dict[int, tuple[torch.Tensor, torch.Tensor]] | None = None,
+        columns: dict[int, np.ndarray] | None = None,
     ) -> torch.Tensor:
         """(N, P) products of the N pixels' hypercolumns with queries (P, C) (products_and_norms
-        without the norms)."""
-        return self._products(queries, dtype, factors or {}, None)
+        without the norms). columns: {level: (P, C_l)} queries' columns of those levels given apart
+        (e.g. a contiguous copy): read instead of queries' own."""
+        return self._products(queries, dtype, factors or {}, None, columns or {})
 
     def products_and_norms(
         self,
@@ -288,7 +290,7 @@ class HypercolumnProducts:
         products as (pixels @ basis.T) @ coefficients.T, in float32, its squared norms the
         coefficients' (the basis rows are orthonormal), and its columns of queries are not read."""
         squared = torch.zeros(len(queries))
-        return self._products(queries, dtype, factors or {}, squared), squared
+        return self._products(queries, dtype, factors or {}, squared, {}), squared
 
     def _products(
         self,
@@ -296,12 +298,13 @@ class HypercolumnProducts:
         dtype: torch.dtype,
         factors: dict[int, tuple[torch.Tensor, torch.Tensor]],
         squared: torch.Tensor | None,
+        columns: dict[int, np.ndarray],
     ) -> torch.Tensor:
         """The products; each level's squared norms of the queries added to squared unless None."""
         pixel_products = torch.empty(sum(len(f) for f in self.pixel_features), len(queries))
         row = 0
         for level, (block, features) in enumerate(
-            zip(self.level_queries(queries, factors), self.pixel_features, strict=True)
+            zip(self.level_queries(queries, factors, columns), self.pixel_features, strict=True)
         ):
             rows = pixel_products[row : row + len(features)]
             if level in factors:
@@ -318,11 +321,15 @@ class HypercolumnProducts:
         return self.spread @ pixel_products
 
     def level_queries(
-        self, queries: torch.Tensor | np.ndarray, factors: dict[int, tuple[torch.Tensor, torch.Tensor]]
+        self,
+        queries: torch.Tensor | np.ndarray,
+        factors: dict[int, tuple[torch.Tensor, torch.Tensor]],
+        columns: dict[int, np.ndarray] | None = None,
     ) -> list[torch.Tensor | None]:
-        """Each level's columns of queries as float32 (None for a factored level), checking the
-        factors' shapes."""
+        """Each level's columns of queries as float32 (None for a factored level; from columns for
+        a level given there), checking the factors' and columns' shapes."""
         blocks, start = [], 0
+        columns = columns or {}
         for level, channels in enumerate(self.channels):
             if level in factors:
                 coefficients, basis = factors[level]
@@ -333,6 +340,14 @@ class HypercolumnProducts:
                         "same backend's samples (rerun ensure_memory_features)"
                     )
                 blocks.append(None)
+            elif level in columns:
+                block = np.asarray(columns[level])
+                if block.shape != (len(queries), channels):
+                    raise PerceptionError(
+                        f"columns of level {level} are {block.shape} for {len(queries)} queries of "
+                        f"{channels} channels: they must come from the same backend's samples"
+                    )
+                blocks.append(torch.from_numpy(block).float())
             else:
                 block = queries[:, start : start + channels]
                 blocks.append(
