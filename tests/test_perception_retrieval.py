@@ -241,6 +241,10 @@ def test_wide_levels_are_packed_factored_and_give_the_same_imd(default, memory_s
         source_columns=narrow,
     )
     np.testing.assert_array_equal(with_columns, with_norms)
+    columns_norms_computed = instance_matching_distances(
+        sources, None, target_products=products, source_factors=factors, source_columns=narrow
+    )
+    np.testing.assert_array_equal(columns_norms_computed, factored)
     with pytest.raises(PerceptionError, match="columns of level 0"):
         products(sources[0], columns={0: np.zeros((256, 39), np.float16)})
     assert imd_level_factors(np.random.default_rng(0).normal(size=(256, 300)), (300,)) == {}  # rank 256

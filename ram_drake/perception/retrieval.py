@@ -219,7 +219,8 @@ def instance_matching_distances(
     again with target_products (with factors: the samples' own, which the factors' product misses
     by the dropped singular values, each below 1e-3 of the largest). source_columns: per candidate,
     {level: (P, C_l)} its samples' columns of unfactored levels given apart (the pack's contiguous
-    copy, memory_features.IMD_NARROW), read instead of the samples' own with target_products.
+    copy, memory_features.IMD_NARROW), read instead of the samples' own with target_products (for
+    the products and, without source_squared_norms, the norms).
     """
     dtype = torch.bfloat16 if bfloat16 else torch.float32
     if target_features is None:
@@ -248,7 +249,9 @@ def instance_matching_distances(
                 for level, (coefficients, basis) in factors.items()
             }
             if squared is None:
-                products, squared = target_products.products_and_norms(np.asarray(samples), dtype, as_tensors)
+                products, squared = target_products.products_and_norms(
+                    np.asarray(samples), dtype, as_tensors, columns
+                )
             else:
                 products = target_products(np.asarray(samples), dtype, as_tensors, columns)
                 squared = torch.from_numpy(np.asarray(squared, dtype=np.float32))

@@ -272,8 +272,7 @@ class HypercolumnProducts:
         columns: dict[int, np.ndarray] | None = None,
     ) -> torch.Tensor:
         """(N, P) products of the N pixels' hypercolumns with queries (P, C) (products_and_norms
-        without the norms). columns: {level: (P, C_l)} queries' columns of those levels given apart
-        (e.g. a contiguous copy): read instead of queries' own."""
+        without the norms)."""
         return self._products(queries, dtype, factors or {}, None, columns or {})
 
     def products_and_norms(
@@ -281,6 +280,7 @@ class HypercolumnProducts:
         queries: torch.Tensor | np.ndarray,
         dtype: torch.dtype = torch.float32,
         factors: dict[int, tuple[torch.Tensor, torch.Tensor]] | None = None,
+        columns: dict[int, np.ndarray] | None = None,
     ) -> tuple[torch.Tensor, torch.Tensor]:
         """((N, P) products of the N pixels' hypercolumns with queries (P, C), (P,) the queries'
         squared norms), in one pass over the queries (a tensor, or an array whose levels' columns
@@ -288,9 +288,11 @@ class HypercolumnProducts:
         products. factors: {level: (coefficients (P, r), basis (r, C_l))} whose product stands for
         those queries' columns of the level (memory_features.imd_level_factors): that level's
         products as (pixels @ basis.T) @ coefficients.T, in float32, its squared norms the
-        coefficients' (the basis rows are orthonormal), and its columns of queries are not read."""
+        coefficients' (the basis rows are orthonormal), and its columns of queries are not read.
+        columns: {level: (P, C_l)} queries' columns of those levels given apart (e.g. a contiguous
+        copy), read instead of queries' own."""
         squared = torch.zeros(len(queries))
-        return self._products(queries, dtype, factors or {}, squared, {}), squared
+        return self._products(queries, dtype, factors or {}, squared, columns or {}), squared
 
     def _products(
         self,
@@ -324,12 +326,11 @@ class HypercolumnProducts:
         self,
         queries: torch.Tensor | np.ndarray,
         factors: dict[int, tuple[torch.Tensor, torch.Tensor]],
-        columns: dict[int, np.ndarray] | None = None,
+        columns: dict[int, np.ndarray],
     ) -> list[torch.Tensor | None]:
         """Each level's columns of queries as float32 (None for a factored level; from columns for
         a level given there), checking the factors' and columns' shapes."""
         blocks, start = [], 0
-        columns = columns or {}
         for level, channels in enumerate(self.channels):
             if level in factors:
                 coefficients, basis = factors[level]
