@@ -249,6 +249,36 @@ def test_a_stall_ends_the_post_contact_motion():
     assert not cmd.hand_closed and cmd.arm.mode == "cartesian"  # the hand opens where it stopped
 
 
+def test_a_stalled_hand_is_pulled_harder_until_it_moves_again():
+    config = replace(CONFIG, stalled_lead_rate=0.05, max_lead=0.08)
+    state, t, cmd = at_contact("grasp", config)
+    p0 = X_GRASP[:3, 3]
+
+    def lead_of(cmd, p):  # the setpoint's lead over the hand along the direction (-x)
+        return float((p - cmd.arm.X_WG[:3, 3])[0])
+
+    # The hand does not move: the lead grows at the rate, then stays at max_lead.
+    leads = []
+    for _ in range(100):  # 1 s
+        t = round(t + DT, 9)
+        state, cmd = step(state, measured(t, p0, 0.02, 1.0), config, planner_for())
+        leads.append(lead_of(cmd, p0))
+    assert leads[0] == pytest.approx(config.lead + config.stalled_lead_rate * DT, abs=1e-6)
+    assert leads[39] == pytest.approx(config.lead + config.stalled_lead_rate * 0.4, abs=1e-6)
+    assert max(leads) == pytest.approx(config.max_lead) and leads[-1] == pytest.approx(config.max_lead)
+    # Progress (stall_distance along the direction) brings the lead back to `lead`.
+    p = p0 + [-config.stall_distance, 0.0, 0.0]
+    t = round(t + DT, 9)
+    state, cmd = step(state, measured(t, p, 0.02, 1.0), config, planner_for())
+    assert state.phase == Phase.POST_CONTACT and lead_of(cmd, p) == pytest.approx(config.lead)
+    # A fixed lead (the default, rate 0) never grows.
+    state, t, _ = at_contact()
+    for _ in range(50):
+        t = round(t + DT, 9)
+        state, cmd = step(state, measured(t, p0, 0.02, 1.0), CONFIG, planner_for())
+    assert lead_of(cmd, p0) == pytest.approx(CONFIG.lead)
+
+
 def test_a_lost_grasp_fails_the_episode():
     state, t, _ = at_contact()
     state, cmd = step(

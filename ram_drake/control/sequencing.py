@@ -31,7 +31,9 @@ What happens in each phase:
   the door's normal) in the windows in which it feels the surface (a hand that lost it, to a
   drawer running on ahead or off an edge, keeps its direction); its force is bounded by
   lead * stiffness_along and, until the first touch, its setpoint's speed by `max_speed`, so a
-  light door is pushed, not knocked away.
+  light door is pushed, not knocked away. While the hand makes no progress the lead may grow
+  (`stalled_lead_rate`, up to `max_lead`): a stiff or sticking joint is pulled harder only while
+  it does not move, and the lead falls back with the next progress.
   It ends after `post_contact_distance` of progress, or when no `stall_distance` of progress came
   in `stall_time` (a door shut, an end stop).
 - RELEASE opens the hand (pickups keep holding and end DONE), RETREAT backs off along the hand's
@@ -105,6 +107,11 @@ class SequencerConfig:
     min_grasp_width: float = 0.002  # m: fingers closer than this hold nothing (grasp lost)
     closed_width: float = 0.005  # m: a push's fingers are closed below this width
     lead: float = 0.05  # m: the post-contact setpoint leads the hand by this much along the direction
+    # While no stall_distance of progress comes, the lead grows by this many m/s, up to max_lead, and
+    # falls back to `lead` with the next progress: a stiff or sticking joint is pulled harder only
+    # while it does not move (0: a fixed lead).
+    stalled_lead_rate: float = 0.0
+    max_lead: float = 0.10  # m
     max_speed: float = np.inf  # m/s the post-contact setpoint may advance before the first touch
     stiffness_along: float = 600.0  # N/m along the direction (force bound: lead * stiffness_along)
     stiffness_across: float = 100.0  # N/m across it: soft, so the object's joint guides the hand
@@ -424,6 +431,9 @@ def _update_post_contact(
     t = m.t
     # Progress is motion along the current direction (jitter across it is not progress).
     travelled = pc.travelled + max(0.0, float((p - pc.p_last) @ pc.direction_W))
+    progress_time, progress_travelled = pc.progress_time, pc.progress_travelled
+    if travelled - progress_travelled >= c.stall_distance:
+        progress_time, progress_travelled = t, travelled
     direction, p_window, t_window = pc.direction_W, pc.p_window_start, pc.t_window_start
     gains, anchor = pc.gains, pc.anchor_W
     # A grasp holds the part throughout; a push touches it while the arm feels it. A window of a
@@ -435,7 +445,7 @@ def _update_post_contact(
     # The setpoint leads the hand's progress along the line by `lead`; until the first contact it
     # advances at most at max_speed (the impact), then the force bound alone limits the motion.
     s_hand = float((p - anchor) @ direction)
-    s_setpoint = s_hand + c.lead
+    s_setpoint = s_hand + stalled_lead(c, t - progress_time)
     if not touched:
         s_setpoint = min(s_setpoint, pc.s_setpoint + c.max_speed * c.update_period)
     if touched and not pc.touched:  # the first touch: guided motion starts here
@@ -453,9 +463,6 @@ def _update_post_contact(
     if c.follow_wrist:
         target = heading_change(pc.initial_direction_W, direction, c.min_horizontal_fraction)
         yaw += float(np.clip(target - yaw, -c.max_wrist_step, c.max_wrist_step))
-    progress_time, progress_travelled = pc.progress_time, pc.progress_travelled
-    if travelled - progress_travelled >= c.stall_distance:
-        progress_time, progress_travelled = t, travelled
     pc = replace(
         pc,
         direction_W=direction,
@@ -482,6 +489,11 @@ def _update_post_contact(
     reason = "" if finished else f"post-contact motion stalled after {travelled:.3f} m"
     phase = Phase.RELEASE if c.release_after else Phase.DONE
     return _enter(s, phase, t, post_contact=pc, X_WG_hold=m.X_WG.copy(), reason=reason)
+
+
+def stalled_lead(c: SequencerConfig, stalled_for: float) -> float:
+    """The post-contact lead (m) after stalled_for s without stall_distance of progress."""
+    return min(max(c.lead, c.max_lead), c.lead + c.stalled_lead_rate * max(stalled_for, 0.0))
 
 
 def _update_release(

@@ -70,9 +70,13 @@ AFFORDANCES = ("oracle", "ram", "oneshot", "roboabc", "random")
 # drawers 0/4 at 100 N/m, 2/4 at 300 N/m, 3/4 at 600 N/m, doors 4/4 at 300 and 600 N/m). A lift
 # follows the affordance's direction, stiff across it: a free object guides nothing, and re-estimating
 # from the hand's motion bent lifts sideways as a heavy pot swung in the fingers (memory pots: lifted
-# 0.25 m along a path that ended 60 deg off the vertical, the pot's centre 0.09 m up).
+# 0.25 m along a path that ended 60 deg off the vertical, the pot's centre 0.09 m up). An opening
+# pull that stops moving is pulled harder, its lead growing 0.05 m/s up to 0.10 m (30 -> 60 N) until
+# it moves again: memory-split cabinets (seeds 15-44) opened 22 -> 25 of 30 from RAM's affordances and
+# 27 -> 29 of 30 from the oracle's; a fixed 0.08 m lead opened 26 / 29 of them but let the lighter
+# trashcan lids slip out of the hand (18 -> 15 of 20).
 POST_CONTACT = {
-    "open": SequencerConfig(post_contact_distance=0.40, release_after=True),
+    "open": SequencerConfig(post_contact_distance=0.40, release_after=True, stalled_lead_rate=0.05),
     "close": SequencerConfig(
         post_contact_distance=0.60,
         release_after=True,
