@@ -271,6 +271,13 @@ def test_a_stalled_hand_is_pulled_harder_until_it_moves_again():
     t = round(t + DT, 9)
     state, cmd = step(state, measured(t, p, 0.02, 1.0), config, planner_for())
     assert state.phase == Phase.POST_CONTACT and lead_of(cmd, p) == pytest.approx(config.lead)
+    # A grasp that slips under a raised lead (an end stop) ends the motion as a stall: release.
+    for _ in range(20):
+        t = round(t + DT, 9)
+        state, cmd = step(state, measured(t, p, 0.02, 1.0), config, planner_for())
+    t = round(t + DT, 9)
+    state, cmd = step(state, measured(t, p, width=0.001, grasp_state=0.0), config, planner_for())
+    assert state.phase == Phase.RELEASE and "stalled after" in state.reason and "slipped" in state.reason
     # A fixed lead (the default, rate 0) never grows.
     state, t, _ = at_contact()
     for _ in range(50):

@@ -33,7 +33,8 @@ What happens in each phase:
   lead * stiffness_along and, until the first touch, its setpoint's speed by `max_speed`, so a
   light door is pushed, not knocked away. While the hand makes no progress the lead may grow
   (`stalled_lead_rate`, up to `max_lead`): a stiff or sticking joint is pulled harder only while
-  it does not move, and the lead falls back with the next progress.
+  it does not move, and the lead falls back with the next progress; a grasp that slips under such
+  a pull (an end stop) ends the motion as a stall, not as a lost grasp.
   It ends after `post_contact_distance` of progress, or when no `stall_distance` of progress came
   in `stall_time` (a door shut, an end stop).
 - RELEASE opens the hand (pickups keep holding and end DONE), RETREAT backs off along the hand's
@@ -480,13 +481,20 @@ def _update_post_contact(
         window_touched=window_touched,
     )
     if s.plan.contact == "grasp" and m.hand_width < c.min_grasp_width:
-        reason = f"lost the grasp after {travelled:.3f} m of post-contact motion"
-        return _fail(replace(s, post_contact=pc), t, reason, m.X_WG.copy())
-    finished = travelled >= c.post_contact_distance
-    stalled = t - progress_time >= c.stall_time
-    if not (finished or stalled):
-        return replace(s, post_contact=pc)
-    reason = "" if finished else f"post-contact motion stalled after {travelled:.3f} m"
+        lead = stalled_lead(c, t - progress_time)
+        if lead <= c.lead:
+            reason = f"lost the grasp after {travelled:.3f} m of post-contact motion"
+            return _fail(replace(s, post_contact=pc), t, reason, m.X_WG.copy())
+        # A stalled part pulled harder than the grasp holds (an end stop): it moves no further.
+        reason = (
+            f"post-contact motion stalled after {travelled:.3f} m "
+            f"(the grasp slipped under a {lead:.3f} m lead)"
+        )
+    else:
+        finished = travelled >= c.post_contact_distance
+        if not (finished or t - progress_time >= c.stall_time):
+            return replace(s, post_contact=pc)
+        reason = "" if finished else f"post-contact motion stalled after {travelled:.3f} m"
     phase = Phase.RELEASE if c.release_after else Phase.DONE
     return _enter(s, phase, t, post_contact=pc, X_WG_hold=m.X_WG.copy(), reason=reason)
 
