@@ -323,20 +323,23 @@ def factored_levels(level_channels: Sequence[int]) -> list[int]:
     return [level for level, channels in enumerate(level_channels) if channels >= IMD_FACTOR_MIN_CHANNELS]
 
 
-def narrow_levels(level_channels: Sequence[int]) -> list[tuple[int, int, int]]:
-    """(level, first column, end column) of the levels too narrow to factor, in the samples' columns."""
+def narrow_levels(level_channels: Sequence[int]) -> list[tuple[int, slice, slice]]:
+    """(level, its columns in the samples, its columns in the pack's "narrow_samples") of the levels
+    too narrow to factor, in level order: the one place that lays out "narrow_samples"."""
     starts = np.cumsum([0, *level_channels]).tolist()
-    return [
-        (level, starts[level], starts[level + 1])
-        for level, channels in enumerate(level_channels)
-        if channels < IMD_FACTOR_MIN_CHANNELS
-    ]
+    levels, packed = [], 0
+    for level, channels in enumerate(level_channels):
+        if channels < IMD_FACTOR_MIN_CHANNELS:
+            levels.append((level, slice(starts[level], starts[level + 1]), slice(packed, packed + channels)))
+            packed += channels
+    return levels
 
 
 def narrow_columns(level_channels: Sequence[int]) -> np.ndarray:
     """The samples' columns of the narrow levels, in order: the pack's "narrow_samples" columns."""
     return np.concatenate(
-        [np.arange(start, end) for _, start, end in narrow_levels(level_channels)] or [np.zeros(0, np.int64)]
+        [np.arange(columns.start, columns.stop) for _, columns, _ in narrow_levels(level_channels)]
+        or [np.zeros(0, np.int64)]
     )
 
 
@@ -347,10 +350,10 @@ def unpack_imd_row(arrays: dict[str, np.ndarray], k: int) -> dict:
     views, read from disk only as they are used."""
     count = int(arrays["count"][k])
     level_channels = arrays["level_channels"][k]
-    narrow, offset = {}, 0
-    for level, start, end in narrow_levels(level_channels):
-        narrow[level] = arrays["narrow_samples"][k, :count, offset : offset + end - start]
-        offset += end - start
+    narrow = {
+        level: arrays["narrow_samples"][k, :count, packed]
+        for level, _, packed in narrow_levels(level_channels)
+    }
     factors = {}
     for level in factored_levels(level_channels):
         rank = int(arrays[f"rank{level}"][k])
