@@ -446,7 +446,8 @@ def _update_post_contact(
     # The setpoint leads the hand's progress along the line by `lead`; until the first contact it
     # advances at most at max_speed (the impact), then the force bound alone limits the motion.
     s_hand = float((p - anchor) @ direction)
-    s_setpoint = s_hand + stalled_lead(c, t - progress_time)
+    lead = stalled_lead(c, t - progress_time)
+    s_setpoint = s_hand + lead
     if not touched:
         s_setpoint = min(s_setpoint, pc.s_setpoint + c.max_speed * c.update_period)
     if touched and not pc.touched:  # the first touch: guided motion starts here
@@ -481,7 +482,6 @@ def _update_post_contact(
         window_touched=window_touched,
     )
     if s.plan.contact == "grasp" and m.hand_width < c.min_grasp_width:
-        lead = stalled_lead(c, t - progress_time)
         if lead <= c.lead:
             reason = f"lost the grasp after {travelled:.3f} m of post-contact motion"
             return _fail(replace(s, post_contact=pc), t, reason, m.X_WG.copy())
